@@ -1,0 +1,31 @@
+cmake_minimum_required(VERSION 3.22)
+project(gyro_hil VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "" FORCE)
+endif()
+add_compile_options(-Wall -Wextra -Wpedantic)
+
+# Debian 12 packages (see tools/install-deps.sh)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(Boost 1.74 REQUIRED)            # header-only: Odeint, Math (Brent), Asio
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(FFTW3 REQUIRED IMPORTED_TARGET fftw3)
+find_package(CLI11 REQUIRED)
+find_package(tomlplusplus REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(GTest REQUIRED)
+find_package(benchmark REQUIRED)
+
+enable_testing()
+
+# Dependencies point one way: model <- calibration/control <- tools.
+add_subdirectory(plant_emulator)
+add_subdirectory(calibration)
+add_subdirectory(rt)
+add_subdirectory(tools)
+add_subdirectory(tests)

@@ -1,0 +1,56 @@
+// Configuration files (TOML) shared by gyro-sim, the emulator and the runner.
+// Parsing is pure (text in, values out); every error is a gyro::ConfigError whose message
+// names the file, the line where known, and the field.
+#pragma once
+
+#include <set>
+#include <stdexcept>
+#include <string>
+
+#include "gyro/device.hpp"
+#include "gyro/rotation.hpp"
+
+namespace toml { inline namespace v3 { class table; } }
+
+namespace gyro {
+
+struct ConfigError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+struct ModelConfig {
+  DeviceParams device;
+  RotationProfile rotation;
+};
+
+// Tables understood here: [device], [electrodes], [rotation] (with [[rotation.step]],
+// [[rotation.ramp]], [[rotation.sine]]).  Other top-level tables must be listed in
+// `other_tables` (they belong to another component), else they are an error, as is any
+// unknown key inside a known table.
+ModelConfig parse_model_config(const std::string& text, const std::string& source,
+                               const std::set<std::string>& other_tables = {});
+ModelConfig load_model_config(const std::string& path,
+                              const std::set<std::string>& other_tables = {});
+
+// Helpers for other components' tables (throw ConfigError naming source:line: field).
+class TableReader {
+ public:
+  TableReader(const toml::table& t, std::string prefix, std::string source);
+  ~TableReader() noexcept(false);  // checks for unknown keys unless finish() ran
+  double number(const std::string& key, double dflt);
+  double positive(const std::string& key, double dflt);
+  bool flag(const std::string& key, bool dflt);
+  std::string text(const std::string& key, const std::string& dflt);
+  bool has(const std::string& key) const;
+  void mark(const std::string& key) { seen_.insert(key); }  // read by other means
+  void finish();  // throws on keys that were never read
+
+ private:
+  [[noreturn]] void fail(const std::string& key, const std::string& why) const;
+  const toml::table& t_;
+  std::string prefix_, source_;
+  std::set<std::string> seen_;
+  bool finished_ = false;
+};
+
+}  // namespace gyro
