@@ -1,0 +1,8 @@
+# Offline studies (library) and the gyro-sim tool.
+add_library(gyro_studies sim/studies.cpp)
+target_include_directories(gyro_studies PUBLIC sim)
+target_link_libraries(gyro_studies PUBLIC gyro_model gyro_calibration gyro_control)
+
+add_executable(gyro-sim gyro-sim/main.cpp)
+target_link_libraries(gyro-sim PRIVATE gyro_studies CLI11::CLI11 nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus)
+target_compile_definitions(gyro-sim PRIVATE GYRO_HIL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
