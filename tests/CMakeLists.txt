@@ -7,3 +7,23 @@ function(gyro_test name)
 endfunction()
 
 gyro_test(test_model gyro_model)
+gyro_test(test_identification gyro_studies)
+gyro_test(test_trim_control gyro_studies)
+
+# Command-line behaviour of gyro-sim: bad configuration gets a clear error naming the field.
+set(BAD ${CMAKE_CURRENT_SOURCE_DIR}/data/bad)
+foreach(case negative_mass:m_kg zero_gap:d_m nan_stiffness:kn_N_per_m unknown_key:kn_N_per_mm)
+  string(REPLACE ":" ";" parts ${case})
+  list(GET parts 0 file)
+  list(GET parts 1 field)
+  add_test(NAME cli_bad_config_${file} COMMAND gyro-sim scenario ${BAD}/${file}.toml)
+  set_tests_properties(cli_bad_config_${file} PROPERTIES LABELS cli
+    PASS_REGULAR_EXPRESSION "gyro-sim: error: .*${field}")
+endforeach()
+add_test(NAME cli_missing_config COMMAND gyro-sim scenario ${BAD}/does_not_exist.toml)
+set_tests_properties(cli_missing_config PROPERTIES LABELS cli PASS_REGULAR_EXPRESSION "cannot open")
+# The paper study end to end, with its JSON report checked by an independent reader.
+add_test(NAME cli_paper_report
+  COMMAND ${CMAKE_COMMAND} -E env /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/check_paper_report.py
+          $<TARGET_FILE:gyro-sim> ${CMAKE_CURRENT_BINARY_DIR}/paper_report)
+set_tests_properties(cli_paper_report PROPERTIES LABELS cli TIMEOUT 600)

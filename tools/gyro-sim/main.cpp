@@ -172,23 +172,31 @@ int cmd_paper(const std::string& json_path, const std::string& plots_dir, int ru
 
   // 4. Trim.
   const TrimSolution trim = solve_optimal_trim(dev);
-  DeviceParams trimmed_id = dev;  // verify: identify the trimmed device (electrodes on)
-  sim::RecordSpec vs = rs;
-  vs.electrostatics = true;
-  vs.bias = trim.v;
-  vs.u0 = State(0.02e-6, 0, 0, 0);
-  const Record rv = sim::simulate_record(trimmed_id, vs);
-  const Identified idv = identify_precise(rv, m, trim.k_tuned_N_per_m);
+  // Verify: identify the trimmed device with the full nonlinear electrodes on.  The trim
+  // is exact for the linearised stiffness; what remains is the electrodes' cubic
+  // stiffness (anisotropic, growing as amplitude^2), so the check uses a small deflection.
   std::printf("4. Trim for (10 %%, 10 deg): optimal bias maximising trace(K)\n");
   std::printf("   V_DC = %.4f V, v_xx = %.4f V, v_yy = %.4f V, v_q = %.4f V\n", trim.v.V_DC, trim.v.v_xx,
               trim.v.v_yy, trim.v.v_q);
   std::printf("   k_tuned = %.6f N/m (kn = %.3f; the bias softens it), tuned f = %.1f Hz\n",
               trim.k_tuned_N_per_m, kn, std::sqrt(trim.k_tuned_N_per_m / m) / (2 * kPi));
-  std::printf("   identification on the trimmed device (full nonlinear electrodes, x0 = 0.02 um):\n"
-              "   residual h/k = %.5f %%, alpha = %.3f deg\n\n", pct(idv.h_rel()), rad2deg(idv.alpha_rad));
+  std::printf("   identification (precise) on the trimmed device, full nonlinear electrodes:\n");
+  std::printf("   %-16s %16s\n", "x0 (um)", "residual h/k (%)");
+  double residual = 0;
+  for (double x0 : {0.1e-6, 0.05e-6, 0.02e-6, 0.01e-6}) {
+    sim::RecordSpec vs = rs;
+    vs.electrostatics = true;
+    vs.bias = trim.v;
+    vs.u0 = State(x0, 0, 0, 0);
+    const Identified idv = identify_precise(sim::simulate_record(dev, vs), m, trim.k_tuned_N_per_m);
+    std::printf("   %-16.3f %16.5f\n", x0 * 1e6, pct(idv.h_rel()));
+    residual = idv.h_rel();  // the last, smallest deflection is the verification record
+  }
+  std::printf("   (verification record: x0 = 0.01 um; the residual falls as x0^2)\n\n");
   out["trim"] = {{"vdc_opt_V", trim.v.V_DC},  {"v_xx_V", trim.v.v_xx}, {"v_yy_V", trim.v.v_yy},
                  {"v_q_V", trim.v.v_q},       {"k_tuned_N_per_m", trim.k_tuned_N_per_m},
-                 {"residual_h_rel_pct", pct(std::abs(idv.h_rel()))}};
+                 {"residual_h_rel_pct", pct(std::abs(residual))},
+                 {"residual_record_x0_m", 0.01e-6}};
 
   // 5. Fig. 11.
   std::printf("5. Fig. 11: precession at 10 ms, Omega = %.0f rad/s constant, V_DC = %.3f V in every case\n",

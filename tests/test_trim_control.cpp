@@ -1,0 +1,135 @@
+// Electrostatic trim, the feedback map, the quadrature loop and the six cases of Fig. 11.
+#include <gtest/gtest.h>
+
+#include "studies.hpp"
+
+using namespace gyro;
+
+namespace {
+DeviceParams device(double h_rel = 0.10, double alpha_deg = 10) {
+  DeviceParams p;
+  p.h_N_per_m = h_rel * p.kn_N_per_m;
+  p.alpha_rad = deg2rad(alpha_deg);
+  return p;
+}
+}  // namespace
+
+TEST(Trim, OptimalBiasIsPapers420V) {
+  const TrimSolution s = solve_optimal_trim(device());
+  EXPECT_NEAR(s.v.V_DC, 4.20, 0.05);
+  // the optimum is a maximum of the trace
+  EXPECT_GT(s.k_tuned_N_per_m, solve_trim(device(), s.v.V_DC - 0.2).k_tuned_N_per_m);
+  EXPECT_GT(s.k_tuned_N_per_m, solve_trim(device(), s.v.V_DC + 0.2).k_tuned_N_per_m);
+}
+
+TEST(Trim, TunedStiffnessIsIsotropic) {
+  for (double a : {10.0, -25.0, 40.0, 70.0}) {
+    const TrimSolution s = solve_optimal_trim(device(0.08, a));
+    EXPECT_NEAR(s.K_total(0, 1), 0.0, 1e-14) << a;
+    EXPECT_NEAR(s.K_total(1, 0), 0.0, 1e-14) << a;
+    EXPECT_NEAR(s.K_total(0, 0), s.K_total(1, 1), 1e-13) << a;
+    EXPECT_GT(s.k_tuned_N_per_m, 0);
+    // eqs. (33)/(34): only the stiffer axis is tuned down
+    if (std::cos(2 * deg2rad(a)) >= 0) EXPECT_EQ(s.v.v_yy, 0.0); else EXPECT_EQ(s.v.v_xx, 0.0);
+  }
+}
+
+TEST(Trim, RefusesAnUnstableTrimAndSaysWhy) {
+  // The paper's prototype: h/kn = 72 %, alpha = 45 deg.
+  try {
+    solve_optimal_trim(device(0.72, 45));
+    FAIL() << "trim accepted";
+  } catch (const TrimRefused& e) {
+    EXPECT_NE(std::string(e.what()).find("unstable"), std::string::npos) << e.what();
+  }
+  // A margin refuses a trim that would be stable but too soft.
+  const TrimSolution s = solve_optimal_trim(device());
+  EXPECT_THROW(solve_optimal_trim(device(), s.k_tuned_N_per_m + 0.01), TrimRefused);
+  EXPECT_THROW(solve_trim(device(), std::nan("")), std::invalid_argument);
+}
+
+TEST(Control, FeedbackVoltageInverseIsExact) {
+  const TrimSolution s = solve_optimal_trim(device());
+  const Eigen::Vector2d F(3.2e-9, -1.7e-9);
+  DriveVoltages v = s.v;
+  ASSERT_EQ(force_to_feedback_voltages(s.v.V_DC ? device().el : device().el, s.v, F, v.v_x, v.v_y), ControlStatus::Ok);
+  const Eigen::Vector2d got = electrostatic_force(device().el, Eigen::Vector2d::Zero(), electrode_voltages(v));
+  EXPECT_LT((got - F).norm() / F.norm(), 1e-12);
+  // The paper's eq. (35) pairs F_x with A instead of B: it misses by a lot here.
+  const auto& el = device().el;
+  const double A = s.v.V_DC + s.v.v_xx, B = s.v.V_DC + s.v.v_yy, g = el.g_m, d = el.d_m;
+  const double den = 4 * el.eps0_F_per_m * el.t_m * (g * g * A * B - el.N * el.N * d * d * s.v.v_q * s.v.v_q);
+  DriveVoltages p35 = s.v;
+  p35.v_x = d * d * (el.N * d * s.v.v_q * F.y() + F.x() * g * A) / den;
+  p35.v_y = d * d * (el.N * d * s.v.v_q * F.x() + F.y() * g * B) / den;
+  const Eigen::Vector2d bad = electrostatic_force(el, Eigen::Vector2d::Zero(), electrode_voltages(p35));
+  EXPECT_GT((bad - F).norm() / F.norm(), 0.1);
+}
+
+TEST(Control, NoBiasMeansNoLinearFeedback) {
+  double vx, vy;
+  EXPECT_EQ(force_to_feedback_voltages(ElectrodeGeometry{}, DriveVoltages{}, Eigen::Vector2d(1e-9, 0), vx, vy),
+            ControlStatus::Singular);
+  EXPECT_EQ(vx, 0.0);
+}
+
+TEST(Control, VoltagesStayWithinLimits) {
+  const TrimSolution s = solve_optimal_trim(device());
+  DualStageController c({.el = device().el, .feedforward = s.v, .feedback = true,
+                         .quadrature = {1e10}, .v_feedback_max_V = 0.5});
+  DriveVoltages v;
+  EXPECT_EQ(c.update(State(0.1e-6, 0.05e-6, -3e-3, 6e-3), v), ControlStatus::Saturated);
+  EXPECT_LE(std::abs(v.v_x), 0.5);
+  EXPECT_LE(std::abs(v.v_y), 0.5);
+  EXPECT_EQ(c.update(State(std::nan(""), 0, 0, 0), v), ControlStatus::Singular);
+  EXPECT_EQ(v.v_x, 0.0);
+}
+
+namespace {
+// |b| at the end of a 5 ms run of an elliptical orbit (b/a = 0.3) on the trimmed device,
+// with quadrature gain gamma1; a negative result means the run ended early (pull-in).
+double final_ellipticity(double gamma1) {
+  DeviceParams p = device();
+  const TrimSolution s = solve_optimal_trim(p);
+  sim::ScenarioSpec sc;
+  sc.device = p;
+  sc.feedforward = s.v;
+  sc.feedback = gamma1 != 0;
+  sc.quadrature = {gamma1};
+  sc.T_s = 5e-3;
+  const double w = std::sqrt(s.k_tuned_N_per_m / p.m_kg);
+  sc.u0 = State(0.1e-6, 0, 0, 0.03e-6 * w);
+  const auto r = sim::run_scenario(sc);
+  if (r.status != StepStatus::Ok) return -1;
+  return std::abs(r.trace.b_m.back());
+}
+}  // namespace
+
+TEST(Control, QuadratureLoopRemovesEllipticityWithTheRightSign) {
+  const double g = QuadratureFeedback::for_decay_rate(4.1e-10, 1e3, 0.1e-6).gamma1;
+  const double b_off = final_ellipticity(0), b_on = final_ellipticity(g);
+  EXPECT_NEAR(b_off, 0.03e-6, 0.003e-6);  // the trimmed device keeps its ellipticity
+  EXPECT_LT(b_on, 0.1 * b_off);           // ~exp(-1e3/s * 5 ms) = 0.007 expected
+  // The opposite sign pumps energy into the ellipticity (or drives the mass into pull-in).
+  const double b_neg = final_ellipticity(-g);
+  EXPECT_TRUE(b_neg < 0 || b_neg > 2 * b_off) << b_neg;
+}
+
+TEST(Fig11, SixCases) {
+  const sim::PaperSetup ps;
+  const TrimSolution trim = solve_optimal_trim(device());
+  auto err = [&](sim::Case c) {
+    const auto r = sim::run_scenario(sim::fig11_case(c, ps, trim));
+    EXPECT_EQ(r.status, StepStatus::Ok);
+    return std::abs((r.phi_end_rad - r.ideal_end_rad) / r.ideal_end_rad);
+  };
+  const double a = err(sim::Case::a), b = err(sim::Case::b), c = err(sim::Case::c), d = err(sim::Case::d),
+               e = err(sim::Case::e), f = err(sim::Case::f);
+  EXPECT_LT(a, 0.02);
+  EXPECT_GE(b, 0.50);
+  EXPECT_GE(c, 0.20);
+  EXPECT_LT(d, 0.05);
+  EXPECT_GE(e, 0.20);
+  EXPECT_LT(f, 0.05);
+  EXPECT_LE(4 * f, e);
+}
