@@ -1,10 +1,7 @@
 #include "gyro/identification.hpp"
 
-#include <fftw3.h>
 
 #include <algorithm>
-#include <cstdio>
-#include <cstdlib>
 #include <cmath>
 #include <stdexcept>
 #include <unsupported/Eigen/NonLinearOptimization>  // MINPACK LM

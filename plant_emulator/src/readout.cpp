@@ -26,12 +26,7 @@ Orbit orbit(const State& u, double w) {
 }
 
 double PatternAngleTracker::update(double phi) {
-  if (!started_) {
-    started_ = true;
-    // choose the branch nearest the seed
-    last_ = phi + kPi * std::round((last_ - phi) / kPi);
-    return last_;
-  }
+  // eq. (4) gives phi mod pi: take the branch nearest the previous value (or the seed).
   last_ = phi + kPi * std::round((last_ - phi) / kPi);
   return last_;
 }

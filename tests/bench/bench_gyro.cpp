@@ -146,7 +146,7 @@ void BM_IdentifyPrecise(benchmark::State& st) {
     benchmark::DoNotOptimize(id);
   }
   st.counters["samples"] = static_cast<double>(r.size());
-  st.counters["iterations"] = id.iterations;
+  st.counters["lm_iterations"] = id.iterations;  // "iterations" would clash in the JSON
   st.counters["h_rel_pct"] = 100.0 * id.h_rel();
 }
 BENCHMARK(BM_IdentifyPrecise)->Unit(benchmark::kMillisecond);

@@ -23,12 +23,11 @@ Orbit orbit(const State& u, double omega_eff_rad_per_s);
 class PatternAngleTracker {
  public:
   double update(double phi_mod_pi);
-  void reset(double phi0 = 0) { last_ = phi0; started_ = false; }
+  void reset(double phi0 = 0) { last_ = phi0; }
   double value() const { return last_; }
 
  private:
   double last_ = 0;
-  bool started_ = false;
 };
 
 }  // namespace gyro
