@@ -27,3 +27,4 @@ add_test(NAME cli_paper_report
   COMMAND ${CMAKE_COMMAND} -E env /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/check_paper_report.py
           $<TARGET_FILE:gyro-sim> ${CMAKE_CURRENT_BINARY_DIR}/paper_report)
 set_tests_properties(cli_paper_report PROPERTIES LABELS cli TIMEOUT 600)
+add_subdirectory(bench)

@@ -7,12 +7,7 @@
 using namespace gyro;
 
 namespace {
-DeviceParams device(double h_rel = 0.10, double alpha_deg = 10) {
-  DeviceParams p;
-  p.h_N_per_m = h_rel * p.kn_N_per_m;
-  p.alpha_rad = deg2rad(alpha_deg);
-  return p;
-}
+DeviceParams device(double h_rel = 0.10, double alpha_deg = 10) { return paper_device(h_rel, alpha_deg); }
 const Record& paper_record() {
   static const Record r = sim::simulate_record(device(), sim::RecordSpec{});
   return r;

@@ -8,14 +8,6 @@
 
 using namespace gyro;
 
-namespace {
-DeviceParams paper_device(double h_rel = 0.10, double alpha_deg = 10) {
-  DeviceParams p;
-  p.h_N_per_m = h_rel * p.kn_N_per_m;
-  p.alpha_rad = deg2rad(alpha_deg);
-  return p;
-}
-}  // namespace
 
 TEST(Model, NaturalFrequencyIsPapers98kHz) {
   DeviceParams p;
@@ -23,7 +15,7 @@ TEST(Model, NaturalFrequencyIsPapers98kHz) {
 }
 
 TEST(Model, XiFormRoundTrips) {
-  DeviceParams p = paper_device();
+  DeviceParams p = paper_device(0.10, 10);
   DeviceParams q;
   q.set_xi(p.xi1(), p.xi2(), p.xi3(), 0);
   EXPECT_NEAR(q.h_N_per_m, p.h_N_per_m, 1e-15);
@@ -36,7 +28,7 @@ TEST(Model, XiFormRoundTrips) {
 }
 
 TEST(Model, EnergyConservedUndampedUnforced) {
-  Plant plant(paper_device(), RotationProfile{}, {.full_kinematics = true, .electrostatics = false});
+  Plant plant(paper_device(0.10, 10), RotationProfile{}, {.full_kinematics = true, .electrostatics = false});
   Integrator integ;
   State u(0.1e-6, 0.02e-6, 0.0, 0.0);
   const double E0 = plant.energy_per_mass(0, u);

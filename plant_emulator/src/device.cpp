@@ -11,6 +11,13 @@ void require(bool ok, const std::string& field, const std::string& why) {
 bool finite(double v) { return std::isfinite(v); }
 }  // namespace
 
+DeviceParams paper_device(double h_rel, double alpha_deg) {
+  DeviceParams p;
+  p.h_N_per_m = h_rel * p.kn_N_per_m;
+  p.alpha_rad = deg2rad(alpha_deg);
+  return p;
+}
+
 Eigen::Matrix2d anisoelastic(double h, double alpha_rad) {
   const double c = std::cos(2 * alpha_rad), s = std::sin(2 * alpha_rad);
   Eigen::Matrix2d Kn;

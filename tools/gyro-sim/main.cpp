@@ -64,9 +64,7 @@ fs::path plot_script() {
 int cmd_paper(const std::string& json_path, const std::string& plots_dir, int runs, std::uint64_t seed) {
   const auto t_start = std::chrono::steady_clock::now();
   sim::PaperSetup ps;
-  DeviceParams dev;
-  dev.h_N_per_m = ps.h_rel * dev.kn_N_per_m;
-  dev.alpha_rad = deg2rad(ps.alpha_deg);
+  const DeviceParams dev = paper_device(ps.h_rel, ps.alpha_deg);
   const double m = dev.m_kg, kn = dev.kn_N_per_m;
   json out;
   out["natural_frequency_hz"] = dev.natural_frequency_Hz();

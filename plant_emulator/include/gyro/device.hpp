@@ -69,6 +69,9 @@ struct DeviceParams {
   void validate() const;
 };
 
+// The paper's device (§V-C defaults) with anisoelasticity h = h_rel * kn at alpha.
+DeviceParams paper_device(double h_rel = 0.0, double alpha_deg = 0.0);
+
 // The anisoelastic part h*[[cos2a, sin2a],[sin2a,-cos2a]] (eq. 11).
 Eigen::Matrix2d anisoelastic(double h, double alpha_rad);
 
