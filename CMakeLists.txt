@@ -25,6 +25,7 @@ enable_testing()
 
 # Dependencies point one way: model <- calibration/control <- tools.
 add_subdirectory(plant_emulator)
+add_subdirectory(drivers)
 add_subdirectory(calibration)
 add_subdirectory(rt)
 add_subdirectory(tools)

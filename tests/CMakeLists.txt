@@ -9,6 +9,7 @@ endfunction()
 gyro_test(test_model gyro_model)
 gyro_test(test_identification gyro_studies)
 gyro_test(test_trim_control gyro_studies)
+gyro_test(test_drivers gyro_drivers)
 gyro_test(test_estimator gyro_studies)
 
 # Command-line behaviour of gyro-sim: bad configuration gets a clear error naming the field.
