@@ -1,5 +1,11 @@
-# gyro_control: the runtime's control laws (pure, real-time safe).  The gyro-rt process
-# (HIL runner) lands on top of it with the runtime issue.
+# gyro_control: the runtime's control laws and state estimator (pure, real-time safe).
 add_library(gyro_control src/control.cpp src/estimator.cpp)
 target_include_directories(gyro_control PUBLIC include)
 target_link_libraries(gyro_control PUBLIC gyro_model)
+
+# gyro_runner: the HIL runner's loop body (cycle(): read -> update -> write) and state
+# machine, over a bus::Transport.  No clocks, no threads but the identification worker.
+find_package(Threads REQUIRED)
+add_library(gyro_runner src/runner.cpp)
+target_include_directories(gyro_runner PUBLIC include)
+target_link_libraries(gyro_runner PUBLIC gyro_control gyro_calibration gyro_drivers Threads::Threads)

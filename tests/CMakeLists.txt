@@ -11,6 +11,7 @@ gyro_test(test_identification gyro_studies)
 gyro_test(test_trim_control gyro_studies)
 gyro_test(test_drivers gyro_drivers)
 gyro_test(test_estimator gyro_studies)
+gyro_test(test_runner gyro_runner)
 
 # Command-line behaviour of gyro-sim: bad configuration gets a clear error naming the field.
 set(BAD ${CMAKE_CURRENT_SOURCE_DIR}/data/bad)

@@ -124,12 +124,14 @@ Discrete discretise(const Eigen::Matrix2d& K_hat, double D_hat, double W_hat, do
   return {E.block<4, 4>(0, 0), E.block<4, 2>(0, 4)};
 }
 
-// Parameters: p = (kn/kn_nom, h/kn, alpha, 1/Q, x0/A, y0/A, vx0/(A wn), vy0/(A wn)),
-// wn = sqrt(kn_nom / m).
+// Parameters: p = (kn/kn_nom, h/kn, alpha, 1/Q, x0/A, y0/A, vx0/(A wn), vy0/(A wn),
+// Omega/wn), wn = sqrt(kn_nom / m).  The rate is a parameter only when estimated;
+// otherwise the record's known rate is used.
 struct Model {
   const Record& r;
   double m, kn_nom, A, wn;
   bool damping;
+  bool rate = false;
 
   // K / (m wn^2)
   Eigen::Matrix2d K_hat(const Eigen::VectorXd& p) const {
@@ -141,8 +143,8 @@ struct Model {
 
   // Residuals (model - data) / A, x then y interleaved.
   void residuals(const Eigen::VectorXd& p, Eigen::VectorXd& out) const {
-    const Discrete dm = discretise(K_hat(p), damping ? p[3] : 0.0, r.omega_rad_per_s / wn,
-                                   wn / r.fs_Hz);
+    const double W_hat = rate ? p[8] : r.omega_rad_per_s / wn;
+    const Discrete dm = discretise(K_hat(p), damping ? p[3] : 0.0, W_hat, wn / r.fs_Hz);
     Eigen::Vector4d u = p.segment<4>(4);
     const std::size_t n = r.size();
     out.resize(2 * n);
@@ -212,8 +214,9 @@ Identified identify_precise(const Record& r, double m, double kn_nom, const Prec
   for (std::size_t k = 0; k < r.size(); ++k) A = std::max(A, std::hypot(r.x_m[k], r.y_m[k]));
   if (!(A > 0)) throw std::invalid_argument("record: all samples are zero");
 
-  const Model mdl{r, m, kn_nom, A, std::sqrt(kn_nom / m), opt.estimate_damping};
-  Eigen::VectorXd p = Eigen::VectorXd::Zero(8);
+  const Model mdl{r, m, kn_nom, A, std::sqrt(kn_nom / m), opt.estimate_damping, opt.estimate_rate};
+  Eigen::VectorXd p = Eigen::VectorXd::Zero(9);
+  p[8] = r.omega_rad_per_s / mdl.wn;
   const double kn0 = 0.5 * m * (w1 * w1 + w2 * w2);
   p[0] = kn0 / kn_nom;
   p[1] = (w1 * w1 - w2 * w2) / (w1 * w1 + w2 * w2);
@@ -224,6 +227,7 @@ Identified identify_precise(const Record& r, double m, double kn_nom, const Prec
   LmFunctor f{mdl, p, {}};
   for (int i = 0; i < 8; ++i)
     if (i != 3 || opt.estimate_damping) f.free.push_back(i);
+  if (opt.estimate_rate) f.free.push_back(8);
   Eigen::VectorXd z(f.free.size());
   for (std::size_t i = 0; i < f.free.size(); ++i) z[i] = p[f.free[i]];
 
@@ -250,6 +254,7 @@ Identified identify_precise(const Record& r, double m, double kn_nom, const Prec
   id.omega_q1 = std::sqrt((id.kn_N_per_m + id.h_N_per_m) / m);
   id.omega_q2 = std::sqrt((id.kn_N_per_m - id.h_N_per_m) / m);
   id.iterations = static_cast<int>(lm.iter);
+  id.omega_rad_per_s = opt.estimate_rate ? p[8] * mdl.wn : r.omega_rad_per_s;
   id.rms_residual_m = A * std::sqrt(res.squaredNorm() / static_cast<double>(res.size()));
   return id;
 }
@@ -262,9 +267,9 @@ Crlb crlb(const TrueRecordSpec& s) {
   const double wn = std::sqrt(s.kn_N_per_m / s.m_kg);
   const double A = s.u0.head<2>().norm() > 0 ? s.u0.head<2>().norm() : 1e-7;
   const Model mdl{r, s.m_kg, s.kn_N_per_m, A, wn, s.damping_estimated};
-  Eigen::VectorXd p(8);
+  Eigen::VectorXd p(9);
   p << 1.0, s.h_N_per_m / s.kn_N_per_m, s.alpha_rad, std::isinf(s.Q) ? 0.0 : 1.0 / s.Q,
-      s.u0[0] / A, s.u0[1] / A, s.u0[2] / (A * wn), s.u0[3] / (A * wn);
+      s.u0[0] / A, s.u0[1] / A, s.u0[2] / (A * wn), s.u0[3] / (A * wn), 0.0;
   std::vector<int> idx;
   for (int i = 0; i < 8; ++i)
     if (i != 3 || s.damping_estimated) idx.push_back(i);

@@ -21,14 +21,16 @@ ControlStatus force_to_feedback_voltages(const ElectrodeGeometry& el, const Driv
   return ControlStatus::Ok;
 }
 
-ControlStatus DualStageController::update(const State& u, DriveVoltages& out) {
+ControlStatus DualStageController::update(const State& u, DriveVoltages& out,
+                                          const Eigen::Vector2d& extra) {
   out = cfg_.feedforward;
   out.v_x = out.v_y = 0;
-  if (!cfg_.feedback) return ControlStatus::Ok;
+  const bool any_extra = extra.x() != 0 || extra.y() != 0;
+  if (!cfg_.feedback && !any_extra) return ControlStatus::Ok;
   if (!u.allFinite()) return ControlStatus::Singular;
+  const Eigen::Vector2d F = (cfg_.feedback ? cfg_.quadrature.force(u) : Eigen::Vector2d::Zero()) + extra;
   double vx = 0, vy = 0;
-  const ControlStatus st = force_to_feedback_voltages(cfg_.el, cfg_.feedforward,
-                                                      cfg_.quadrature.force(u), vx, vy);
+  const ControlStatus st = force_to_feedback_voltages(cfg_.el, cfg_.feedforward, F, vx, vy);
   if (st != ControlStatus::Ok) return st;
   const double lim = cfg_.v_feedback_max_V;
   const bool sat = std::abs(vx) > lim || std::abs(vy) > lim;

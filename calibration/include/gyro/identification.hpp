@@ -27,6 +27,7 @@ struct Identified {
   double alpha_rad = 0;      // in (-pi/4, pi/4] (eqs. 26-27 fold)
   double Q = 0;              // isotropic quality factor (inf: no damping seen)
   double omega_q1 = 0, omega_q2 = 0;  // principal-axis frequencies (rad/s)
+  double omega_rad_per_s = 0;  // rotation rate seen (precise mode with estimate_rate)
   int iterations = 0;        // least-squares iterations (precise mode)
   double rms_residual_m = 0; // fit residual (precise mode)
   std::string method;
@@ -49,6 +50,10 @@ Identified identify_two_peak(const Record& r, double m_kg);
 struct PreciseOptions {
   int max_iterations = 100;
   bool estimate_damping = true;
+  // Fit the (constant) rotation rate too, so a device calibrated while it turns is not
+  // biased: rotation splits the modes by about 2 Omega, which a non-rotating model would
+  // read as anisoelasticity.
+  bool estimate_rate = false;
 };
 
 // Our best estimator: maximum-likelihood (output-error least squares) fit of the linear

@@ -58,7 +58,7 @@ ControlStatus force_to_feedback_voltages(const ElectrodeGeometry& el, const Driv
 struct DualStageConfig {
   ElectrodeGeometry el;
   DriveVoltages feedforward;  // V_DC, v_xx, v_yy, v_q (v_x, v_y ignored)
-  bool feedback = true;
+  bool feedback = true;       // quadrature feedback (extra forces apply regardless)
   QuadratureFeedback quadrature;
   double v_feedback_max_V = 2.0;  // |v_x|, |v_y| limit
 };
@@ -68,8 +68,10 @@ class DualStageController {
   DualStageController() = default;
   explicit DualStageController(const DualStageConfig& cfg) : cfg_(cfg) {}
   void reset() { saturations_ = 0; }
-  // One control step from the state estimate.  Real-time safe.
-  ControlStatus update(const State& estimate, DriveVoltages& out);
+  // One control step from the state estimate.  Real-time safe.  `extra_force_N` is added
+  // to the quadrature force before the voltage map (e.g. an amplitude/energy loop).
+  ControlStatus update(const State& estimate, DriveVoltages& out,
+                       const Eigen::Vector2d& extra_force_N = Eigen::Vector2d::Zero());
   long saturations() const { return saturations_; }
   const DualStageConfig& config() const { return cfg_; }
 

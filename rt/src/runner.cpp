@@ -1,0 +1,466 @@
+#include "gyro/runner.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+#include "gyro/electrostatics.hpp"
+#include "gyro/readout.hpp"
+
+namespace gyro {
+
+using bus::CodecStatus;
+using bus::CommandCode;
+using bus::RunState;
+
+const char* to_string(FaultCode f) {
+  switch (f) {
+    case FaultCode::None: return "none";
+    case FaultCode::SampleDeadline: return "sample deadline";
+    case FaultCode::TrimRefused: return "trim refused";
+    case FaultCode::IdentificationFailed: return "identification failed";
+    case FaultCode::VerificationFailed: return "trim verification failed";
+    case FaultCode::DeflectionOutOfRange: return "deflection out of range";
+  }
+  return "?";
+}
+
+Runner::Runner(const RunnerConfig& cfg, const bus::FrameCodec& codec, bus::Transport& bus)
+    : cfg_(cfg), codec_(codec), bus_(bus), dt_(1.0 / cfg.control_rate_Hz) {
+  cfg_.nominal.validate();
+  if (!(cfg_.control_rate_Hz > 0)) throw std::invalid_argument("runner: control_rate_Hz must be > 0");
+  if (!(cfg_.voltage_limit_V > 0)) throw std::invalid_argument("runner: voltage_limit_V must be > 0");
+  rec_capacity_ = static_cast<std::size_t>(std::ceil(std::max(cfg_.record_s, cfg_.verify_record_s) *
+                                                     cfg_.control_rate_Hz)) + 1;
+  rec_.x_m.reserve(rec_capacity_);
+  rec_.y_m.reserve(rec_capacity_);
+  rec_.fs_Hz = cfg_.control_rate_Hz;
+  res_.states.reserve(64);
+  res_.states.push_back(state_);
+  drive_safe();
+}
+
+Runner::~Runner() {
+  if (job_.valid()) job_.wait();
+}
+
+void Runner::command(CommandCode c) {
+  bus::Command cmd;
+  cmd.code = c;
+  on_command(cmd);
+}
+
+void Runner::cycle(double t_wall_s) {
+  bool fresh = false;
+  read(t_wall_s, fresh);
+  // Deadline: in every active state a silent source ends in FAULT (safe output).
+  if (!fresh) ++n_.periods_without_sample;
+  if (state_ != RunState::Fault && state_ != RunState::Idle && have_any_sample_ &&
+      t_wall_s - last_sample_wall_ > cfg_.sample_deadline_s)
+    fault(FaultCode::SampleDeadline);
+  update(fresh);
+  if (fresh || state_ == RunState::Fault) write();
+  ++n_.periods;
+}
+
+// ---- read -------------------------------------------------------------------------------
+
+void Runner::read(double t_wall, bool& fresh) {
+  bus::CanFrame f;
+  while (bus_.receive(f, std::chrono::nanoseconds(0)) == bus::IoStatus::Ok) {
+    ++n_.frames_received;
+    bus::Message m;
+    const CodecStatus st = codec_.decode(f, m);
+    if (st != CodecStatus::Ok) {
+      // Foreign IDs on a shared bus are not errors of ours, but they are counted.
+      ++n_.bad_frames;
+      ++n_.bad_by_status[static_cast<std::size_t>(st)];
+      continue;
+    }
+    if (const auto* s = std::get_if<bus::CapacitanceSample>(&m)) {
+      const bus::SeqEvent ev = seq_tracker_.update(s->seq);
+      n_.samples_lost = seq_tracker_.stats().lost;
+      if (have_any_sample_ && ev != bus::SeqEvent::InOrder && ev != bus::SeqEvent::Gap) {
+        ++n_.stale_samples;  // repeated, reordered or old: never used
+        continue;
+      }
+      std::array<double, 8> C;
+      for (int k = 0; k < 8; ++k) C[k] = s->C_fF[k] * 1e-15;
+      const Eigen::Vector2d q_raw = deflection_from_capacitances(cfg_.nominal.el, C);
+      if (!q_raw.allFinite() || q_raw.cwiseAbs().maxCoeff() >= cfg_.nominal.el.d_m) {
+        ++n_.bad_frames;
+        ++n_.bad_by_status[static_cast<std::size_t>(CodecStatus::OutOfRange)];
+        continue;
+      }
+      sample_ = *s;
+      q_ = q_raw - offset_;
+      have_any_sample_ = true;
+      last_sample_wall_ = t_wall;
+      t_dev_ = static_cast<double>(s->device_time_ns) * 1e-9;
+      fresh = true;
+      ++n_.samples;
+    } else if (const auto* c = std::get_if<bus::Command>(&m)) {
+      on_command(*c);
+    } else {
+      ++n_.foreign_frames;  // drive frames of another runner, status of others, ...
+    }
+  }
+}
+
+void Runner::on_command(const bus::Command& c) {
+  ++n_.commands;
+  auto refuse = [&] { ++n_.commands_refused; };
+  switch (c.code) {
+    case CommandCode::StartCalibration:
+      if (state_ != RunState::Idle) return refuse();
+      enter(RunState::Calibrate);
+      return;
+    case CommandCode::Operate:
+      if (!(state_ == RunState::Trim && phase_ == Phase::Done)) return refuse();
+      enter(RunState::Operate);
+      return;
+    case CommandCode::Rearm:
+      if (state_ != RunState::Fault) return refuse();
+      fault_ = FaultCode::None;
+      enter(RunState::Idle);
+      return;
+    case CommandCode::Stop:
+      stop_ = true;
+      enter(RunState::Idle);
+      return;
+    default:
+      --n_.commands;  // addressed to the emulator
+      ++n_.foreign_frames;
+      return;
+  }
+}
+
+// ---- update -----------------------------------------------------------------------------
+
+void Runner::enter(RunState s) {
+  if (state_ != s) {
+    state_ = s;
+    if (res_.states.size() < res_.states.capacity()) res_.states.push_back(s);
+    status_due_ = true;
+  }
+  phase_ = (s == RunState::Idle || s == RunState::Fault) ? Phase::None : Phase::Settle;
+  phase_n_ = 0;
+  acc_.setZero();
+  if (s != RunState::Operate && s != RunState::Trim) ff_ = DriveVoltages{};
+  drive_safe();
+}
+
+void Runner::fault(FaultCode f) {
+  if (state_ == RunState::Fault) return;
+  fault_ = f;
+  ++n_.faults;
+  enter(RunState::Fault);
+}
+
+void Runner::drive_safe() {
+  drive_.mode = bus::DriveMode::Safe;
+  drive_.V.fill(0.0);
+}
+
+void Runner::set_drive(const DriveVoltages& v) {
+  const ElectrodeVoltages V = electrode_voltages(v);
+  for (int k = 0; k < 4; ++k) {
+    drive_.V[k] = V.Vx[k];
+    drive_.V[4 + k] = V.Vy[k];
+  }
+  const double lim = cfg_.voltage_limit_V;
+  for (auto& x : drive_.V) {
+    if (!std::isfinite(x)) x = 0.0;
+    if (std::abs(x) > lim) {
+      x = std::clamp(x, -lim, lim);
+      ++n_.voltage_clamps;
+    }
+  }
+  drive_.mode = state_ == RunState::Operate ? bus::DriveMode::Operate : bus::DriveMode::Excite;
+}
+
+void Runner::start_identification(double kn_nom, bool) {
+  // Copy the record into the job (the only allocation, once per identification).
+  job_ = std::async(std::launch::async, [r = rec_, m = cfg_.nominal.m_kg, kn_nom] {
+    PreciseOptions opt;
+    opt.estimate_rate = true;  // the device may be turning while it is calibrated
+    return identify_precise(r, m, kn_nom, opt);
+  });
+}
+
+bool Runner::job_ready() {
+  if (cfg_.lockstep) job_.wait();
+  return job_.wait_for(std::chrono::seconds(0)) == std::future_status::ready;
+}
+
+void Runner::update(bool fresh) {
+  if (!fresh) return;  // device time did not advance
+  const RunState before = state_;
+  const Phase phase_before = phase_;
+  switch (state_) {
+    case RunState::Idle:
+    case RunState::Fault: drive_safe(); break;
+    case RunState::Calibrate: step_calibrate(); break;
+    case RunState::Trim: step_trim(); break;
+    case RunState::Operate: step_operate(fresh); break;
+  }
+  // phase_n_ counts the periods already spent in the current phase.
+  if (state_ == before && phase_ == phase_before) {
+    ++phase_n_;
+  } else {
+    phase_n_ = 0;
+  }
+}
+
+namespace {
+long periods(double s, double fs) { return std::max(1L, std::lround(s * fs)); }
+}  // namespace
+
+// Deflect-and-release: ramp the pull of electrodes x1, x2 (V^2 linear in time, so the
+// force rises smoothly and the mass follows quasi-statically), then ground everything and
+// record the free vibration.
+void Runner::step_calibrate() {
+  const double fs = cfg_.control_rate_Hz;
+  const auto& el = cfg_.nominal.el;
+  switch (phase_) {
+    case Phase::Settle:
+      drive_safe();
+      acc_ += q_ + offset_;
+      if (phase_n_ + 1 >= periods(cfg_.settle_s, fs)) {
+        offset_ = acc_ / static_cast<double>(phase_n_ + 1);  // the front end's zero
+        phase_ = Phase::Ramp;
+      }
+      break;
+    case Phase::Ramp: {
+      const long N = periods(cfg_.ramp_s, fs);
+      const double x0 = cfg_.deflect_x_m, d = el.d_m;
+      // static balance kn x0 = eps0 t g V^2 / (d - x0)^2
+      const double V2 = cfg_.nominal.kn_N_per_m * x0 * (d - x0) * (d - x0) /
+                        (el.eps0_F_per_m * el.t_m * el.g_m);
+      const double Vk = std::sqrt(V2 * std::min(1.0, static_cast<double>(phase_n_ + 1) / N));
+      drive_.V.fill(0.0);
+      drive_.V[0] = drive_.V[1] = std::min(Vk, cfg_.voltage_limit_V);
+      if (Vk > cfg_.voltage_limit_V) ++n_.voltage_clamps;
+      drive_.mode = bus::DriveMode::Excite;
+      if (phase_n_ + 1 >= N + periods(0.2e-3, fs)) {
+        phase_ = Phase::Record;
+        rec_.x_m.clear();
+        rec_.y_m.clear();
+        rec_.F_N.clear();
+        drive_safe();  // release
+      }
+      break;
+    }
+    case Phase::Record:
+      drive_safe();
+      drive_.mode = bus::DriveMode::Free;
+      rec_.x_m.push_back(q_.x());
+      rec_.y_m.push_back(q_.y());
+      if (static_cast<long>(rec_.x_m.size()) >= periods(cfg_.record_s, fs)) {
+        res_.record_x_m = rec_.x_m;
+        res_.record_y_m = rec_.y_m;
+        start_identification(cfg_.nominal.kn_N_per_m, false);
+        phase_ = Phase::Identify;
+      }
+      break;
+    case Phase::Identify:
+      drive_safe();
+      if (job_ready()) {
+        try {
+          res_.id = job_.get();
+          res_.identified = true;
+          params_src_ = &res_.id;
+          params_due_ = true;
+          enter(RunState::Trim);
+        } catch (const std::exception&) {
+          fault(FaultCode::IdentificationFailed);
+        }
+      }
+      break;
+    default: break;
+  }
+}
+
+void Runner::step_trim() {
+  const double fs = cfg_.control_rate_Hz;
+  switch (phase_) {
+    case Phase::Settle: {
+      if (phase_n_ == 0) {
+        DeviceParams mech = cfg_.nominal;
+        mech.kn_N_per_m = res_.id.kn_N_per_m;
+        mech.h_N_per_m = res_.id.h_N_per_m;
+        mech.alpha_rad = res_.id.alpha_rad;
+        try {
+          res_.trim = solve_optimal_trim(mech, cfg_.trim_margin_N_per_m);
+        } catch (const std::exception&) {
+          return fault(FaultCode::TrimRefused);
+        }
+        res_.trimmed = true;
+        ff_ = res_.trim.v;
+        omega_eff_ = std::sqrt(res_.trim.k_tuned_N_per_m / cfg_.nominal.m_kg);
+      }
+      set_drive(ff_);
+      if (phase_n_ + 1 >= periods(cfg_.settle_s, fs)) {
+        phase_ = Phase::Ramp;
+      }
+      break;
+    }
+    case Phase::Ramp: {
+      // Deflect with the (linear at rest) feedback voltage, quasi-statically.
+      const long N = periods(cfg_.ramp_s, fs);
+      const double F = res_.trim.k_tuned_N_per_m * cfg_.verify_deflect_m *
+                       std::min(1.0, static_cast<double>(phase_n_ + 1) / N);
+      DriveVoltages v = ff_;
+      force_to_feedback_voltages(cfg_.nominal.el, ff_, Eigen::Vector2d(F, 0), v.v_x, v.v_y);
+      set_drive(v);
+      if (phase_n_ + 1 >= N + periods(0.2e-3, fs)) {
+        phase_ = Phase::Record;
+        rec_.x_m.clear();
+        rec_.y_m.clear();
+        set_drive(ff_);  // release
+      }
+      break;
+    }
+    case Phase::Record:
+      set_drive(ff_);
+      rec_.x_m.push_back(q_.x());
+      rec_.y_m.push_back(q_.y());
+      if (static_cast<long>(rec_.x_m.size()) >= periods(cfg_.verify_record_s, fs)) {
+        start_identification(res_.trim.k_tuned_N_per_m, true);
+        phase_ = Phase::Identify;
+      }
+      break;
+    case Phase::Identify:
+      set_drive(ff_);
+      if (job_ready()) {
+        try {
+          res_.verify = job_.get();
+        } catch (const std::exception&) {
+          return fault(FaultCode::IdentificationFailed);
+        }
+        params_src_ = &res_.verify;
+        params_due_ = true;
+        if (!(std::abs(res_.verify.h_rel()) <= cfg_.max_residual_h_rel))
+          return fault(FaultCode::VerificationFailed);
+        res_.verified = true;
+        phase_ = Phase::Done;
+        if (cfg_.auto_operate) enter(RunState::Operate);
+      }
+      break;
+    case Phase::Done: set_drive(ff_); break;
+    default: break;
+  }
+}
+
+// OPERATE: quiet the residual motion (velocity feedback from the estimator), excite the
+// pattern along x quasi-statically, release, then dual stage control with an amplitude
+// loop; phi is measured from the release.
+void Runner::step_operate(bool) {
+  const double fs = cfg_.control_rate_Hz;
+  const double m = cfg_.nominal.m_kg;
+  if (phase_ == Phase::Settle) {
+    ctl_ = DualStageController(DualStageConfig{
+        .el = cfg_.nominal.el, .feedforward = ff_, .feedback = true,
+        .quadrature = QuadratureFeedback::for_decay_rate(m, cfg_.feedback_rate_per_s, cfg_.operate_amplitude_m),
+        .v_feedback_max_V = cfg_.v_feedback_max_V});
+    est_ = StateEstimator({.omega_rad_per_s = omega_eff_, .dt_s = 1.0 / fs, .m_kg = m,
+                           .noise_m = std::max(cfg_.noise_m, 1e-12),
+                           .accel_noise_m_per_s2 = cfg_.estimator_accel_noise_m_per_s2});
+    est_.reset(State(q_.x(), q_.y(), 0, 0));
+    energy_ = EnergyController{omega_eff_, EnergyController::energy_for_amplitude(omega_eff_, cfg_.operate_amplitude_m),
+                               cfg_.energy_rate_per_s};
+    F_prev_.setZero();
+    phase_ = Phase::Quiet;
+  }
+  est_.update(q_, F_prev_);
+  Eigen::Vector2d F = Eigen::Vector2d::Zero();
+  switch (phase_) {
+    case Phase::Quiet:
+      F = -2.0 * m * cfg_.quiet_rate_per_s * est_.state().tail<2>();
+      if (phase_n_ + 1 >= periods(cfg_.quiet_s, fs)) phase_ = Phase::Ramp;
+      break;
+    case Phase::Ramp: {
+      const long N = periods(cfg_.ramp_s, fs);
+      F.x() = res_.trim.k_tuned_N_per_m * cfg_.operate_amplitude_m *
+              std::min(1.0, static_cast<double>(phase_n_ + 1) / N);
+      if (phase_n_ + 1 >= N + periods(0.2e-3, fs)) {
+        phase_ = Phase::Apply;  // release: the pattern starts along x
+        phi_.reset(0.0);
+        res_.operate_start_device_s = t_dev_;
+        F.setZero();
+      }
+      break;
+    }
+    case Phase::Apply:
+      break;
+    default: return;
+  }
+  DriveVoltages v = ff_;
+  if (phase_ == Phase::Apply) {
+    const Eigen::Vector2d Fe = cfg_.energy_rate_per_s > 0 ? energy_.force(est_.state(), m) : Eigen::Vector2d::Zero();
+    ctl_.update(est_.state(), v, Fe);
+    const Orbit o = orbit(est_.state(), omega_eff_);
+    res_.phi_rad = phi_.update(o.phi_rad);
+    res_.a_m = o.a_m;
+    res_.b_m = o.b_m;
+  } else {
+    force_to_feedback_voltages(cfg_.nominal.el, ff_, F, v.v_x, v.v_y);
+  }
+  set_drive(v);
+  F_prev_ = feedback_force_map(cfg_.nominal.el, v) * Eigen::Vector2d(v.v_x, v.v_y);
+}
+
+// ---- write ------------------------------------------------------------------------------
+
+void Runner::write() {
+  bus::CanFrame f;
+  auto send = [&](const auto& msg) {
+    if (codec_.encode(msg, f) != CodecStatus::Ok) {
+      ++n_.send_errors;
+      return;
+    }
+    if (bus_.send(f) == bus::IoStatus::Ok) ++n_.frames_sent; else ++n_.send_errors;
+  };
+  drive_.seq = drive_seq_++;
+  drive_.answers_seq = sample_.seq;
+  send(drive_);
+  if (status_due_ || n_.periods % static_cast<std::uint64_t>(cfg_.status_every) == 0) {
+    bus::StatusReport s;
+    s.seq = status_seq_++;
+    s.state = state_;
+    s.fault_code = static_cast<std::uint16_t>(fault_);
+    s.periods = static_cast<std::uint32_t>(n_.periods);
+    s.frames_received = static_cast<std::uint32_t>(n_.frames_received);
+    s.frames_lost = static_cast<std::uint32_t>(n_.samples_lost);
+    s.bad_frames = static_cast<std::uint32_t>(n_.bad_frames);
+    s.stale_samples = static_cast<std::uint32_t>(n_.stale_samples);
+    send(s);
+    status_due_ = false;
+  }
+  if (params_due_ && params_src_) {
+    bus::IdentifiedParams p;
+    p.seq = params_seq_++;
+    const Identified& id = *params_src_;
+    p.flags = bus::kParamsValid | (params_src_ == &res_.verify ? bus::kParamsVerified : 0);
+    p.h_N_per_m = id.h_N_per_m;
+    p.kn_N_per_m = id.kn_N_per_m;
+    p.alpha_rad = id.alpha_rad;
+    p.Q = std::isfinite(id.Q) ? id.Q : 0.0;
+    send(p);
+    params_due_ = false;
+  }
+  if (state_ == RunState::Operate && phase_ == Phase::Apply &&
+      n_.periods % static_cast<std::uint64_t>(cfg_.angle_every) == 0) {
+    bus::AngleOutput a;
+    a.seq = angle_seq_++;
+    a.flags = bus::kAngleValid;
+    a.device_time_ns = sample_.device_time_ns;
+    a.phi_rad = res_.phi_rad;
+    a.ideal_rad = 0.0;  // the runner does not know the applied rate
+    a.a_m = res_.a_m;
+    a.b_m = res_.b_m;
+    send(a);
+  }
+}
+
+}  // namespace gyro
