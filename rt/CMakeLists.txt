@@ -9,3 +9,6 @@ find_package(Threads REQUIRED)
 add_library(gyro_runner src/runner.cpp)
 target_include_directories(gyro_runner PUBLIC include)
 target_link_libraries(gyro_runner PUBLIC gyro_control gyro_calibration gyro_drivers Threads::Threads)
+
+add_executable(gyro-rt gyro-rt/main.cpp)
+target_link_libraries(gyro-rt PRIVATE gyro_runner CLI11::CLI11 nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus)

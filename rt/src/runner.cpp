@@ -50,9 +50,9 @@ void Runner::command(CommandCode c) {
   on_command(cmd);
 }
 
-void Runner::cycle(double t_wall_s) {
+void Runner::cycle(double t_wall_s, std::chrono::nanoseconds wait) {
   bool fresh = false;
-  read(t_wall_s, fresh);
+  read(t_wall_s, wait, fresh);
   // Deadline: in every active state a silent source ends in FAULT (safe output).
   if (!fresh) ++n_.periods_without_sample;
   if (state_ != RunState::Fault && state_ != RunState::Idle && have_any_sample_ &&
@@ -65,9 +65,10 @@ void Runner::cycle(double t_wall_s) {
 
 // ---- read -------------------------------------------------------------------------------
 
-void Runner::read(double t_wall, bool& fresh) {
+void Runner::read(double t_wall, std::chrono::nanoseconds wait, bool& fresh) {
   bus::CanFrame f;
-  while (bus_.receive(f, std::chrono::nanoseconds(0)) == bus::IoStatus::Ok) {
+  while (bus_.receive(f, wait) == bus::IoStatus::Ok) {
+    wait = std::chrono::nanoseconds(0);  // only the first receive may block
     ++n_.frames_received;
     bus::Message m;
     const CodecStatus st = codec_.decode(f, m);

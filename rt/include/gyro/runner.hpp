@@ -15,6 +15,7 @@
 #pragma once
 
 #include <array>
+#include <chrono>
 #include <cstdint>
 #include <future>
 #include <string>
@@ -112,7 +113,9 @@ class Runner {
   // One period: drain the bus, use the newest valid sample, step the state machine, write
   // the drive frame (and status/params/angle frames when due).  t_wall_s is the pacing
   // policy's clock (for the deadline only).  Real-time safe.
-  void cycle(double t_wall_s);
+  // `wait` (lockstep pacing) lets the first receive block until a frame arrives; the
+  // realtime policy passes zero.
+  void cycle(double t_wall_s, std::chrono::nanoseconds wait = std::chrono::nanoseconds(0));
 
   bus::RunState state() const { return state_; }
   FaultCode fault() const { return fault_; }
@@ -125,7 +128,7 @@ class Runner {
 
  private:
   enum class Phase { None, Settle, Quiet, Ramp, Record, Identify, Apply, Done };
-  void read(double t_wall_s, bool& have_sample);
+  void read(double t_wall_s, std::chrono::nanoseconds wait, bool& have_sample);
   void on_command(const bus::Command& c);
   void update(bool have_sample);
   void write();

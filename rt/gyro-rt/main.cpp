@@ -1,0 +1,175 @@
+// gyro-rt: the HIL runner process.  A thin main: configuration, transport, and the pacing
+// policy around Runner::cycle().
+//   lockstep (default): wait for the next frame (bounded by the sample deadline), cycle.
+//   realtime: absolute deadlines on CLOCK_MONOTONIC (clock_nanosleep TIMER_ABSTIME,
+//             next += period), wake-up latency and overruns measured.
+//   gyro-rt --config FILE [--mode lockstep|realtime] [--start] [--json FILE]
+#include <CLI/CLI.hpp>
+#include <time.h>
+
+#include <algorithm>
+#include <atomic>
+#include <csignal>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <toml++/toml.h>
+#include <vector>
+
+#include "gyro/bus/udp_bus.hpp"
+#include "gyro/config.hpp"
+#include "gyro/runner.hpp"
+
+using namespace gyro;
+using json = nlohmann::json;
+
+namespace {
+std::atomic<bool> g_stop{false};
+void on_signal(int) { g_stop = true; }
+
+double mono_s() {
+  timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+struct Loaded {
+  RunnerConfig rc;
+  bus::BusConfig bc;
+  std::string mode = "lockstep";
+  std::size_t node = 0;
+  double time_scale = 1.0;
+};
+
+Loaded load(const std::string& path) {
+  Loaded L;
+  const ModelConfig mc = load_model_config(path, {"bus", "emulator", "runner", "demo"});
+  L.rc.nominal = mc.device;
+  // The runner knows the nominal device only: its anisoelasticity is what it measures.
+  L.rc.nominal.h_N_per_m = 0;
+  L.rc.nominal.alpha_rad = 0;
+  L.rc.nominal.perturb_h_N_per_m = 0;
+  L.bc = bus::load_bus_config(path);
+  std::ifstream f(path);
+  const toml::table root = toml::parse(f, path);
+  if (const auto* t = root.get_as<toml::table>("runner")) {
+    TableReader r(*t, "runner.", path);
+    auto& c = L.rc;
+    L.mode = r.text("mode", L.mode);
+    if (L.mode != "lockstep" && L.mode != "realtime") throw ConfigError(path + ": runner.mode: lockstep or realtime");
+    L.node = static_cast<std::size_t>(r.number("node", 0));
+    L.time_scale = r.positive("time_scale", 1.0);
+    c.control_rate_Hz = r.positive("control_rate_Hz", c.control_rate_Hz);
+    c.noise_m = r.positive("noise_m", c.noise_m);
+    c.voltage_limit_V = r.positive("voltage_limit_V", c.voltage_limit_V);
+    c.trim_margin_N_per_m = r.number("trim_margin_N_per_m", c.trim_margin_N_per_m);
+    c.sample_deadline_s = r.positive("sample_deadline_s", c.sample_deadline_s);
+    c.deflect_x_m = r.positive("deflect_x_m", c.deflect_x_m);
+    c.record_s = r.positive("record_s", c.record_s);
+    c.verify_record_s = r.positive("verify_record_s", c.verify_record_s);
+    c.max_residual_h_rel = r.positive("max_residual_h_rel", c.max_residual_h_rel);
+    c.operate_amplitude_m = r.positive("operate_amplitude_m", c.operate_amplitude_m);
+    c.feedback_rate_per_s = r.positive("feedback_rate_per_s", c.feedback_rate_per_s);
+    c.energy_rate_per_s = r.number("energy_rate_per_s", c.energy_rate_per_s);
+    c.auto_operate = r.flag("auto_operate", c.auto_operate);
+    r.finish();
+  }
+  L.rc.lockstep = L.mode == "lockstep";
+  return L;
+}
+
+double percentile(std::vector<double> v, double p) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  return v[std::min(v.size() - 1, static_cast<std::size_t>(p * static_cast<double>(v.size())))];
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"gyro-rt: the gyro-hil real-time runner"};
+  std::string cfg_path, json_path, mode;
+  bool start = false;
+  app.add_option("--config", cfg_path, "TOML configuration")->required();
+  app.add_option("--mode", mode, "lockstep | realtime (overrides [runner].mode)");
+  app.add_flag("--start", start, "start a calibration at once (else wait for the command)");
+  app.add_option("--json", json_path, "write the statistics and results as JSON at exit");
+  CLI11_PARSE(app, argc, argv);
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+  try {
+    Loaded L = load(cfg_path);
+    if (!mode.empty()) L.mode = mode;
+    L.rc.lockstep = L.mode == "lockstep";
+    std::string err;
+    if (L.bc.transport != "udp") throw std::runtime_error("transport '" + L.bc.transport + "' not built into gyro-rt yet");
+    auto bus_ = bus::UdpBus::open(L.bc, L.node, err);
+    if (!bus_) throw std::runtime_error(err);
+    const bus::FrameCodec codec(L.bc);
+    Runner run(L.rc, codec, *bus_);
+    if (start) run.command(bus::CommandCode::StartCalibration);
+    const double period = 1.0 / (L.rc.control_rate_Hz * L.time_scale);
+    std::vector<double> lat_us;
+    lat_us.reserve(1 << 20);
+    long overruns = 0;
+    const double t_start = mono_s();
+    timespec next;
+    clock_gettime(CLOCK_MONOTONIC, &next);
+    while (!g_stop && !run.stop_requested()) {
+      if (L.rc.lockstep) {
+        // Lockstep pacing: the device time advances only when we answer, so wait (bounded,
+        // to stay responsive to signals and to the sample deadline) for the next frame.
+        run.cycle(mono_s(), std::chrono::milliseconds(2));
+      } else {
+        next.tv_nsec += static_cast<long>(period * 1e9);
+        while (next.tv_nsec >= 1'000'000'000) {
+          next.tv_nsec -= 1'000'000'000;
+          ++next.tv_sec;
+        }
+        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, nullptr);
+        timespec now;
+        clock_gettime(CLOCK_MONOTONIC, &now);
+        const double late = (now.tv_sec - next.tv_sec) * 1e6 + (now.tv_nsec - next.tv_nsec) * 1e-3;
+        if (lat_us.size() < lat_us.capacity()) lat_us.push_back(late);
+        if (late > period * 1e6) ++overruns;
+        run.cycle(mono_s());
+      }
+    }
+    const double wall = mono_s() - t_start;
+    const auto& n = run.counters();
+    const auto& r = run.results();
+    json out;
+    json states = json::array();
+    for (auto s : r.states) states.push_back(std::string(bus::to_string(s)));
+    out["states"] = states;
+    out["fault"] = to_string(run.fault());
+    if (r.identified)
+      out["identified"] = {{"h_rel_pct", 100 * r.id.h_rel()}, {"alpha_deg", rad2deg(r.id.alpha_rad)},
+                           {"kn_N_per_m", r.id.kn_N_per_m}, {"Q", r.id.Q}};
+    if (r.trimmed)
+      out["trim"] = {{"vdc_V", r.trim.v.V_DC}, {"v_xx_V", r.trim.v.v_xx}, {"v_yy_V", r.trim.v.v_yy},
+                     {"v_q_V", r.trim.v.v_q}, {"k_tuned_N_per_m", r.trim.k_tuned_N_per_m},
+                     {"residual_h_rel_pct", 100 * r.verify.h_rel()}};
+    out["operate"] = {{"start_device_s", r.operate_start_device_s}, {"end_device_s", run.device_time_s()},
+                      {"phi_rad", r.phi_rad}, {"a_m", r.a_m}, {"b_m", r.b_m}};
+    const auto ts = bus_->stats();
+    out["bus"] = {{"frames_sent", ts.frames_sent}, {"frames_received", n.frames_received},
+                  {"frames_lost", n.samples_lost}, {"bad_frames", n.bad_frames},
+                  {"stale_samples", n.stale_samples}, {"foreign_frames", n.foreign_frames},
+                  {"commands", n.commands}, {"commands_refused", n.commands_refused},
+                  {"voltage_clamps", n.voltage_clamps}};
+    double avg = 0;
+    for (double v : lat_us) avg += v;
+    if (!lat_us.empty()) avg /= static_cast<double>(lat_us.size());
+    out["loop"] = {{"mode", L.mode}, {"periods", n.periods}, {"periods_per_s", n.periods / std::max(wall, 1e-9)},
+                   {"overruns", overruns},
+                   {"latency_us", {{"min", lat_us.empty() ? 0 : *std::min_element(lat_us.begin(), lat_us.end())},
+                                   {"avg", avg}, {"p99", percentile(lat_us, 0.99)},
+                                   {"max", lat_us.empty() ? 0 : *std::max_element(lat_us.begin(), lat_us.end())}}}};
+    std::printf("%s\n", out.dump(2).c_str());
+    if (!json_path.empty()) std::ofstream(json_path) << out.dump(2) << "\n";
+    return run.fault() == FaultCode::None ? 0 : 3;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "gyro-rt: error: %s\n", e.what());
+    return 2;
+  }
+}
