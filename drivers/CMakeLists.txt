@@ -7,7 +7,8 @@ add_library(gyro_drivers
   src/sequence.cpp
   src/candump.cpp
   src/cannelloni.cpp
-  src/udp_bus.cpp)
+  src/udp_bus.cpp
+  src/socketcan.cpp)
 target_include_directories(gyro_drivers PUBLIC include)
 find_package(Threads REQUIRED)
 # gyro_model only for gyro::TableReader and gyro::ConfigError (thrown by the [bus] parser).

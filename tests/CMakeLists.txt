@@ -12,6 +12,7 @@ gyro_test(test_trim_control gyro_studies)
 gyro_test(test_drivers gyro_drivers)
 gyro_test(test_estimator gyro_studies)
 gyro_test(test_runner gyro_runner)
+gyro_test(test_emulator gyro_emulator)
 
 # Command-line behaviour of gyro-sim: bad configuration gets a clear error naming the field.
 set(BAD ${CMAKE_CURRENT_SOURCE_DIR}/data/bad)
@@ -31,3 +32,19 @@ add_test(NAME cli_paper_report
           $<TARGET_FILE:gyro-sim> ${CMAKE_CURRENT_BINARY_DIR}/paper_report)
 set_tests_properties(cli_paper_report PROPERTIES LABELS cli TIMEOUT 600)
 add_subdirectory(bench)
+add_subdirectory(vcan)
+gyro_test(test_socketcan gyro_drivers)
+
+# DBC and diagnostics tools against the C++ codec; the bare UDP ping-pong peer.
+add_test(NAME dbc COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/diag/test_dbc.py
+         $<TARGET_FILE:codec_vectors>)
+add_test(NAME diag_tools COMMAND /usr/bin/python3
+         ${CMAKE_CURRENT_SOURCE_DIR}/diag/test_diag_tools.py $<TARGET_FILE:codec_vectors>)
+set_tests_properties(dbc diag_tools PROPERTIES LABELS unit TIMEOUT 180)
+add_test(NAME udp_pingpong_smoke COMMAND udp_pingpong 2000)
+set_tests_properties(udp_pingpong_smoke PROPERTIES LABELS unit
+  PASS_REGULAR_EXPRESSION "\"round_trips_per_s\": [0-9]")
+# Process tier: emulator and runner as two processes over the UDP bus, calibrate -> trim
+# -> operate with the 1 % perturbation; exits non-zero unless the angle is within 1 %.
+add_test(NAME demo_udp COMMAND gyro-hil demo --out ${CMAKE_CURRENT_BINARY_DIR}/demo_udp)
+set_tests_properties(demo_udp PROPERTIES LABELS process TIMEOUT 600)

@@ -6,3 +6,12 @@ target_link_libraries(gyro_studies PUBLIC gyro_model gyro_calibration gyro_contr
 add_executable(gyro-sim gyro-sim/main.cpp)
 target_link_libraries(gyro-sim PRIVATE gyro_studies CLI11::CLI11 nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus)
 target_compile_definitions(gyro-sim PRIVATE GYRO_HIL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+add_executable(gyro-hil gyro-hil/main.cpp)
+target_link_libraries(gyro-hil PRIVATE gyro_drivers gyro_model CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_compile_definitions(gyro-hil PRIVATE GYRO_HIL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+add_subdirectory(pingpong)
+# Reference frames of the C++ codec, for the DBC and diagnostics tests (tests/diag).
+add_executable(codec_vectors diag/codec_vectors.cpp)
+target_link_libraries(codec_vectors PRIVATE gyro_drivers)

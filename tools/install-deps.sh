@@ -30,6 +30,16 @@ PACKAGES=(
     python3-numpy
     python3-scipy
     python3-matplotlib
+    # --- vcan tier (tools/vcan/run-in-vm.sh: SocketCAN in a QEMU VM) ---
+    qemu-system-x86
+    busybox-static
+    cpio
+    can-utils
+    iproute2
+    # --- diagnostics: independent candump reader and DBC check, latency reference ---
+    python3-can
+    python3-canmatrix
+    rt-tests
 )
 
 is_installed() {

@@ -1,0 +1,374 @@
+#!/usr/bin/python3
+"""Tests of the scripted diagnostics in tools/diag without a CAN bus.
+
+- frame.py prints the Command frames the C++ codec encodes (byte for byte: against the
+  `codec_vectors` program when its path is given, else against frames built by hand from
+  the codec.hpp layout in test_dbc.py);
+- gyroframes.py decodes the hand-built frames to the expected values;
+- decode_candump.py decodes a log of every frame type, counts bad CRCs, wrong lengths,
+  unknown IDs, error frames and sequence gaps/duplicates, and stops on malformed logs
+  with exit status 2 and a message naming the line;
+- the shell scripts drive `cansend` / `candump` correctly (stand-ins on PATH record the
+  arguments and play a log), so their real run on vcan0 (the `vcan` tier) only has the
+  kernel left to find out.
+
+Usage: test_diag_tools.py [CODEC_VECTORS_BINARY]    (or $GYRO_CODEC_VECTORS)
+"""
+
+import json
+import os
+import stat
+import struct
+import subprocess
+import sys
+import tempfile
+import unittest
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.normpath(os.path.join(HERE, "..", ".."))
+DIAG = os.path.join(ROOT, "tools", "diag")
+sys.path.insert(0, HERE)
+sys.path.insert(0, DIAG)
+import gyroframes as gf  # noqa: E402
+import test_dbc as ref  # noqa: E402  (hand-built frames and expected values)
+
+PY = sys.executable
+CODEC_VECTORS = None
+
+
+def run(args, **kw):
+    return subprocess.run(args, capture_output=True, text=True, **kw)
+
+
+def line(t_us, ident, data: bytes, fd=True, iface="vcan0"):
+    sep = "##1" if fd else "#"
+    return f"({t_us // 1000000}.{t_us % 1000000:06d}) {iface} {ident}{sep}{data.hex().upper()}"
+
+
+def hand_log():
+    ids = {n: fid for n, (fid, _, _) in ref.MESSAGES.items()}
+    out = [line(1700000000000000 + 1000 * i, f"{ids[n]:03X}", b)
+           for i, (n, b) in enumerate(ref.HAND_BYTES.items())]
+    for code in range(1, 8):
+        out.append(line(1700000000010000 + 1000 * code, "050",
+                        gf.encode_command(code, seq=code)))
+    return out
+
+
+def status(seq, state=3):
+    return ref.sealed(struct.pack("<BBH6IH", seq, state, 0, seq, 0, 0, 0, 0, 0, 0))
+
+
+class TestFramePy(unittest.TestCase):
+    def frame_py(self, *args):
+        r = run([PY, os.path.join(DIAG, "frame.py"), *args])
+        self.assertEqual(r.returncode, 0, r.stderr)
+        return r.stdout.strip()
+
+    def test_commands_match_codec(self):
+        if CODEC_VECTORS:
+            lines = run([CODEC_VECTORS], check=True).stdout.splitlines()
+            want = [ln.split()[2] for ln in lines]
+        else:
+            want = [line(0, "050", ref.HAND_BYTES["Command"]).split()[2]]
+            want += [None] * 6
+        got = self.frame_py("set-rotation-profile", "--seq", "0", "--arg-u8", "1",
+                            "--args", "0.5", "-1.25", "100")
+        self.assertEqual(got, want[0])
+        if CODEC_VECTORS:
+            for code in range(1, 8):
+                self.assertEqual(self.frame_py(str(code), "--seq", str(code)),
+                                 want[5 + code], f"code {code}")
+            names = ["start-calibration", "operate", "rearm", "stop",
+                     "SetRotationProfile", "add_perturbation", "inject-fault"]
+            for code, n in enumerate(names, 1):
+                self.assertEqual(self.frame_py(n, "--seq", str(code)), want[5 + code], n)
+
+    def test_start_calibration_bytes(self):
+        got = self.frame_py("start-calibration", "--seq", "42", "--arg-u8", "2")
+        ident, data = got.split("##")
+        self.assertEqual(ident, "050")
+        self.assertEqual(data[0], "1")
+        b = bytes.fromhex(data[1:])
+        self.assertEqual(len(b), 20)
+        self.assertEqual(b[:4], bytes([42, 1, 2, 0]))
+        self.assertEqual(b[4:18], bytes(14))
+        self.assertEqual(struct.unpack("<H", b[18:])[0], ref.crc16(b[:18]))
+
+    def test_extended_and_config(self):
+        with tempfile.TemporaryDirectory() as d:
+            cfg = os.path.join(d, "board.toml")
+            with open(cfg, "w") as f:
+                f.write("[bus]\nextended_ids = true\ncommand_id = 0x18FF0050\n"
+                        "status_id = 0x18FF0200\nbrs = false\n")
+            self.assertTrue(self.frame_py("stop", "--config", cfg).startswith("18FF0050##0"))
+            self.assertEqual(self.frame_py("--filter", "Status", "--config", cfg),
+                             "18FF0200:1FFFFFFF")
+
+    def test_bad_arguments(self):
+        for args in (["bogus"], ["8"], ["stop", "--seq", "256"], ["stop", "--args", "nan"],
+                     ["stop", "--args", "1e39"], ["--filter", "Nope"]):
+            r = run([PY, os.path.join(DIAG, "frame.py"), *args])
+            self.assertEqual(r.returncode, 2, args)
+            self.assertIn("frame.py: error:", r.stderr, args)
+
+
+class TestGyroframes(unittest.TestCase):
+    def test_crc(self):
+        self.assertEqual(gf.crc16_ccitt(b"123456789"), 0x29B1)
+
+    def test_hand_built_frames(self):
+        d = {n: gf.decode(n, b) for n, b in ref.HAND_BYTES.items()}
+        self.assertEqual(d["Status"]["state"], "OPERATE")
+        self.assertEqual(d["Status"]["periods"], 4000000000)
+        self.assertEqual(d["DriveVoltages"]["mode"], "Operate")
+        self.assertAlmostEqual(d["DriveVoltages"]["V_y1"], 49.999999, places=9)
+        self.assertAlmostEqual(d["CapacitanceSample"]["C_x2"], -1234.567891, places=9)
+        self.assertEqual(d["CapacitanceSample"]["device_time_ns"], 0x0123456789ABCDEF)
+        self.assertEqual((d["CapacitanceSample"]["stale"],
+                          d["CapacitanceSample"]["fault_injected"]), (1, 1))
+        self.assertAlmostEqual(d["IdentifiedParams"]["h_rel_pct"], 10.0)
+        self.assertAlmostEqual(d["IdentifiedParams"]["alpha_deg"], 10.0, places=4)
+        self.assertEqual(d["Command"]["code"], "SetRotationProfile")
+        for name, exp in ref.EXPECTED.items():
+            for k, v in exp.items():
+                if k in d[name] and isinstance(d[name][k], (int, float)):
+                    self.assertTrue(ref.close(d[name][k], v), f"{name}.{k}")
+
+    def test_rejects(self):
+        b = bytearray(ref.HAND_BYTES["Status"])
+        b[5] ^= 1
+        with self.assertRaises(gf.DecodeError) as e:
+            gf.decode("Status", bytes(b))
+        self.assertEqual(e.exception.kind, "BadCheck")
+        with self.assertRaises(gf.DecodeError) as e:
+            gf.decode("Status", ref.HAND_BYTES["Status"][:24])
+        self.assertEqual(e.exception.kind, "WrongLength")
+        with self.assertRaises(gf.DecodeError) as e:
+            gf.decode("Status", status(1, state=9))
+        self.assertEqual(e.exception.kind, "OutOfRange")
+        nan = ref.sealed(struct.pack("<BBH4fH", 1, 1, 0, float("nan"), 1, 1, 1, 0))
+        with self.assertRaises(gf.DecodeError) as e:
+            gf.decode("IdentifiedParams", nan)
+        self.assertEqual(e.exception.kind, "NonFinite")
+        over = ref.sealed(struct.pack("<HHBxH8i6x", 1, 1, 0, 0, 50000001, 0, 0, 0, 0, 0,
+                                      0, 0))
+        with self.assertRaises(gf.DecodeError) as e:
+            gf.decode("DriveVoltages", over)
+        self.assertEqual(e.exception.kind, "OutOfRange")
+
+
+class TestDecodeCandump(unittest.TestCase):
+    def setUp(self):
+        self.tmp = tempfile.TemporaryDirectory()
+        self.addCleanup(self.tmp.cleanup)
+
+    def decode(self, lines, *args, raw=None):
+        path = os.path.join(self.tmp.name, "x.log")
+        with open(path, "w") as f:
+            f.write(raw if raw is not None else "\n".join(lines) + "\n")
+        js = os.path.join(self.tmp.name, "s.json")
+        r = run([PY, os.path.join(DIAG, "decode_candump.py"), path, "--json", js, *args])
+        summary = None
+        if os.path.exists(js) and r.returncode != 2:
+            with open(js) as f:
+                summary = json.load(f)
+        return r, summary
+
+    def test_every_frame_type(self):
+        if CODEC_VECTORS:
+            lines = run([CODEC_VECTORS], check=True).stdout.splitlines()
+        else:
+            lines = hand_log()
+        r, s = self.decode(lines, "--strict")
+        self.assertEqual(r.returncode, 0, r.stdout + r.stderr)
+        self.assertIn("Status seq=200 state=OPERATE fault_code=42330", r.stdout)
+        self.assertIn("code=StartCalibration", r.stdout)
+        self.assertIn("C_x1=1234.567891", r.stdout)
+        self.assertIn("V_y1=49.999999", r.stdout)
+        self.assertEqual(s["counts"], {"Command": 8, "DriveVoltages": 1,
+                                       "CapacitanceSample": 1, "Status": 1,
+                                       "IdentifiedParams": 1, "AngleOutput": 1})
+        self.assertEqual(s["bad_frames"], 0)
+
+    def test_bad_frames_are_counted(self):
+        bad_crc = bytearray(status(2))
+        bad_crc[10] ^= 0x40
+        lines = [
+            line(1000000, "200", status(1)),
+            line(1001000, "200", bytes(bad_crc)),            # BadCheck
+            line(1002000, "200", status(4)),                 # gap: 2 (bad) and 3 lost
+            line(1003000, "200", status(4)),                 # duplicate
+            line(1004000, "200", status(5)[:24]),            # WrongLength (24 bytes)
+            line(1005000, "200", status(6)[:8], fd=False),   # classic frame: WrongLength
+            line(1006000, "123", b"\x01\x02"),               # unknown ID
+            "(1.007000) vcan0 20000080#0000000000000000",    # error frame
+            line(1008000, "200", status(3)),                 # out of order
+            line(1009000, "200", status(9, state=7)),        # OutOfRange state
+            line(1010000, "00000200", status(7)),            # 29-bit: not ours
+        ]
+        r, s = self.decode(lines)
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertEqual(s["crc_failures"], 1)
+        self.assertEqual(s["bad_by_status"], {"BadCheck": 1, "WrongLength": 2,
+                                              "OutOfRange": 1})
+        self.assertEqual(s["error_frames"], 1)
+        self.assertEqual(s["unknown_ids"], {"0x123": 1, "0x200": 1})
+        self.assertEqual(s["sequence"]["Runner/Status"],
+                         {"in_order": 0, "gaps": 1, "lost": 2, "duplicates": 1,
+                          "out_of_order": 1})
+        self.assertIn("BAD BadCheck", r.stdout)
+        self.assertIn("[gap of 2]", r.stdout)
+        self.assertIn("CRC failures: 1", r.stdout)
+        r, _ = self.decode(lines, "--strict")
+        self.assertEqual(r.returncode, 1)
+
+    def test_seq_wraps(self):
+        lines = [line(1000000 + i, "200", status(s)) for i, s in enumerate((254, 255, 0, 1))]
+        r, s = self.decode(lines, "--strict")
+        self.assertEqual(r.returncode, 0, r.stdout)
+        self.assertEqual(s["sequence"]["Runner/Status"]["in_order"], 3)
+
+    def test_malformed_logs_name_the_line(self):
+        good = line(1000000, "200", status(1))
+        cases = {
+            "garbage": [good, "hello world"],
+            "odd hex": [good, good[:-1]],
+            "not hex": [good, good[:-2] + "ZZ"],
+            "no flags": [good, "(1.000000) vcan0 200##"],
+            "bad fd len": [good, "(1.000000) vcan0 200##1" + "00" * 9],
+            "classic too long": [good, "(1.000000) vcan0 200#" + "00" * 9],
+            "no time": [good, "vcan0 200##1" + status(1).hex()],
+            "bad id": [good, "(1.000000) vcan0 2000#00"],
+        }
+        for why, lines in cases.items():
+            r, _ = self.decode(lines)
+            self.assertEqual(r.returncode, 2, why)
+            self.assertIn("line 2:", r.stderr, why)
+            self.assertIn("decode_candump: error:", r.stderr, why)
+        r, _ = self.decode(None, raw=good + "\n(1.0000")
+        self.assertEqual(r.returncode, 2)
+        self.assertIn("line 2: truncated", r.stderr)
+        r = run([PY, os.path.join(DIAG, "decode_candump.py"), "/nonexistent/x.log"])
+        self.assertEqual(r.returncode, 2)
+        self.assertIn("cannot open", r.stderr)
+
+    def test_accepts_candump_variants(self):
+        d = status(1).hex().upper()
+        lines = ["", f"(1.000000) vcan0 200##1{d} R", f"(1.000100) can0 200##1{d.lower()}",
+                 "(1.000200) vcan0 123#11.22.33_3", "(1.000300) vcan0 123#R",
+                 f"(1.000400) vcan0 200##5{status(2).hex()} T"]
+        r, s = self.decode(lines)
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertEqual(s["counts"]["Status"], 3)
+        self.assertEqual(s["sequence"]["Runner/Status"]["duplicates"], 1)
+
+    def test_stdin(self):
+        r = subprocess.run([PY, os.path.join(DIAG, "decode_candump.py"), "-",
+                            "--only", "Status", "--fields", "state", "--no-summary"],
+                           input="\n".join(hand_log()) + "\n", capture_output=True,
+                           text=True)
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertEqual(r.stdout.split(), ["0.003000", "Status", "state=OPERATE"])
+
+
+STUB_CANSEND = """#!/bin/sh
+printf '%s\\n' "$*" >>"$STUB_OUT/cansend.args"
+"""
+STUB_CANDUMP = """#!/bin/sh
+printf '%s\\n' "$*" >>"$STUB_OUT/candump.args"
+cat "$STUB_LOG"
+"""
+
+
+class TestScripts(unittest.TestCase):
+    def setUp(self):
+        self.tmp = tempfile.TemporaryDirectory()
+        self.addCleanup(self.tmp.cleanup)
+        d = self.tmp.name
+        self.bin = os.path.join(d, "bin")
+        os.mkdir(self.bin)
+        for name, text in (("cansend", STUB_CANSEND), ("candump", STUB_CANDUMP)):
+            p = os.path.join(self.bin, name)
+            with open(p, "w") as f:
+                f.write(text)
+            os.chmod(p, os.stat(p).st_mode | stat.S_IEXEC)
+        self.log = os.path.join(d, "play.log")
+        status_lines = [line(1000000 + 1000 * i, "200", status(i, state=st))
+                        for i, st in enumerate((0, 0, 1, 1, 2, 3, 3, 4))]
+        with open(self.log, "w") as f:
+            f.write("\n".join(hand_log() + status_lines) + "\n")
+        self.env = dict(os.environ, PATH=self.bin + os.pathsep + os.environ["PATH"],
+                        STUB_OUT=d, STUB_LOG=self.log, GYRO_DIAG_STATE=d, PYTHON=PY)
+        self.env.pop("SEQ", None)
+        self.env.pop("GYRO_CONFIG", None)
+
+    def script(self, name, *args, rc=0):
+        r = run(["bash", os.path.join(DIAG, name), *args], env=self.env)
+        self.assertEqual(r.returncode, rc, f"{name}: {r.stdout}{r.stderr}")
+        return r
+
+    def args_of(self, tool):
+        with open(os.path.join(self.tmp.name, tool + ".args")) as f:
+            return [ln.split() for ln in f.read().splitlines()]
+
+    def test_commands(self):
+        self.script("start-calibration.sh", "vcan0", "1")
+        self.script("operate.sh")
+        self.script("rearm.sh", "can1")
+        self.script("stop.sh", "vcan0")
+        sent = self.args_of("cansend")
+        self.assertEqual([a[0] for a in sent], ["vcan0", "vcan0", "can1", "vcan0"])
+        decoded = []
+        for _, frame in sent:
+            ident, data = frame.split("##")
+            self.assertEqual(ident, "050")
+            decoded.append(gf.decode("Command", bytes.fromhex(data[1:])))
+        self.assertEqual([d["code"] for d in decoded],
+                         ["StartCalibration", "Operate", "Rearm", "Stop"])
+        self.assertEqual(decoded[0]["arg_u8"], 1)
+        # per-interface counters: vcan0 0, 1, 2; can1 0
+        self.assertEqual([d["seq"] for d in decoded], [0, 1, 0, 2])
+        self.script("start-calibration.sh", "vcan0", "7", rc=2)
+
+    def test_help(self):
+        for s in ("start-calibration.sh", "operate.sh", "rearm.sh", "stop.sh",
+                  "watch-state.sh", "read-params.sh", "read-angle.sh", "record.sh",
+                  "decode.sh"):
+            r = run(["bash", os.path.join(DIAG, s), "--help"], env=self.env)
+            self.assertIn("Usage: " + s, r.stdout, s)
+
+    def test_watch_state(self):
+        r = self.script("watch-state.sh", "-n", "8", "vcan0")
+        self.assertEqual(self.args_of("candump")[0], ["-L", "-n", "8", "vcan0,200:7FF"])
+        states = [ln.split()[2] for ln in r.stdout.splitlines()]
+        self.assertEqual(states, ["state=OPERATE", "state=IDLE", "state=CALIBRATE",
+                                  "state=TRIM", "state=OPERATE", "state=FAULT"])
+
+    def test_read_params_and_angle(self):
+        r = self.script("read-params.sh", "-T", "500", "vcan1")
+        self.assertEqual(self.args_of("candump")[0], ["-L", "-T", "500", "vcan1,210:7FF"])
+        self.assertIn("IdentifiedParams valid=1 verified=1 h_N_per_m=12.5", r.stdout)
+        self.assertIn("alpha_deg=10", r.stdout)
+        r = self.script("read-angle.sh", "-a")
+        self.assertIn("AngleOutput seq=255 valid=1", r.stdout)
+        self.assertIn("phi_deg=-44.99999", r.stdout)
+
+    def test_record_and_decode(self):
+        out = os.path.join(self.tmp.name, "rec.log")
+        self.script("record.sh", "-n", "3", out, "vcan0")
+        self.assertEqual(self.args_of("candump")[0],
+                         ["-L", "-n", "3", "vcan0,0:0,#FFFFFFFF"])
+        with open(out) as f, open(self.log) as g:
+            self.assertEqual(f.read(), g.read())
+        r = self.script("decode.sh", out, "--no-frames")
+        self.assertIn("summary: 21 lines, 21 frames", r.stdout)
+        self.assertIn("seq Runner/Status", r.stdout)
+        self.script("decode.sh", rc=2)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and not sys.argv[1].startswith("-"):
+        CODEC_VECTORS = sys.argv.pop(1)
+    CODEC_VECTORS = CODEC_VECTORS or os.environ.get("GYRO_CODEC_VECTORS")
+    unittest.main(verbosity=2)

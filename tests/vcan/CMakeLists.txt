@@ -1,0 +1,26 @@
+# The real SocketCAN tier (label vcan, DESIGN.md §5): SocketCanBus, candump and cansend
+# on vcan0.  Natively where the host kernel can make vcan, else inside the QEMU VM of
+# tools/vcan/run-in-vm.sh (Debian's own kernel, plain emulation without KVM).  All
+# checks run in ONE VM boot (the test vcan_tier).  It must not skip in CI: when vcan can
+# be had neither way the test FAILS, unless REQUIRE_VCAN=0 (then it reports skipped).
+#
+#   ctest -L vcan --output-on-failure       # logs: build/tests/vcan/out/
+add_executable(test_socketcan_vcan test_socketcan_vcan.cpp)
+target_link_libraries(test_socketcan_vcan PRIVATE gyro_drivers GTest::gtest_main)
+
+set(GYRO_VCAN_OUT ${CMAKE_CURRENT_BINARY_DIR}/out)
+set(GYRO_RUN_IN_VM ${PROJECT_SOURCE_DIR}/tools/vcan/run-in-vm.sh)
+set(GYRO_VCAN_TIER ${CMAKE_CURRENT_SOURCE_DIR}/vcan-tier.sh)
+set(MKFRAME ${CMAKE_CURRENT_SOURCE_DIR}/mkframe.py)
+# Checks: "NAME::COMMAND" (run by bash inside the VM, in this build folder).
+set(GYRO_VCAN_CHECKS
+  # The unit tests again, on a kernel with AF_CAN (their "no such interface" branch).
+  "socketcan_unit_with_af_can::$<TARGET_FILE:test_socketcan>"
+  # SocketCanBus on vcan0, cansend -> SocketCanBus with a frame from an independent
+  # encoder, SocketCanBus -> candump -L -> read_candump_file.
+  "socketcan_vcan::GYRO_VCAN_CANSEND_FRAME=$(/usr/bin/python3 ${MKFRAME} 42 1 1 0.5 -2.0 1000.0) GYRO_VCAN_CLASSIC_IFACE=vcan1 $<TARGET_FILE:test_socketcan_vcan> --gtest_output=xml:\$GYRO_VCAN_OUTDIR/test_socketcan_vcan.xml"
+)
+add_test(NAME vcan_tier
+  COMMAND ${CMAKE_COMMAND} -E env "GYRO_VCAN_IFACES=vcan0 vcan1:16"
+          ${GYRO_RUN_IN_VM} ${GYRO_VCAN_OUT} -- ${GYRO_VCAN_TIER} ${GYRO_VCAN_CHECKS})
+set_tests_properties(vcan_tier PROPERTIES LABELS vcan TIMEOUT 420 SKIP_RETURN_CODE 77)

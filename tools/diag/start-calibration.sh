@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# start-calibration.sh: start the self-calibration (IDLE -> CALIBRATE -> TRIM)
+#
+# Usage: start-calibration.sh [IFACE] [METHOD]
+#   IFACE   SocketCAN interface (default vcan0)
+#   METHOD  0 auto (default), 1 deflect-and-release, 2 energy drive (low Q)
+#
+# Sends one Command frame (ID 0x050, CAN FD, CRC-16 included; built by frame.py) with
+# cansend, and prints the cansend command line on stderr.  The sequence number counts
+# up per interface (state in ${XDG_RUNTIME_DIR:-/tmp}/gyro-hil-cmd-seq.IFACE; SEQ=N
+# overrides).  GYRO_CONFIG=FILE.toml takes the frame ID from the file's [bus] table.
+# Watch the effect with watch-state.sh.  Exit status: cansend's, 2 on bad arguments.
+set -euo pipefail
+# shellcheck source-path=SCRIPTDIR source=common.sh
+source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
+[[ ${1:-} == -h || ${1:-} == --help ]] && { usage; exit 0; }
+method=${2:-0}
+[[ $method =~ ^[0-2]$ ]] || die "METHOD must be 0, 1 or 2, not '$method'"
+send_command "${1:-vcan0}" start-calibration --arg-u8 "$method"
