@@ -48,3 +48,7 @@ set_tests_properties(udp_pingpong_smoke PROPERTIES LABELS unit
 # -> operate with the 1 % perturbation; exits non-zero unless the angle is within 1 %.
 add_test(NAME demo_udp COMMAND gyro-hil demo --out ${CMAKE_CURRENT_BINARY_DIR}/demo_udp)
 set_tests_properties(demo_udp PROPERTIES LABELS process TIMEOUT 600)
+add_test(NAME bench_udp_smoke COMMAND gyro-hil bench --transport udp --periods 20000
+         --out ${CMAKE_CURRENT_BINARY_DIR}/bench_udp)
+set_tests_properties(bench_udp_smoke PROPERTIES LABELS process TIMEOUT 300
+  PASS_REGULAR_EXPRESSION "ratio: [0-9.]+ x the ping-pong")

@@ -221,7 +221,21 @@ IoStatus UdpBus::do_receive(CanFrame& out, std::chrono::nanoseconds timeout,
   Impl& m = *impl_;
   const std::int64_t deadline =
       now_ns(CLOCK_MONOTONIC) + (timeout.count() > 0 ? timeout.count() : 0);
+  // With time to wait and nothing queued, poll first: a lockstep receive right after a
+  // send would otherwise cost a failed read, a poll and a read (3 syscalls, not 2).
+  bool poll_first = timeout.count() > 0 && m.q_size == 0;
   for (;;) {
+    if (poll_first) {
+      poll_first = false;
+      pollfd pfd{m.sock.native_handle(), POLLIN, 0};
+      const std::int64_t left = std::max<std::int64_t>(deadline - now_ns(CLOCK_MONOTONIC), 0);
+      const timespec ts{static_cast<time_t>(left / 1000000000), static_cast<long>(left % 1000000000)};
+      if (ppoll(&pfd, 1, &ts, nullptr) < 0 && errno != EINTR) {
+        ++m.st.receive_errors;
+        m.err = std::string("poll: ") + std::strerror(errno);
+        return IoStatus::Error;
+      }
+    }
     if (m.q_size == 0) {
       while (m.read_one() && m.q_size == 0) {
       }  // drain bad datagrams without waiting

@@ -89,10 +89,12 @@ int main(int argc, char** argv) {
   CLI::App app{"gyro-rt: the gyro-hil real-time runner"};
   std::string cfg_path, json_path, mode;
   bool start = false;
+  long max_periods = 0;
   app.add_option("--config", cfg_path, "TOML configuration")->required();
   app.add_option("--mode", mode, "lockstep | realtime (overrides [runner].mode)");
   app.add_flag("--start", start, "start a calibration at once (else wait for the command)");
   app.add_option("--json", json_path, "write the statistics and results as JSON at exit");
+  app.add_option("--max-periods", max_periods, "stop after N periods with a sample (0: no limit)");
   CLI11_PARSE(app, argc, argv);
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
@@ -114,7 +116,14 @@ int main(int argc, char** argv) {
     const double t_start = mono_s();
     timespec next;
     clock_gettime(CLOCK_MONOTONIC, &next);
-    while (!g_stop && !run.stop_requested()) {
+    double t_first = -1;  // the loop's rate is counted from the first sample on
+
+    while (!g_stop && !run.stop_requested() &&
+           (max_periods == 0 || static_cast<long>(run.counters().samples) < max_periods)) {
+      if (t_first < 0 && run.counters().samples > 0) {
+        t_first = mono_s();
+
+      }
       if (L.rc.lockstep) {
         // Lockstep pacing: the device time advances only when we answer, so wait (bounded,
         // to stay responsive to signals and to the sample deadline) for the next frame.
@@ -134,7 +143,10 @@ int main(int argc, char** argv) {
         run.cycle(mono_s());
       }
     }
-    const double wall = mono_s() - t_start;
+    const double t_end = mono_s();
+    const double wall = t_end - t_start;
+    const double loop_wall = t_first > 0 ? t_end - t_first : wall;
+    (void)wall;
     const auto& n = run.counters();
     const auto& r = run.results();
     json out;
@@ -160,7 +172,8 @@ int main(int argc, char** argv) {
     double avg = 0;
     for (double v : lat_us) avg += v;
     if (!lat_us.empty()) avg /= static_cast<double>(lat_us.size());
-    out["loop"] = {{"mode", L.mode}, {"periods", n.periods}, {"periods_per_s", n.periods / std::max(wall, 1e-9)},
+    out["loop"] = {{"mode", L.mode}, {"periods", n.periods}, {"periods_per_s", static_cast<double>(n.samples) / std::max(loop_wall, 1e-9)},  // answered samples
+                   {"samples", n.samples},
                    {"overruns", overruns},
                    {"latency_us", {{"min", lat_us.empty() ? 0 : *std::min_element(lat_us.begin(), lat_us.end())},
                                    {"avg", avg}, {"p99", percentile(lat_us, 0.99)},

@@ -67,6 +67,7 @@ void Runner::cycle(double t_wall_s, std::chrono::nanoseconds wait) {
 
 void Runner::read(double t_wall, std::chrono::nanoseconds wait, bool& fresh) {
   bus::CanFrame f;
+  const bool lockstep_wait = wait.count() > 0;
   while (bus_.receive(f, wait) == bus::IoStatus::Ok) {
     wait = std::chrono::nanoseconds(0);  // only the first receive may block
     ++n_.frames_received;
@@ -100,6 +101,9 @@ void Runner::read(double t_wall, std::chrono::nanoseconds wait, bool& fresh) {
       t_dev_ = static_cast<double>(s->device_time_ns) * 1e-9;
       fresh = true;
       ++n_.samples;
+      // Lockstep: one sample is one period.  Leave anything behind it for the next cycle
+      // rather than pay a failed read every period (it is the bus's round trip we race).
+      if (lockstep_wait) break;
     } else if (const auto* c = std::get_if<bus::Command>(&m)) {
       on_command(*c);
     } else {

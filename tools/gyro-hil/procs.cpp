@@ -1,0 +1,83 @@
+#include "procs.hpp"
+
+#include <fcntl.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstring>
+#include <fstream>
+#include <regex>
+#include <sstream>
+#include <stdexcept>
+#include <thread>
+
+extern char** environ;
+
+namespace gyro::hil {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+pid_t spawn(const std::vector<std::string>& args, const fs::path& log) {
+  posix_spawn_file_actions_t fa;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_adddup2(&fa, 1, 2);
+  std::vector<char*> argv;
+  for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+  argv.push_back(nullptr);
+  pid_t pid = -1;
+  const int rc = posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&fa);
+  if (rc != 0) throw std::runtime_error("cannot start " + args[0] + ": " + std::strerror(rc));
+  return pid;
+}
+
+int wait_for(pid_t pid, double timeout_s) {
+  const auto end = Clock::now() + std::chrono::duration<double>(timeout_s);
+  int st = 0;
+  while (Clock::now() < end) {
+    if (waitpid(pid, &st, WNOHANG) == pid) return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  kill(pid, SIGKILL);
+  waitpid(pid, &st, 0);
+  return -1;
+}
+
+json read_json(const fs::path& p) {
+  std::ifstream f(p);
+  if (!f) return json();
+  try {
+    return json::parse(f);
+  } catch (...) {
+    return json();
+  }
+}
+
+fs::path exe_dir() { return fs::canonical("/proc/self/exe").parent_path(); }
+
+// The run's configuration: the template with the UDP ports replaced by free ones.
+void write_run_config(const fs::path& tmpl, const fs::path& out, const std::vector<std::uint16_t>& ports) {
+  std::string list;
+  for (std::size_t i = 0; i < ports.size(); ++i) list += (i ? ", " : "") + std::to_string(ports[i]);
+  std::ifstream in(tmpl);
+  if (!in) throw std::runtime_error(tmpl.string() + ": cannot open");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  std::string text = ss.str();
+  const std::regex re(R"(udp_ports\s*=\s*\[[^\]]*\])");
+  const std::string repl = "udp_ports = [" + list + "]";
+  if (!std::regex_search(text, re)) throw std::runtime_error(tmpl.string() + ": [bus] needs udp_ports");
+  text = std::regex_replace(text, re, repl);
+  std::ofstream(out) << text;
+}
+
+fs::path emulator_binary() { return exe_dir().parent_path() / "plant_emulator" / "gyro-emulator"; }
+fs::path runner_binary() { return exe_dir().parent_path() / "rt" / "gyro-rt"; }
+
+}  // namespace gyro::hil

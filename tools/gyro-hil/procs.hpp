@@ -1,0 +1,28 @@
+// Process helpers shared by the gyro-hil subcommands: start the emulator and the runner
+// as child processes, wait for them, and write a run's configuration with free ports.
+#pragma once
+
+#include <sys/types.h>
+
+#include <cstdint>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+namespace gyro::hil {
+
+// posix_spawn with stdout and stderr to `log`.  Throws on failure.
+pid_t spawn(const std::vector<std::string>& args, const std::filesystem::path& log);
+// Exit code, 128+signal, or -1 after killing it at the timeout.
+int wait_for(pid_t pid, double timeout_s);
+nlohmann::json read_json(const std::filesystem::path& p);
+std::filesystem::path exe_dir();
+// Binaries of the build tree, next to this one.
+std::filesystem::path emulator_binary();
+std::filesystem::path runner_binary();
+// The template with [bus] udp_ports replaced by `ports`.
+void write_run_config(const std::filesystem::path& tmpl, const std::filesystem::path& out,
+                      const std::vector<std::uint16_t>& ports);
+
+}  // namespace gyro::hil
