@@ -52,3 +52,13 @@ add_test(NAME bench_udp_smoke COMMAND gyro-hil bench --transport udp --periods 2
          --out ${CMAKE_CURRENT_BINARY_DIR}/bench_udp)
 set_tests_properties(bench_udp_smoke PROPERTIES LABELS process TIMEOUT 300
   PASS_REGULAR_EXPRESSION "ratio: [0-9.]+ x the ping-pong")
+# Realtime mode: both processes paced on CLOCK_MONOTONIC beside cyclictest (short run).
+add_test(NAME latency_smoke COMMAND gyro-hil latency --period-us 200 --seconds 1
+         --out ${CMAKE_CURRENT_BINARY_DIR}/latency)
+set_tests_properties(latency_smoke PROPERTIES LABELS latency TIMEOUT 120
+  PASS_REGULAR_EXPRESSION "gyro-rt +[0-9.]+ +[0-9.]+ +[0-9.]+")
+# Process tier, bad input: emulator killed mid-CALIBRATE -> FAULT with safe output,
+# latched, re-armed, calibrates again; the runner never crashes.
+add_test(NAME process_kill_emulator COMMAND /usr/bin/python3
+         ${CMAKE_CURRENT_SOURCE_DIR}/process/test_kill_emulator.py ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+set_tests_properties(process_kill_emulator PROPERTIES LABELS process TIMEOUT 120)

@@ -1,6 +1,10 @@
 #include "gyro/bus/udp_bus.hpp"
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
 #include <poll.h>
+#include <sys/socket.h>
+#include <sys/time.h>
 #include <time.h>
 
 #include <array>
@@ -60,6 +64,18 @@ struct UdpBus::Impl {
   struct Sender { std::uint16_t port; SequenceTracker seq{8}; };
   std::vector<Sender> senders;  // reserved to kMaxPeers at open()
 
+  // SO_RCVTIMEO in force, in us, rounded down to a power of two so that callers whose
+  // timeout drifts from call to call (time left to an event) do not pay a setsockopt
+  // each time; the receive loop waits out the rest of the timeout.
+  std::int64_t rcvtimeo_us = -1;
+  void set_receive_timeout(std::int64_t ns) {
+    std::int64_t us = 1;  // at least 1 us: 0 would mean "forever"
+    while (us * 2 <= ns / 1000) us *= 2;
+    if (us == rcvtimeo_us) return;
+    timeval tv{static_cast<time_t>(us / 1000000), static_cast<suseconds_t>(us % 1000000)};
+    if (setsockopt(sock.native_handle(), SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv)) == 0) rcvtimeo_us = us;
+  }
+
   void note(const char* what, const boost::system::error_code& ec) {
     err = std::string(what) + ": " + ec.message();
   }
@@ -81,18 +97,26 @@ struct UdpBus::Impl {
     }
   }
 
-  // Reads one datagram if one is waiting.  Returns false when none is (would block) or
-  // on a socket error (counted).
-  bool read_one() {
-    udp::endpoint from;
-    boost::system::error_code ec;
-    const std::size_t n = sock.receive_from(asio::buffer(rx), from, 0, ec);
-    if (ec) {
-      if (ec == asio::error::would_block || ec == asio::error::try_again) return false;
+  // Reads one datagram: if `wait`, blocking up to the socket's receive timeout (one
+  // syscall: in lockstep the bus round trip is syscall-bound, and poll + read is two);
+  // otherwise only if one is there.  Returns false when none came (timeout, would block,
+  // signal) or on a socket error (counted).  Raw recvfrom: Asio's blocking receive would
+  // poll first.
+  bool read_one(bool wait = false) {
+    sockaddr_storage sa{};
+    socklen_t len = sizeof(sa);
+    const ssize_t r = ::recvfrom(sock.native_handle(), rx.data(), rx.size(), wait ? 0 : MSG_DONTWAIT,
+                                 reinterpret_cast<sockaddr*>(&sa), &len);
+    if (r < 0) {
+      if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) return false;
       ++st.receive_errors;
-      note("receive", ec);
+      err = std::string("receive: ") + std::strerror(errno);
       return false;
     }
+    const auto n = static_cast<std::size_t>(r);
+    const std::uint16_t from_port =
+        sa.ss_family == AF_INET6 ? ntohs(reinterpret_cast<const sockaddr_in6*>(&sa)->sin6_port)
+                                 : ntohs(reinterpret_cast<const sockaddr_in*>(&sa)->sin_port);
     const std::int64_t t = now_ns(CLOCK_REALTIME);
     CannelloniDatagram info;
     const DatagramStatus ds =
@@ -104,7 +128,7 @@ struct UdpBus::Impl {
       case DatagramStatus::BadFrame: ++st.bad_frame; ++st.bad_datagrams; return true;
       case DatagramStatus::Trailing: ++st.bad_trailing; ++st.bad_datagrams; return true;
     }
-    track(from.port(), info.seq_no);
+    track(from_port, info.seq_no);
     st.rx_overflow += info.count - info.stored;
     for (std::size_t k = 0; k < info.stored; ++k) {
       if (q_size == kQueue) {
@@ -143,11 +167,8 @@ std::unique_ptr<UdpBus> UdpBus::open(const UdpBusOptions& opt, std::string& erro
   }
   boost::system::error_code ignored;  // a smaller buffer is not fatal
   impl->sock.set_option(asio::socket_base::receive_buffer_size(opt.receive_buffer_bytes), ignored);
-  impl->sock.non_blocking(true, ec);
-  if (ec) {
-    error = "udp bus: cannot make the socket non-blocking: " + ec.message();
-    return nullptr;
-  }
+  // The descriptor stays blocking: zero-timeout reads pass MSG_DONTWAIT, timed reads
+  // block in recvfrom under SO_RCVTIMEO.  Sends to loopback do not block in practice.
   impl->port = impl->sock.local_endpoint(ec).port();
   impl->senders.reserve(kMaxPeers);
   std::unique_ptr<UdpBus> bus(new UdpBus(std::move(impl)));
@@ -221,21 +242,13 @@ IoStatus UdpBus::do_receive(CanFrame& out, std::chrono::nanoseconds timeout,
   Impl& m = *impl_;
   const std::int64_t deadline =
       now_ns(CLOCK_MONOTONIC) + (timeout.count() > 0 ? timeout.count() : 0);
-  // With time to wait and nothing queued, poll first: a lockstep receive right after a
-  // send would otherwise cost a failed read, a poll and a read (3 syscalls, not 2).
-  bool poll_first = timeout.count() > 0 && m.q_size == 0;
+  // With time to wait and nothing queued, block in one recvfrom under SO_RCVTIMEO (see
+  // set_receive_timeout); a timeout left over is waited out by the loop below.
+  if (timeout.count() > 0 && m.q_size == 0) {
+    m.set_receive_timeout(timeout.count());
+    m.read_one(true);
+  }
   for (;;) {
-    if (poll_first) {
-      poll_first = false;
-      pollfd pfd{m.sock.native_handle(), POLLIN, 0};
-      const std::int64_t left = std::max<std::int64_t>(deadline - now_ns(CLOCK_MONOTONIC), 0);
-      const timespec ts{static_cast<time_t>(left / 1000000000), static_cast<long>(left % 1000000000)};
-      if (ppoll(&pfd, 1, &ts, nullptr) < 0 && errno != EINTR) {
-        ++m.st.receive_errors;
-        m.err = std::string("poll: ") + std::strerror(errno);
-        return IoStatus::Error;
-      }
-    }
     if (m.q_size == 0) {
       while (m.read_one() && m.q_size == 0) {
       }  // drain bad datagrams without waiting

@@ -5,7 +5,12 @@
 //             next += period), wake-up latency and overruns measured.
 //   gyro-rt --config FILE [--mode lockstep|realtime] [--start] [--json FILE]
 #include <CLI/CLI.hpp>
+#include <sched.h>
+#include <sys/mman.h>
 #include <time.h>
+
+#include <cerrno>
+#include <cstring>
 
 #include <algorithm>
 #include <atomic>
@@ -16,6 +21,7 @@
 #include <toml++/toml.h>
 #include <vector>
 
+#include "gyro/bus/socketcan.hpp"
 #include "gyro/bus/udp_bus.hpp"
 #include "gyro/config.hpp"
 #include "gyro/runner.hpp"
@@ -90,11 +96,14 @@ int main(int argc, char** argv) {
   std::string cfg_path, json_path, mode;
   bool start = false;
   long max_periods = 0;
+  int fifo = 0;
   app.add_option("--config", cfg_path, "TOML configuration")->required();
   app.add_option("--mode", mode, "lockstep | realtime (overrides [runner].mode)");
   app.add_flag("--start", start, "start a calibration at once (else wait for the command)");
   app.add_option("--json", json_path, "write the statistics and results as JSON at exit");
   app.add_option("--max-periods", max_periods, "stop after N periods with a sample (0: no limit)");
+  app.add_option("--fifo", fifo, "realtime: SCHED_FIFO priority 1..99 and mlockall, when permitted")
+      ->check(CLI::Range(0, 99));
   CLI11_PARSE(app, argc, argv);
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
@@ -103,16 +112,31 @@ int main(int argc, char** argv) {
     if (!mode.empty()) L.mode = mode;
     L.rc.lockstep = L.mode == "lockstep";
     std::string err;
-    if (L.bc.transport != "udp") throw std::runtime_error("transport '" + L.bc.transport + "' not built into gyro-rt yet");
-    auto bus_ = bus::UdpBus::open(L.bc, L.node, err);
+    std::unique_ptr<bus::Transport> bus_;
+    if (L.bc.transport == "udp") {
+      bus_ = bus::UdpBus::open(L.bc, L.node, err);
+    } else if (L.bc.transport == "socketcan") {
+      // The runner listens to samples and commands only (the kernel filters the rest).
+      bus_ = bus::SocketCanBus::open(L.bc.interface, {L.bc.ids.sample, L.bc.ids.command}, err, L.bc.extended_ids);
+    } else {
+      err = "unknown transport \"" + L.bc.transport + "\" (udp | socketcan)";
+    }
     if (!bus_) throw std::runtime_error(err);
     const bus::FrameCodec codec(L.bc);
     Runner run(L.rc, codec, *bus_);
+    std::string sched = "other";
+    if (fifo > 0 && !L.rc.lockstep) {
+      sched_param sp{};
+      sp.sched_priority = fifo;
+      if (sched_setscheduler(0, SCHED_FIFO, &sp) == 0) sched = "fifo:" + std::to_string(fifo);
+      else std::fprintf(stderr, "gyro-rt: SCHED_FIFO not permitted (%s); running SCHED_OTHER\n", std::strerror(errno));
+      if (mlockall(MCL_CURRENT | MCL_FUTURE) == 0) sched += "+mlockall";
+    }
     if (start) run.command(bus::CommandCode::StartCalibration);
     const double period = 1.0 / (L.rc.control_rate_Hz * L.time_scale);
     std::vector<double> lat_us;
     lat_us.reserve(1 << 20);
-    long overruns = 0;
+    long overruns = 0, resyncs = 0;
     const double t_start = mono_s();
     timespec next;
     clock_gettime(CLOCK_MONOTONIC, &next);
@@ -134,13 +158,17 @@ int main(int argc, char** argv) {
           next.tv_nsec -= 1'000'000'000;
           ++next.tv_sec;
         }
-        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, nullptr);
+        if (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, nullptr) == EINTR) continue;  // a signal
         timespec now;
         clock_gettime(CLOCK_MONOTONIC, &now);
         const double late = (now.tv_sec - next.tv_sec) * 1e6 + (now.tv_nsec - next.tv_nsec) * 1e-3;
         if (lat_us.size() < lat_us.capacity()) lat_us.push_back(late);
         if (late > period * 1e6) ++overruns;
         run.cycle(mono_s());
+        if (late > 100 * period * 1e6) {  // hopelessly behind: start afresh from now
+          clock_gettime(CLOCK_MONOTONIC, &next);
+          ++resyncs;
+        }
       }
     }
     const double t_end = mono_s();
@@ -172,9 +200,9 @@ int main(int argc, char** argv) {
     double avg = 0;
     for (double v : lat_us) avg += v;
     if (!lat_us.empty()) avg /= static_cast<double>(lat_us.size());
-    out["loop"] = {{"mode", L.mode}, {"periods", n.periods}, {"periods_per_s", static_cast<double>(n.samples) / std::max(loop_wall, 1e-9)},  // answered samples
+    out["loop"] = {{"mode", L.mode}, {"sched", sched}, {"periods", n.periods}, {"periods_per_s", static_cast<double>(n.samples) / std::max(loop_wall, 1e-9)},  // answered samples
                    {"samples", n.samples},
-                   {"overruns", overruns},
+                   {"overruns", overruns}, {"resyncs", resyncs},
                    {"latency_us", {{"min", lat_us.empty() ? 0 : *std::min_element(lat_us.begin(), lat_us.end())},
                                    {"avg", avg}, {"p99", percentile(lat_us, 0.99)},
                                    {"max", lat_us.empty() ? 0 : *std::max_element(lat_us.begin(), lat_us.end())}}}};

@@ -1,5 +1,8 @@
 #include "gyro/runner.hpp"
 
+#include <pthread.h>
+#include <sched.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -127,6 +130,9 @@ void Runner::on_command(const bus::Command& c) {
     case CommandCode::Rearm:
       if (state_ != RunState::Fault) return refuse();
       fault_ = FaultCode::None;
+      // The source may have restarted (its sequence starts again): accept it afresh.
+      seq_tracker_.reset();
+      have_any_sample_ = false;
       enter(RunState::Idle);
       return;
     case CommandCode::Stop:
@@ -187,6 +193,11 @@ void Runner::set_drive(const DriveVoltages& v) {
 void Runner::start_identification(double kn_nom, bool) {
   // Copy the record into the job (the only allocation, once per identification).
   job_ = std::async(std::launch::async, [r = rec_, m = cfg_.nominal.m_kg, kn_nom] {
+    // The worker must not compete with the real-time loop: drop to SCHED_OTHER (a
+    // SCHED_FIFO loop's threads inherit its policy).
+    sched_param sp{};
+    sp.sched_priority = 0;
+    pthread_setschedparam(pthread_self(), SCHED_OTHER, &sp);
     PreciseOptions opt;
     opt.estimate_rate = true;  // the device may be turning while it is calibrated
     return identify_precise(r, m, kn_nom, opt);

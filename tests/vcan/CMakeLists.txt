@@ -19,6 +19,12 @@ set(GYRO_VCAN_CHECKS
   # SocketCanBus on vcan0, cansend -> SocketCanBus with a frame from an independent
   # encoder, SocketCanBus -> candump -L -> read_candump_file.
   "socketcan_vcan::GYRO_VCAN_CANSEND_FRAME=$(/usr/bin/python3 ${MKFRAME} 42 1 1 0.5 -2.0 1000.0) GYRO_VCAN_CLASSIC_IFACE=vcan1 $<TARGET_FILE:test_socketcan_vcan> --gtest_output=xml:\$GYRO_VCAN_OUTDIR/test_socketcan_vcan.xml"
+  # gyro-hil demo --transport socketcan: emulator, runner and monitor on vcan0, with
+  # candump -L recording beside it; the log decodes (python3-can) without CRC failures
+  # and the demo's bus.log has candump's own lines.
+  "demo_socketcan::bash ${CMAKE_CURRENT_SOURCE_DIR}/demo-socketcan.sh $<TARGET_FILE:gyro-hil> ${PROJECT_SOURCE_DIR} vcan0"
+  # tools/diag scripts (cansend/candump) driving gyro-emulator + gyro-rt started by hand.
+  "diag_scripts_live::bash ${CMAKE_CURRENT_SOURCE_DIR}/diag-live.sh $<TARGET_FILE:gyro-emulator> $<TARGET_FILE:gyro-rt> ${PROJECT_SOURCE_DIR} vcan0"
 )
 add_test(NAME vcan_tier
   COMMAND ${CMAKE_COMMAND} -E env "GYRO_VCAN_IFACES=vcan0 vcan1:16"

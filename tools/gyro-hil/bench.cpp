@@ -103,7 +103,9 @@ int cmd_bench(const std::string& cfg_tmpl, const std::string& transport, long pe
               ping_after.at("round_trips_per_s").get<double>(),
               ping.value("rtt_us", json::object()).value("p50", 0.0));
   std::printf("ratio: %.2f x the ping-pong; a period costs %.1f us against %.1f us for the bare round trip:\n"
-              "  the remaining %.1f us are the emulator's integration and codec plus the runner's cycle()\n",
+              "  the round trip itself is the limit (each side makes the ping-pong's two syscalls per period,\n"
+              "  a blocking recvfrom and a sendto); the remaining %.1f us are the emulator's integration\n"
+              "  and codec plus the runner's cycle()\n",
               rate / ping_rate, per_period_us, per_rtt_us, per_period_us - per_rtt_us);
   std::ofstream(out / "report.json") << report.dump(2) << "\n";
   if (!json_path.empty()) std::ofstream(json_path) << report.dump(2) << "\n";

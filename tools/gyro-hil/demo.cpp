@@ -1,7 +1,16 @@
 // gyro-hil demo: the emulator and the runner as two processes on one bus, with this
 // process as a third node that sends the commands, records a candump -L log of
 // everything, and reports.
+//   transport "socketcan": the three on a SocketCAN interface (vcan0 or a real bus); this
+//     node's socket has no ID filter (it sees every frame, as candump does) and receives
+//     its own commands back, so bus.log holds the kernel's timestamps and order for all.
+//   transport "udp": the UDP bus (cannelloni v2 framing) on loopback, free ports.
+//   transport "auto": socketcan when the interface exists, opens and carries CAN FD,
+//     else udp.
+#include <linux/can.h>
+#include <poll.h>
 #include <signal.h>
+#include <sys/socket.h>
 
 #include <chrono>
 #include <cmath>
@@ -9,9 +18,11 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <utility>
 
 #include "gyro/bus/candump.hpp"
 #include "gyro/bus/codec.hpp"
+#include "gyro/bus/socketcan.hpp"
 #include "gyro/bus/udp_bus.hpp"
 #include "gyro/config.hpp"
 #include "procs.hpp"
@@ -22,27 +33,191 @@ using json = nlohmann::json;
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
+namespace {
+
+// Sets string keys of the [bus] table in a TOML file, in place: an existing `key = ...`
+// line of that table is replaced (its comment goes), a missing key is added right after
+// the [bus] header, a missing table is appended.  Enough for config/demo.toml-like
+// templates (one key a line); the result is read back by load_bus_config, which rejects
+// anything this got wrong.
+void set_bus_strings(const fs::path& file, const std::vector<std::pair<std::string, std::string>>& kv) {
+  for (const auto& [k, v] : kv)
+    if (v.find_first_of("\"\\\n") != std::string::npos)
+      throw std::runtime_error("demo: bad value for bus." + k + ": \"" + v + "\"");
+  std::ifstream in(file);
+  if (!in) throw std::runtime_error(file.string() + ": cannot open");
+  std::vector<std::string> lines;
+  for (std::string l; std::getline(in, l);) lines.push_back(l);
+  in.close();
+  auto trim = [](const std::string& l) {
+    const auto a = l.find_first_not_of(" \t");
+    return a == std::string::npos ? std::string() : l.substr(a);
+  };
+  auto header = [&](const std::string& l) {  // "[name]" (not [[...]]), else ""
+    const std::string t = trim(l);
+    if (t.size() < 3 || t[0] != '[' || t[1] == '[') return std::string();
+    const auto e = t.find(']');
+    return e == std::string::npos ? std::string() : trim(t.substr(1, e - 1));
+  };
+  std::vector<bool> done(kv.size(), false);
+  long bus_line = -1;
+  bool in_bus = false;
+  for (std::size_t i = 0; i < lines.size(); ++i) {
+    const std::string h = header(lines[i]);
+    if (!h.empty()) {
+      in_bus = h == "bus";
+      if (in_bus) bus_line = static_cast<long>(i);
+      continue;
+    }
+    if (!in_bus) continue;
+    const std::string t = trim(lines[i]);
+    for (std::size_t k = 0; k < kv.size(); ++k) {
+      const std::string& key = kv[k].first;
+      if (t.compare(0, key.size(), key) != 0) continue;
+      const std::string rest = trim(t.substr(key.size()));
+      if (rest.empty() || rest[0] != '=') continue;
+      lines[i] = key + " = \"" + kv[k].second + "\"";
+      done[k] = true;
+    }
+  }
+  std::vector<std::string> add;
+  for (std::size_t k = 0; k < kv.size(); ++k)
+    if (!done[k]) add.push_back(kv[k].first + " = \"" + kv[k].second + "\"");
+  if (bus_line < 0) {
+    lines.push_back("");
+    lines.push_back("[bus]");
+    lines.insert(lines.end(), add.begin(), add.end());
+  } else {
+    lines.insert(lines.begin() + bus_line + 1, add.begin(), add.end());
+  }
+  std::ofstream o(file);
+  for (const auto& l : lines) o << l << "\n";
+  if (!o) throw std::runtime_error(file.string() + ": cannot write");
+}
+
+// This node on the SocketCAN interface: no ID filter, error frames on, its own frames
+// back (so its commands are logged with the kernel's time and in the bus's order), a
+// large receive buffer (it reads everything the two others exchange).
+std::unique_ptr<bus::SocketCanBus> open_monitor(const std::string& iface, std::string& why) {
+  bus::SocketCanOptions o;
+  o.interface = iface;
+  o.ids = {};  // everything, like candump
+  o.receive_own = true;
+  o.receive_buffer_bytes = 8 << 20;
+  auto b = bus::SocketCanBus::open(o, why);
+  if (b && !b->fd_capable()) {
+    why = "socketcan: " + iface + " carries classic CAN only (ip link set " + iface + " mtu 72 for CAN FD)";
+    b.reset();
+  }
+  return b;
+}
+
+// bus.log: candump -L lines, as can-utils' candump writes them.  One difference needs
+// care on SocketCAN: the flags digit of a CAN FD frame is what the kernel handed up, and
+// kernels with the CAN XL rework (6.2 on, and stable backports such as Debian's 6.1.1xx)
+// set CANFD_FDF (4) in every FD frame, so candump prints "##5" for a BRS frame where an
+// older kernel gives "##1".  bus::CanFrame carries BRS and ESI only, so the monitor learns
+// the kernel's habit from the first FD frame it reads (MSG_PEEK on its socket before
+// receive() takes the frame) and adds FDF to every FD line from then on.  On UDP no
+// kernel is involved and lines carry BRS/ESI only.
+class BusLog {
+ public:
+  explicit BusLog(std::ostream& out) : out_(out) {}
+  void set_fdf(bool on) { fdf_ = on; }
+  void write(std::int64_t time_us, const std::string& iface, const bus::CanFrame& f) {
+    bus::LogRecord r;
+    r.time_us = time_us;
+    r.interface = iface;
+    r.frame = f;
+    std::string line = bus::format_candump_line(r);
+    if (fdf_ && f.fd) {
+      const auto p = line.find("##");
+      if (p != std::string::npos && p + 2 < line.size())
+        line[p + 2] = "0123456789ABCDEF"[(f.fd_flags() | bus::kCanFdFdf) & 0xF];
+    }
+    out_ << line << '\n';
+    if (++lines_ % 256 == 0) out_.flush();
+  }
+  void flush() { out_.flush(); }
+  std::size_t lines() const { return lines_; }
+
+ private:
+  std::ostream& out_;
+  bool fdf_ = false;
+  std::size_t lines_ = 0;
+};
+
+// Whether the kernel sets CANFD_FDF in the FD frames it delivers on socket `fd`, from the
+// next frame waiting (peeked, not taken): 1 or 0; -1 when that frame is not an FD frame,
+// -2 when none arrived within `timeout_ms`.
+int peek_kernel_fdf(int fd, int timeout_ms) {
+  pollfd p{fd, POLLIN, 0};
+  if (::poll(&p, 1, timeout_ms) <= 0) return -2;
+  canfd_frame k{};
+  const ssize_t n = ::recv(fd, &k, sizeof k, MSG_PEEK | MSG_DONTWAIT);
+  if (n != static_cast<ssize_t>(CANFD_MTU)) return -1;
+  return (k.flags & CANFD_FDF) != 0 ? 1 : 0;
+}
+
+}  // namespace
+
 int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std::string& json_path,
-             double operate_s) {
+             double operate_s, const std::string& transport, const std::string& interface) {
+  if (transport != "auto" && transport != "udp" && transport != "socketcan")
+    throw std::runtime_error("demo: --transport auto | udp | socketcan, not \"" + transport + "\"");
   const fs::path out(out_dir);
   fs::create_directories(out);
-  // Three nodes: 0 the runner, 1 the emulator, 2 this monitor.  Take free ports, keep ours.
-  std::string err;
-  auto group = bus::UdpBus::open_group(3, err);
-  if (group.size() != 3) throw std::runtime_error(err);
-  std::vector<std::uint16_t> ports{group[0]->local_port(), group[1]->local_port(), group[2]->local_port()};
-  std::unique_ptr<bus::UdpBus> me = std::move(group[2]);
-  group.clear();  // free ports 0 and 1 for the children
   const fs::path run_cfg = out / "demo-run.toml";
-  write_run_config(cfg_tmpl, run_cfg, ports);
+  std::string err;
+  std::unique_ptr<bus::Transport> me;
+  std::string use = "udp", where;
+  bool own_echo = false;  // our sends come back through receive() (SocketCAN): log them there
+  int sc_fd = -1;         // the monitor's SocketCAN socket, for peek_kernel_fdf
+  int kernel_fdf = -1;    // see BusLog
+  if (transport != "udp") {
+    std::string why;
+    auto sc = open_monitor(interface, why);
+    if (sc) {
+      use = "socketcan";
+      where = interface;
+      own_echo = true;
+      sc_fd = sc->native_handle();
+      std::printf("gyro-hil demo: emulator and runner on SocketCAN %s; monitor: %s\n", interface.c_str(),
+                  sc->describe().c_str());
+      me = std::move(sc);
+      if (std::ifstream(cfg_tmpl)) fs::copy_file(cfg_tmpl, run_cfg, fs::copy_options::overwrite_existing);
+      else throw std::runtime_error(cfg_tmpl + ": cannot open");
+      set_bus_strings(run_cfg, {{"transport", "socketcan"}, {"interface", interface}});
+    } else if (transport == "socketcan") {
+      throw std::runtime_error("demo: --transport socketcan: " + why);
+    } else {
+      std::printf("gyro-hil demo: no SocketCAN (%s): using the UDP bus\n", why.c_str());
+    }
+  }
+  std::vector<std::uint16_t> ports;
+  if (use == "udp") {
+    // Three nodes: 0 the runner, 1 the emulator, 2 this monitor.  Take free ports, keep ours.
+    auto group = bus::UdpBus::open_group(3, err);
+    if (group.size() != 3) throw std::runtime_error(err);
+    ports = {group[0]->local_port(), group[1]->local_port(), group[2]->local_port()};
+    me = std::move(group[2]);
+    group.clear();  // free ports 0 and 1 for the children
+    write_run_config(cfg_tmpl, run_cfg, ports);
+    set_bus_strings(run_cfg, {{"transport", "udp"}});
+    where = "127.0.0.1:" + std::to_string(ports[0]) + "," + std::to_string(ports[1]);
+    std::printf("gyro-hil demo: emulator and runner on the UDP bus (cannelloni v2 framing) at %s; "
+                "monitor at :%u\n", where.c_str(), ports[2]);
+  }
   const ModelConfig mc = load_model_config(run_cfg.string(), {"bus", "emulator", "runner", "demo"});
   const bus::BusConfig bc = bus::load_bus_config(run_cfg.string());
+  if (bc.transport != use || (use == "socketcan" && bc.interface != interface))
+    throw std::runtime_error(run_cfg.string() + ": [bus] transport/interface not as written");
+  // The log names the interface as candump does; on UDP the configured name.
+  const std::string log_iface = use == "socketcan" ? interface : bc.interface;
   const bus::FrameCodec codec(bc);
 
   const fs::path emu_bin = emulator_binary();
   const fs::path rt_bin = runner_binary();
-  std::printf("gyro-hil demo: emulator and runner on the UDP bus (cannelloni v2 framing) at 127.0.0.1:%u,%u; "
-              "monitor at :%u\n", ports[0], ports[1], ports[2]);
   std::printf("device: h/kn = %.1f %%, alpha = %.1f deg, Q = %.0f; rotation %.0f rad/s; log %s\n",
               100 * mc.device.h_N_per_m / mc.device.kn_N_per_m, rad2deg(mc.device.alpha_rad), mc.device.Q(),
               mc.rotation.rate(0), (out / "bus.log").c_str());
@@ -52,7 +227,7 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
                          out / "runner.out");
 
   std::ofstream logf(out / "bus.log");
-  bus::CandumpWriter log(logf, 256);
+  BusLog log(logf);
   std::ofstream angle_csv(out / "angle.csv");
   angle_csv << "t_s,phi_rad,a_m,b_m\n";
   std::vector<std::string> states;
@@ -67,9 +242,11 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
     cmd.arg = {a0, a1, 0};
     bus::CanFrame f;
     codec.encode(cmd, f);
-    me->send(f);
+    if (me->send(f) != bus::IoStatus::Ok)
+      std::fprintf(stderr, "demo: sending a command failed: %s\n", me->last_error().c_str());
+    if (own_echo) return;  // logged when it comes back, with the kernel's timestamp
     const auto now = std::chrono::system_clock::now().time_since_epoch();
-    log.write(std::chrono::duration_cast<std::chrono::microseconds>(now).count(), bc.interface, f);
+    log.write(std::chrono::duration_cast<std::chrono::microseconds>(now).count(), log_iface, f);
   };
   json params_first, params_verified;
   std::uint64_t frames = 0;
@@ -80,11 +257,17 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
   while (true) {
     bus::CanFrame f;
     std::int64_t rx_ns = 0;
-    const auto st = me->receive(f, std::chrono::milliseconds(20), &rx_ns);
+    bool may_receive = true;
+    if (kernel_fdf < 0 && sc_fd >= 0) {  // until the first FD frame: look before taking
+      const int k = peek_kernel_fdf(sc_fd, 20);
+      if (k >= 0) log.set_fdf((kernel_fdf = k) == 1);
+      may_receive = k != -2;  // nothing there yet: look again next time round
+    }
+    const auto st = may_receive ? me->receive(f, std::chrono::milliseconds(20), &rx_ns) : bus::IoStatus::Timeout;
     const double wall = std::chrono::duration<double>(Clock::now() - t_begin).count();
     if (st == bus::IoStatus::Ok) {
       ++frames;
-      log.write(rx_ns / 1000, bc.interface, f);
+      log.write(rx_ns / 1000, log_iface, f);
       bus::Message m;
       if (codec.decode(f, m) == bus::CodecStatus::Ok) {
         if (const auto* s = std::get_if<bus::StatusReport>(&m)) {
@@ -133,12 +316,17 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
   }
   send_cmd(bus::CommandCode::Stop);
   const int rt_rc = wait_for(rt, 30), emu_rc = wait_for(emu, 30);
+  {  // the tail of the run still queued for us (our Stop on SocketCAN, the last frames)
+    bus::CanFrame f;
+    std::int64_t rx_ns = 0;
+    while (me->receive(f, std::chrono::milliseconds(0), &rx_ns) == bus::IoStatus::Ok) log.write(rx_ns / 1000, log_iface, f);
+  }
   log.flush();
   const json rj = read_json(out / "runner.json"), ej = read_json(out / "emulator.json");
 
   json report;
-  report["transport"] = "udp";
-  report["interface"] = "127.0.0.1:" + std::to_string(ports[0]) + "," + std::to_string(ports[1]);
+  report["transport"] = use;
+  report["interface"] = where;
   report["states"] = rj.value("states", json::array());
   report["identified"] = rj.value("identified", json::object());
   report["truth"] = {{"h_rel_pct", 100 * mc.device.h_N_per_m / mc.device.kn_N_per_m},
@@ -156,7 +344,8 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
   const json rb = rj.value("bus", json::object());
   report["bus"] = {{"frames_sent", rb.value("frames_sent", 0)}, {"frames_received", rb.value("frames_received", 0)},
                    {"frames_lost", rb.value("frames_lost", 0)}, {"bad_frames", rb.value("bad_frames", 0)},
-                   {"log_lines", log.lines()}};
+                   {"log_lines", log.lines()}, {"monitor_dropped", me->stats().rx_overflow},
+                   {"log_fd_flags", use == "socketcan" ? (kernel_fdf == 1 ? "kernel sets FDF" : "BRS/ESI") : "BRS/ESI"}};
   report["loop"] = rj.value("loop", json::object());
   report["emulator"] = ej;
   report["exit_codes"] = {{"runner", rt_rc}, {"emulator", emu_rc}};
@@ -180,9 +369,24 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
   std::printf("bus: %llu frames logged, lost %d, bad %d; loop %.0f periods/s\n",
               static_cast<unsigned long long>(log.lines()), rb.value("frames_lost", -1), rb.value("bad_frames", -1),
               report["loop"].value("periods_per_s", 0.0));
+  if (use == "socketcan")
+    std::printf("monitor: %llu frames dropped by the kernel (receive queue full)\n",
+                static_cast<unsigned long long>(me->stats().rx_overflow));
+  // The pass criteria of the issue: h within 0.05 % (of k_n) and alpha within 0.05 deg of
+  // the truth, the angle within 1 % of -int Omega dt, the runner exiting cleanly.
+  const json& idj = report["identified"];
+  const double dh = idj.value("h_rel_pct", NAN) - report["truth"]["h_rel_pct"].get<double>();
+  const double da = idj.value("alpha_deg", NAN) - report["truth"]["alpha_deg"].get<double>();
+  const double rel = report["operate"]["angle_error_rel"].get<double>();
+  const bool id_ok = std::abs(dh) <= 0.05 && std::abs(da) <= 0.05;
+  const bool angle_ok = t0 > 0 && std::abs(rel) < 0.01;
+  report["pass"] = {{"identified", id_ok}, {"angle", angle_ok}, {"runner_exit", rt_rc == 0}};
   std::ofstream(out / "report.json") << report.dump(2) << "\n";
   if (!json_path.empty()) std::ofstream(json_path) << report.dump(2) << "\n";
-  const bool ok = rt_rc == 0 && t0 > 0 && std::abs(report["operate"]["angle_error_rel"].get<double>()) < 0.01;
+  const bool ok = rt_rc == 0 && id_ok && angle_ok;
+  std::printf("%s: identification %s (h %+.4f %%, alpha %+.4f deg; limits 0.05), angle %s (%.3f %%; limit 1 %%), "
+              "runner exit %d\n", ok ? "PASS" : "FAIL", id_ok ? "ok" : "OUT", dh, da, angle_ok ? "ok" : "OUT",
+              100 * rel, rt_rc);
   return ok ? 0 : 1;
 }
 

@@ -1,6 +1,7 @@
 // gyro-hil: hardware-in-the-loop runs of the gyro emulator and runner.
 //   gyro-hil demo [--config config/demo.toml] [--out DIR] [--json FILE]
 //   gyro-hil bench --transport udp|socketcan --periods N [--json FILE]
+//   gyro-hil latency [--period-us P] [--seconds S] [--json FILE]
 #include <CLI/CLI.hpp>
 #include <signal.h>
 
@@ -9,7 +10,9 @@
 
 namespace gyro::hil {
 int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std::string& json_path,
-             double operate_s);
+             double operate_s, const std::string& transport, const std::string& interface);
+int cmd_latency(const std::string& cfg_tmpl, double period_us, double seconds, const std::string& out_dir,
+                const std::string& json_path);
 int cmd_bench(const std::string& cfg_tmpl, const std::string& transport, long periods,
               const std::string& out_dir, const std::string& json_path);
 }  // namespace gyro::hil
@@ -18,12 +21,24 @@ int main(int argc, char** argv) {
   CLI::App app{"gyro-hil: hardware-in-the-loop runs of the gyro emulator and runner"};
   app.require_subcommand(1);
   std::string cfg = std::string(GYRO_HIL_SOURCE_DIR) + "/config/demo.toml", out = "out/demo", json_path;
-  double operate_s = 0.04;
+  double operate_s = 0.1;
   auto* demo = app.add_subcommand("demo", "calibrate, trim and operate the emulated device over the bus");
   demo->add_option("--config", cfg, "template configuration (ports are replaced)");
   demo->add_option("--out", out, "output folder: bus.log (candump -L), report.json, process logs");
   demo->add_option("--json", json_path, "write the report here too");
   demo->add_option("--operate-s", operate_s, "device seconds of OPERATE");
+  std::string demo_transport = "auto", iface = "vcan0";
+  demo->add_option("--transport", demo_transport, "auto (vcan0 when it exists, else udp) | udp | socketcan")
+      ->check(CLI::IsMember({"auto", "udp", "socketcan"}));
+  demo->add_option("--interface", iface, "SocketCAN interface");
+  double period_us = 100, seconds = 5;
+  std::string lat_out = "out/latency";
+  auto* lat = app.add_subcommand("latency", "realtime mode: wake-up latency of both processes beside cyclictest");
+  lat->add_option("--config", cfg, "template configuration");
+  lat->add_option("--period-us", period_us, "wall-clock period of both loops (us)")->check(CLI::Range(20.0, 100000.0));
+  lat->add_option("--seconds", seconds, "duration")->check(CLI::Range(0.5, 3600.0));
+  lat->add_option("--out", lat_out, "output folder");
+  lat->add_option("--json", json_path, "write the report as JSON");
   std::string transport = "udp", bench_out = "out/bench-hil";
   long periods = 100000;
   auto* bench = app.add_subcommand("bench", "lockstep throughput against a bare UDP ping-pong");
@@ -35,7 +50,8 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   signal(SIGPIPE, SIG_IGN);
   try {
-    if (*demo) return gyro::hil::cmd_demo(cfg, out, json_path, operate_s);
+    if (*demo) return gyro::hil::cmd_demo(cfg, out, json_path, operate_s, demo_transport, iface);
+    if (*lat) return gyro::hil::cmd_latency(cfg, period_us, seconds, lat_out, json_path);
     if (*bench) return gyro::hil::cmd_bench(cfg, transport, periods, bench_out, json_path);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "gyro-hil: error: %s\n", e.what());

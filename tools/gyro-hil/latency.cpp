@@ -1,0 +1,117 @@
+// gyro-hil latency: both processes in realtime mode (absolute deadlines on
+// CLOCK_MONOTONIC) at one wall-clock period, the device time scaled so that the 200 kHz
+// control rate fits that period, then Debian's cyclictest at the same period on the same
+// machine; wake-up latency min/avg/p99/max side by side.  SCHED_FIFO (priority 80, as the
+// cyclictest run) and mlockall where permitted, for all three.
+#include <signal.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <regex>
+#include <sstream>
+#include <thread>
+
+#include "gyro/bus/udp_bus.hpp"
+#include "procs.hpp"
+
+namespace gyro::hil {
+
+using json = nlohmann::json;
+namespace fs = std::filesystem;
+
+namespace {
+// Sets key = value in a [table] of the run configuration (the key must be there).
+void set_key(const fs::path& file, const std::string& key, const std::string& value) {
+  std::ifstream in(file);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const std::regex re("(^|\\n)" + key + "\\s*=[^\\n#]*");
+  std::string text = ss.str();
+  const std::string out = std::regex_replace(text, re, "$1" + key + " = " + value);
+  std::ofstream(file) << out;
+}
+}  // namespace
+
+int cmd_latency(const std::string& cfg_tmpl, double period_us, double seconds, const std::string& out_dir,
+                const std::string& json_path) {
+  const fs::path out(out_dir);
+  fs::create_directories(out);
+  std::string tmpl = cfg_tmpl;
+  if (fs::path(tmpl).filename() == "demo.toml") tmpl = (fs::path(tmpl).parent_path() / "bench.toml").string();
+  std::string err;
+  std::vector<std::uint16_t> ports;
+  {
+    auto g = bus::UdpBus::open_group(2, err);
+    if (g.size() != 2) throw std::runtime_error(err);
+    ports = {g[0]->local_port(), g[1]->local_port()};
+  }
+  const fs::path cfg = out / "latency-run.toml";
+  write_run_config(tmpl, cfg, ports);
+  // device seconds per wall second: one 5 us control period per wall period
+  const double rate_Hz = 200000.0;
+  const double scale = 1.0 / (rate_Hz * period_us * 1e-6);
+  set_key(cfg, "mode", "\"realtime\"");  // both [emulator] and [runner]
+  set_key(cfg, "time_scale", std::to_string(scale));
+  std::fprintf(stderr, "latency: emulator + runner in realtime at %.0f us (time scale %.3g) for %.1f s ...\n",
+               period_us, scale, seconds);
+  const pid_t emu = spawn({emulator_binary().string(), "--config", cfg.string(), "--stats-json",
+                           (out / "emulator.json").string(), "--fifo", "80"},
+                          out / "emulator.out");
+  const pid_t rt = spawn({runner_binary().string(), "--config", cfg.string(), "--json", (out / "runner.json").string(),
+                          "--start", "--fifo", "80"},
+                         out / "runner.out");
+  std::this_thread::sleep_for(std::chrono::duration<double>(seconds));
+  kill(rt, SIGTERM);
+  const int rt_rc = wait_for(rt, 30);
+  kill(emu, SIGTERM);
+  const int emu_rc = wait_for(emu, 30);
+  std::fprintf(stderr, "latency: cyclictest at %.0f us for %.1f s ...\n", period_us, seconds);
+  const fs::path ct_log = out / "cyclictest.json";
+  const pid_t ct = spawn({"/bin/bash", (fs::path(GYRO_HIL_SOURCE_DIR) / "tools/latency/run-cyclictest.sh").string(),
+                          "-i", std::to_string(static_cast<int>(period_us)), "-d", std::to_string(seconds)},
+                         ct_log);
+  const int ct_rc = wait_for(ct, seconds + 60);
+  json ctj;
+  {
+    std::ifstream f(ct_log);
+    std::string line;
+    while (std::getline(f, line))
+      if (!line.empty() && line[0] == '{') ctj = json::parse(line, nullptr, false);
+  }
+  const json rj = read_json(out / "runner.json"), ej = read_json(out / "emulator.json");
+  const json rl = rj.value("loop", json::object());
+  json report;
+  report["period_us"] = period_us;
+  report["time_scale"] = scale;
+  report["duration_s"] = seconds;
+  report["runner"] = {{"latency_us", rl.value("latency_us", json::object())}, {"overruns", rl.value("overruns", 0)},
+                      {"periods", rl.value("periods", 0)}, {"sched", rl.value("sched", "")},
+                      {"states", rj.value("states", json::array())}};
+  report["emulator"] = {{"latency_us", ej.value("latency_us", json::object())}, {"overruns", ej.value("overruns", 0)},
+                        {"periods", ej.value("periods", 0)}, {"sched", ej.value("sched", "")}};
+  report["cyclictest"] = ctj;
+  report["exit_codes"] = {{"runner", rt_rc}, {"emulator", emu_rc}, {"cyclictest", ct_rc}};
+  auto row = [](const char* name, const json& l, const std::string& extra) {
+    std::printf("%-12s %8.1f %8.1f %8.1f %9.1f   %s\n", name, l.value("min", NAN), l.value("avg", NAN),
+                l.value("p99", NAN), l.value("max", NAN), extra.c_str());
+  };
+  std::printf("wake-up latency at a %.0f us period (us)\n%-12s %8s %8s %8s %9s\n", period_us, "", "min", "avg",
+              "p99", "max");
+  row("gyro-rt", report["runner"]["latency_us"],
+      std::to_string(report["runner"]["overruns"].get<long>()) + " overruns, " +
+          report["runner"]["sched"].get<std::string>());
+  row("gyro-emulator", report["emulator"]["latency_us"],
+      std::to_string(report["emulator"]["overruns"].get<long>()) + " overruns, " +
+          report["emulator"]["sched"].get<std::string>());
+  row("cyclictest", ctj.value("latency_us", json::object()), ctj.is_object() && ctj.value("rt_priority", 0) > 0
+                                                                   ? "SCHED_FIFO " + std::to_string(ctj.value("rt_priority", 0))
+                                                                   : "");
+  std::ofstream(out / "report.json") << report.dump(2) << "\n";
+  if (!json_path.empty()) std::ofstream(json_path) << report.dump(2) << "\n";
+  return (rt_rc == 0 || rt_rc == 3) && emu_rc == 0 ? 0 : 1;
+}
+
+}  // namespace gyro::hil
