@@ -189,6 +189,8 @@ int main(int argc, char** argv) {
       out["trim"] = {{"vdc_V", r.trim.v.V_DC}, {"v_xx_V", r.trim.v.v_xx}, {"v_yy_V", r.trim.v.v_yy},
                      {"v_q_V", r.trim.v.v_q}, {"k_tuned_N_per_m", r.trim.k_tuned_N_per_m},
                      {"residual_h_rel_pct", 100 * r.verify.h_rel()}};
+    if (!r.record_x_m.empty())  // the identification record, for plots and re-analysis
+      out["identification_record"] = {{"fs_Hz", L.rc.control_rate_Hz}, {"x_m", r.record_x_m}, {"y_m", r.record_y_m}};
     out["operate"] = {{"start_device_s", r.operate_start_device_s}, {"end_device_s", run.device_time_s()},
                       {"phi_rad", r.phi_rad}, {"a_m", r.a_m}, {"b_m", r.b_m}};
     const auto ts = bus_->stats();

@@ -13,6 +13,7 @@
 #include <sys/socket.h>
 
 #include <chrono>
+#include <cstdlib>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -229,11 +230,11 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
   std::ofstream logf(out / "bus.log");
   BusLog log(logf);
   std::ofstream angle_csv(out / "angle.csv");
-  angle_csv << "t_s,phi_rad,a_m,b_m\n";
+  angle_csv << "t_s,phi_rad,ideal_rad,a_m,b_m\n";  // ideal: -int Omega dt since the first angle frame
   std::vector<std::string> states;
   bus::RunState state = bus::RunState::Idle;
   bool started = false, perturbed = false, stopping = false;
-  double t_op0 = -1, t_dev = 0;
+  double t_op0 = -1, t_dev = 0, angle_phi0 = 0, t_perturb = -1;
   std::uint8_t cmd_seq = 0;
   auto send_cmd = [&](bus::CommandCode c, double a0 = 0, double a1 = 0) {
     bus::Command cmd;
@@ -279,8 +280,13 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
           }
         } else if (const auto* a = std::get_if<bus::AngleOutput>(&m)) {
           const double t = static_cast<double>(a->device_time_ns) * 1e-9;
-          if (t_op0 < 0) t_op0 = t;
-          angle_csv << t << "," << a->phi_rad << "," << a->a_m << "," << a->b_m << "\n";
+          if (t_op0 < 0) {
+            t_op0 = t;
+            angle_phi0 = a->phi_rad;
+          }
+          angle_csv << t << "," << a->phi_rad << ","
+                    << angle_phi0 - (mc.rotation.integral(t) - mc.rotation.integral(t_op0)) << ","
+                    << a->a_m << "," << a->b_m << "\n";
         } else if (const auto* s = std::get_if<bus::CapacitanceSample>(&m)) {
           t_dev = static_cast<double>(s->device_time_ns) * 1e-9;
         } else if (const auto* p = std::get_if<bus::IdentifiedParams>(&m)) {
@@ -300,6 +306,7 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
     }
     if (t_op0 >= 0 && !perturbed && t_dev >= t_op0 + 0.5 * operate_s) {
       send_cmd(bus::CommandCode::AddPerturbation, 0.01, deg2rad(30));  // the paper's further 1 %
+      t_perturb = t_dev;
       perturbed = true;
     }
     if (!stopping && t_op0 >= 0 && t_dev >= t_op0 + operate_s) stopping = true;
@@ -340,7 +347,8 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
   report["operate"] = {{"duration_s", t1 - t0}, {"ideal_angle_deg", rad2deg(ideal)},
                        {"angle_deg", rad2deg(phi)}, {"angle_error_deg", rad2deg(phi - ideal)},
                        {"angle_error_rel", ideal != 0 ? (phi - ideal) / ideal : 0.0},
-                       {"perturbation_added", perturbed}};
+                       {"perturbation_added", perturbed}, {"perturbation_device_s", t_perturb},
+                       {"start_device_s", t0}};
   const json rb = rj.value("bus", json::object());
   report["bus"] = {{"frames_sent", rb.value("frames_sent", 0)}, {"frames_received", rb.value("frames_received", 0)},
                    {"frames_lost", rb.value("frames_lost", 0)}, {"bad_frames", rb.value("bad_frames", 0)},
@@ -382,6 +390,15 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
   const bool angle_ok = t0 > 0 && std::abs(rel) < 0.01;
   report["pass"] = {{"identified", id_ok}, {"angle", angle_ok}, {"runner_exit", rt_rc == 0}};
   std::ofstream(out / "report.json") << report.dump(2) << "\n";
+  angle_csv.close();  // complete before the plots read it
+  {
+    const std::string cmd = "/usr/bin/python3 '" + (fs::path(GYRO_HIL_SOURCE_DIR) / "tools/plots/demo_plots.py").string() +
+                            "' '" + out.string() + "'";
+    if (std::system(cmd.c_str()) != 0)
+      std::fprintf(stderr, "warning: plotting failed (%s); the data is in %s\n", cmd.c_str(), out.c_str());
+    else
+      std::printf("plots: %s/demo_identification.png, demo_voltages.png, demo_angle.png\n", out.c_str());
+  }
   if (!json_path.empty()) std::ofstream(json_path) << report.dump(2) << "\n";
   const bool ok = rt_rc == 0 && id_ok && angle_ok;
   std::printf("%s: identification %s (h %+.4f %%, alpha %+.4f deg; limits 0.05), angle %s (%.3f %%; limit 1 %%), "

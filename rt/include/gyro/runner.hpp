@@ -43,7 +43,7 @@ struct RunnerConfig {
   double settle_s = 0.5e-3;          // at 0 V before anything (front-end offset)
   double deflect_x_m = 0.1e-6;       // deflect-and-release amplitude
   double ramp_s = 3e-3;              // quasi-static ramp of the deflecting force
-  double record_s = 10e-3;           // identification record
+  double record_s = 20e-3;           // identification record (alpha std ~ T^-1/2, f ~ T^-3/2)
   double verify_deflect_m = 0.01e-6; // verification record after the trim
   double verify_record_s = 10e-3;
   double max_residual_h_rel = 0.005; // verification: worse -> FAULT
