@@ -58,6 +58,12 @@ void Runner::cycle(double t_wall_s, std::chrono::nanoseconds wait) {
   read(t_wall_s, wait, fresh);
   // Deadline: in every active state a silent source ends in FAULT (safe output).
   if (!fresh) ++n_.periods_without_sample;
+  // Lockstep: the source answers only after we write, so time spent waiting for our own
+  // identification must not count as its silence.
+  if (waited_for_job_) {
+    last_sample_wall_ = t_wall_s;
+    waited_for_job_ = false;
+  }
   if (state_ != RunState::Fault && state_ != RunState::Idle && have_any_sample_ &&
       t_wall_s - last_sample_wall_ > cfg_.sample_deadline_s)
     fault(FaultCode::SampleDeadline);
@@ -205,7 +211,10 @@ void Runner::start_identification(double kn_nom, bool) {
 }
 
 bool Runner::job_ready() {
-  if (cfg_.lockstep) job_.wait();
+  if (cfg_.lockstep) {
+    job_.wait();
+    waited_for_job_ = true;  // our own stall, not the source's silence (see cycle())
+  }
   return job_.wait_for(std::chrono::seconds(0)) == std::future_status::ready;
 }
 

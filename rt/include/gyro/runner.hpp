@@ -165,6 +165,7 @@ class Runner {
   Record rec_;                 // preallocated record buffer
   std::size_t rec_capacity_ = 0;
   std::future<Identified> job_;
+  bool waited_for_job_ = false;  // lockstep: the last cycle blocked on the identification
   // output
   bus::DriveVoltages drive_{};
   DriveVoltages ff_{};         // feedforward voltages in force
