@@ -228,3 +228,29 @@ TEST(Runner, RefusedTrimFaults) {
   b.run_until(RunState::Fault, 20000);
   EXPECT_EQ(b.run->fault(), FaultCode::TrimRefused);
 }
+
+TEST(Runner, CommandedVoltagesNeverExceedTheLimit) {
+  // A limit below what the deflect-and-release needs (about 5.4 V): clamped and counted,
+  // never sent above the limit, in any state.
+  Bench b;
+  b.cfg.voltage_limit_V = 3.0;
+  b.run = std::make_unique<Runner>(b.cfg, b.codec, b.mb.node(0));
+  b.dev->send_sample();
+  b.run->command(bus::CommandCode::StartCalibration);
+  double vmax = 0;
+  auto& mon = b.mb.node(2);
+  for (int i = 0; i < 30000 && b.run->state() != RunState::Fault; ++i) {
+    b.step();
+    bus::CanFrame f;
+    bus::DriveVoltages d;
+    while (mon.receive(f, std::chrono::nanoseconds(0)) == bus::IoStatus::Ok)
+      if (b.codec.decode(f, d) == bus::CodecStatus::Ok)
+        for (double v : d.V) vmax = std::max(vmax, std::abs(v));
+  }
+  EXPECT_LE(vmax, 3.0);
+  EXPECT_GT(b.run->counters().voltage_clamps, 0u);
+  // The trim needs about 12 V on some electrodes: refused, not applied clipped.
+  EXPECT_EQ(b.run->state(), RunState::Fault);
+  EXPECT_EQ(b.run->fault(), FaultCode::TrimRefused);
+  EXPECT_FALSE(b.run->results().trimmed);
+}

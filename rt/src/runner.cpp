@@ -320,6 +320,12 @@ void Runner::step_trim() {
         } catch (const std::exception&) {
           return fault(FaultCode::TrimRefused);
         }
+        // A trim the electrodes cannot carry within the limit would be applied clipped,
+        // i.e. wrong: refuse it rather than drive a mis-trimmed device.
+        const ElectrodeVoltages Vff = electrode_voltages(res_.trim.v);
+        double vmax = 0;
+        for (int k = 0; k < 4; ++k) vmax = std::max({vmax, std::abs(Vff.Vx[k]), std::abs(Vff.Vy[k])});
+        if (vmax > cfg_.voltage_limit_V) return fault(FaultCode::TrimRefused);
         res_.trimmed = true;
         ff_ = res_.trim.v;
         omega_eff_ = std::sqrt(res_.trim.k_tuned_N_per_m / cfg_.nominal.m_kg);
