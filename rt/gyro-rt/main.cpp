@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "gyro/bus/socketcan.hpp"
+#include "gyro/bus/bitrate.hpp"
 #include "gyro/bus/udp_bus.hpp"
 #include "gyro/config.hpp"
 #include "gyro/runner.hpp"
@@ -124,6 +125,15 @@ int main(int argc, char** argv) {
     if (!bus_) throw std::runtime_error(err);
     const bus::FrameCodec codec(L.bc);
     Runner run(L.rc, codec, *bus_);
+    // What a physical CAN FD bus would need: a sample and a drive frame every period.
+    const double frames_per_s = 2.0 * L.rc.control_rate_Hz * L.time_scale;
+    const double load = bus::canfd_bus_load(frames_per_s, bus::kSampleLen);
+    const double max_rate_Hz = 1.0 / (2.0 * bus::canfd_frame_time_s(bus::kSampleLen));
+    if (load > 0.7)
+      std::fprintf(stderr,
+                   "gyro-rt: warning: %.0f frames/s of 48 bytes need %.1fx a 1/8 Mbit/s CAN FD bus; only vcan or the "
+                   "UDP bus can carry this (a physical bus holds a control rate of at most %.0f Hz)\n",
+                   frames_per_s, load, 0.7 * max_rate_Hz);
     std::string sched = "other";
     if (fifo > 0 && !L.rc.lockstep) {
       sched_param sp{};
@@ -202,6 +212,9 @@ int main(int argc, char** argv) {
     double avg = 0;
     for (double v : lat_us) avg += v;
     if (!lat_us.empty()) avg /= static_cast<double>(lat_us.size());
+    out["can_fd_bus"] = {{"frames_per_s", frames_per_s}, {"load_at_1_8_Mbit_s", load},
+                         {"max_control_rate_Hz_at_70pct_load", 0.7 * max_rate_Hz},
+                         {"bit_rate_needed_Mbit_s", frames_per_s * bus::canfd_frame_bits(bus::kSampleLen) * 1e-6}};
     out["loop"] = {{"mode", L.mode}, {"sched", sched}, {"periods", n.periods}, {"periods_per_s", static_cast<double>(n.samples) / std::max(loop_wall, 1e-9)},  // answered samples
                    {"samples", n.samples},
                    {"overruns", overruns}, {"resyncs", resyncs},
