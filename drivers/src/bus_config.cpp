@@ -121,25 +121,11 @@ BusConfig read_bus_table(const toml::table& t, const std::string& source) {
 
 BusConfig parse_bus_config(const std::string& text, const std::string& source) {
   toml::table root;
-  try {
-    root = toml::parse(text, source);
-  } catch (const toml::parse_error& e) {
-    std::ostringstream os;
-    os << source << ":" << e.source().begin.line << ": " << e.description();
-    throw ConfigError(os.str());
-  }
-  const toml::node* n = root.get("bus");
-  if (!n) return BusConfig{};
-  if (!n->is_table()) throw ConfigError(where(source, *n) + ": bus: must be a table");
-  return read_bus_table(*n->as_table(), source);
+  parse_toml(text, source, root);
+  const toml::table* t = config_table(root, "bus", source);
+  return t ? read_bus_table(*t, source) : BusConfig{};
 }
 
-BusConfig load_bus_config(const std::string& path) {
-  std::ifstream f(path);
-  if (!f) throw ConfigError(path + ": cannot open");
-  std::ostringstream ss;
-  ss << f.rdbuf();
-  return parse_bus_config(ss.str(), path);
-}
+BusConfig load_bus_config(const std::string& path) { return parse_bus_config(read_config_file(path), path); }
 
 }  // namespace gyro::bus

@@ -71,16 +71,6 @@ void TableReader::finish() {
 
 namespace {
 
-const toml::table* subtable(const toml::table& root, const std::string& name,
-                            const std::string& source) {
-  const auto* n = root.get(name);
-  if (!n) return nullptr;
-  if (!n->is_table())
-    throw ConfigError(source + ":" + std::to_string(n->source().begin.line) + ": " + name +
-                      ": must be a table");
-  return n->as_table();
-}
-
 void read_device(const toml::table& t, const std::string& src, DeviceParams& p) {
   TableReader r(t, "device.", src);
   p.m_kg = r.number("m_kg", p.m_kg);
@@ -175,13 +165,7 @@ void read_rotation(const toml::table& t, const std::string& src, RotationProfile
 ModelConfig parse_model_config(const std::string& text, const std::string& source,
                                const std::set<std::string>& other_tables) {
   toml::table root;
-  try {
-    root = toml::parse(text, source);
-  } catch (const toml::parse_error& e) {
-    std::ostringstream os;
-    os << source << ":" << e.source().begin.line << ": " << e.description();
-    throw ConfigError(os.str());
-  }
+  parse_toml(text, source, root);
   ModelConfig cfg;
   for (const auto& [k, v] : root) {
     const std::string key(k.str());
@@ -189,9 +173,9 @@ ModelConfig parse_model_config(const std::string& text, const std::string& sourc
       throw ConfigError(source + ":" + std::to_string(v.source().begin.line) + ": " + key +
                         ": unknown table or key");
   }
-  if (const auto* t = subtable(root, "electrodes", source)) read_electrodes(*t, source, cfg.device.el);
-  if (const auto* t = subtable(root, "device", source)) read_device(*t, source, cfg.device);
-  if (const auto* t = subtable(root, "rotation", source)) read_rotation(*t, source, cfg.rotation);
+  if (const auto* t = config_table(root, "electrodes", source)) read_electrodes(*t, source, cfg.device.el);
+  if (const auto* t = config_table(root, "device", source)) read_device(*t, source, cfg.device);
+  if (const auto* t = config_table(root, "rotation", source)) read_rotation(*t, source, cfg.rotation);
   try {
     cfg.device.validate();
   } catch (const std::invalid_argument& e) {
@@ -201,11 +185,35 @@ ModelConfig parse_model_config(const std::string& text, const std::string& sourc
 }
 
 ModelConfig load_model_config(const std::string& path, const std::set<std::string>& other) {
+  return parse_model_config(read_config_file(path), path, other);
+}
+
+std::string read_config_file(const std::string& path) {
   std::ifstream f(path);
   if (!f) throw ConfigError(path + ": cannot open");
   std::ostringstream ss;
   ss << f.rdbuf();
-  return parse_model_config(ss.str(), path, other);
+  return ss.str();
+}
+
+void parse_toml(const std::string& text, const std::string& source, toml::table& out) {
+  try {
+    out = toml::parse(text, source);
+  } catch (const toml::parse_error& e) {
+    std::ostringstream os;
+    os << source << ":" << e.source().begin.line << ": " << e.description();
+    throw ConfigError(os.str());
+  }
+}
+
+const toml::table* config_table(const toml::table& root, const std::string& name,
+                                const std::string& source) {
+  const auto* n = root.get(name);
+  if (!n) return nullptr;
+  if (!n->is_table())
+    throw ConfigError(source + ":" + std::to_string(n->source().begin.line) + ": " + name +
+                      ": must be a table");
+  return n->as_table();
 }
 
 }  // namespace gyro

@@ -76,16 +76,9 @@ EmulatorConfig parse_emulator_config(const std::string& text, const std::string&
   c.model = parse_model_config(text, source, {"bus", "emulator", "runner", "demo"});
   c.bus = bus::parse_bus_config(text, source);
   toml::table root;
-  try {
-    root = toml::parse(text, source);
-  } catch (const toml::parse_error& e) {  // unreachable: parse_model_config parsed it
-    throw ConfigError(source + ": " + std::string(e.description()));
-  }
-  if (const auto* n = root.get("emulator")) {
-    if (!n->is_table())
-      throw ConfigError(source + ":" + std::to_string(n->source().begin.line) +
-                        ": emulator: must be a table");
-    c.emulator = read_emulator_table(*n->as_table(), source, c.bus, c.model.device);
+  parse_toml(text, source, root);
+  if (const toml::table* t = config_table(root, "emulator", source)) {
+    c.emulator = read_emulator_table(*t, source, c.bus, c.model.device);
   } else if (c.bus.transport == "udp" && c.emulator.node >= c.bus.udp_ports.size()) {
     throw ConfigError(source + ": emulator.node: must index bus.udp_ports");
   }
@@ -93,11 +86,7 @@ EmulatorConfig parse_emulator_config(const std::string& text, const std::string&
 }
 
 EmulatorConfig load_emulator_config(const std::string& path) {
-  std::ifstream f(path);
-  if (!f) throw ConfigError(path + ": cannot open");
-  std::ostringstream ss;
-  ss << f.rdbuf();
-  return parse_emulator_config(ss.str(), path);
+  return parse_emulator_config(read_config_file(path), path);
 }
 
 // --- latency -------------------------------------------------------------------------

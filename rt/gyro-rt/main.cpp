@@ -50,16 +50,18 @@ struct Loaded {
 
 Loaded load(const std::string& path) {
   Loaded L;
-  const ModelConfig mc = load_model_config(path, {"bus", "emulator", "runner", "demo"});
+  // One read of the file; each component's reader takes its own tables from the text.
+  const std::string text = read_config_file(path);
+  const ModelConfig mc = parse_model_config(text, path, {"bus", "emulator", "runner", "demo"});
   L.rc.nominal = mc.device;
   // The runner knows the nominal device only: its anisoelasticity is what it measures.
   L.rc.nominal.h_N_per_m = 0;
   L.rc.nominal.alpha_rad = 0;
   L.rc.nominal.perturb_h_N_per_m = 0;
-  L.bc = bus::load_bus_config(path);
-  std::ifstream f(path);
-  const toml::table root = toml::parse(f, path);
-  if (const auto* t = root.get_as<toml::table>("runner")) {
+  L.bc = bus::parse_bus_config(text, path);
+  toml::table root;
+  parse_toml(text, path, root);
+  if (const toml::table* t = config_table(root, "runner", path)) {
     TableReader r(*t, "runner.", path);
     auto& c = L.rc;
     L.mode = r.text("mode", L.mode);

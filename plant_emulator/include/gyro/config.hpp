@@ -32,6 +32,15 @@ ModelConfig parse_model_config(const std::string& text, const std::string& sourc
 ModelConfig load_model_config(const std::string& path,
                               const std::set<std::string>& other_tables = {});
 
+// Shared by every component's configuration reader:
+// the file's text (ConfigError "path: cannot open" when unreadable);
+std::string read_config_file(const std::string& path);
+// the parsed document (a syntax error is a ConfigError "source:line: what");
+void parse_toml(const std::string& text, const std::string& source, toml::table& out);
+// the top-level table `name`, nullptr when absent, ConfigError when it is not a table.
+const toml::table* config_table(const toml::table& root, const std::string& name,
+                                const std::string& source);
+
 // Helpers for other components' tables (throw ConfigError naming source:line: field).
 class TableReader {
  public:
