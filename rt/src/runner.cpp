@@ -196,7 +196,7 @@ void Runner::set_drive(const DriveVoltages& v) {
   drive_.mode = state_ == RunState::Operate ? bus::DriveMode::Operate : bus::DriveMode::Excite;
 }
 
-void Runner::start_identification(double kn_nom, bool) {
+void Runner::start_identification(double kn_nom) {
   // Copy the record into the job (the only allocation, once per identification).
   job_ = std::async(std::launch::async, [r = rec_, m = cfg_.nominal.m_kg, kn_nom] {
     // The worker must not compete with the real-time loop: drop to SCHED_OTHER (a
@@ -227,7 +227,7 @@ void Runner::update(bool fresh) {
     case RunState::Fault: drive_safe(); break;
     case RunState::Calibrate: step_calibrate(); break;
     case RunState::Trim: step_trim(); break;
-    case RunState::Operate: step_operate(fresh); break;
+    case RunState::Operate: step_operate(); break;
   }
   // phase_n_ counts the periods already spent in the current phase.
   if (state_ == before && phase_ == phase_before) {
@@ -284,7 +284,7 @@ void Runner::step_calibrate() {
       if (static_cast<long>(rec_.x_m.size()) >= periods(cfg_.record_s, fs)) {
         res_.record_x_m = rec_.x_m;
         res_.record_y_m = rec_.y_m;
-        start_identification(cfg_.nominal.kn_N_per_m, false);
+        start_identification(cfg_.nominal.kn_N_per_m);
         phase_ = Phase::Identify;
       }
       break;
@@ -357,7 +357,7 @@ void Runner::step_trim() {
       rec_.x_m.push_back(q_.x());
       rec_.y_m.push_back(q_.y());
       if (static_cast<long>(rec_.x_m.size()) >= periods(cfg_.verify_record_s, fs)) {
-        start_identification(res_.trim.k_tuned_N_per_m, true);
+        start_identification(res_.trim.k_tuned_N_per_m);
         phase_ = Phase::Identify;
       }
       break;
@@ -386,7 +386,7 @@ void Runner::step_trim() {
 // OPERATE: quiet the residual motion (velocity feedback from the estimator), excite the
 // pattern along x quasi-statically, release, then dual stage control with an amplitude
 // loop; phi is measured from the release.
-void Runner::step_operate(bool) {
+void Runner::step_operate() {
   const double fs = cfg_.control_rate_Hz;
   const double m = cfg_.nominal.m_kg;
   if (phase_ == Phase::Settle) {

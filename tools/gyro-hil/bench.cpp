@@ -25,8 +25,7 @@ int cmd_bench(const std::string& cfg_tmpl, const std::string& transport, long pe
               const std::string& out_dir, const std::string& json_path) {
   const fs::path out(out_dir);
   fs::create_directories(out);
-  std::string tmpl = cfg_tmpl;
-  if (fs::path(tmpl).filename() == "demo.toml") tmpl = (fs::path(tmpl).parent_path() / "bench.toml").string();
+  const std::string tmpl = two_node_template(cfg_tmpl);
   if (transport != "udp")
     throw std::runtime_error("bench: transport '" + transport +
                              "' needs the runner and emulator on SocketCAN, which this build cannot open here "
@@ -38,22 +37,13 @@ int cmd_bench(const std::string& cfg_tmpl, const std::string& transport, long pe
     std::fprintf(stderr, "bench: UDP ping-pong (%s), %ld round trips ...\n", tag, n_ping);
     const fs::path log = out / (std::string("pingpong-") + tag + ".json");
     const pid_t p = spawn({(exe_dir() / "pingpong" / "udp_pingpong").string(), std::to_string(n_ping)}, log);
-    if (wait_for(p, 300) != 0) throw std::runtime_error("udp_pingpong failed: see " + log.string());
-    std::ifstream pf(log);
-    std::string line, last;
-    while (std::getline(pf, line))
-      if (!line.empty() && line[0] == '{') last = line;
-    return json::parse(last);
+    const json j = wait_for(p, 300) == 0 ? last_json_line(log) : json(json::value_t::discarded);
+    if (j.is_discarded()) throw std::runtime_error("udp_pingpong failed: see " + log.string());
+    return j;
   };
   const json ping_before = pingpong("before");
   // 2. Emulator and runner, lockstep, two nodes on free ports.
-  std::string err;
-  std::vector<std::uint16_t> ports;
-  {
-    auto g = bus::UdpBus::open_group(2, err);
-    if (g.size() != 2) throw std::runtime_error(err);
-    ports = {g[0]->local_port(), g[1]->local_port()};
-  }
+  const std::vector<std::uint16_t> ports = free_udp_ports(2);
   const fs::path cfg = out / "bench-run.toml";
   write_run_config(tmpl, cfg, ports);
   std::fprintf(stderr, "bench: emulator + runner, %ld lockstep periods over udp ...\n", periods);

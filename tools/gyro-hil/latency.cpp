@@ -39,15 +39,8 @@ int cmd_latency(const std::string& cfg_tmpl, double period_us, double seconds, c
                 const std::string& json_path) {
   const fs::path out(out_dir);
   fs::create_directories(out);
-  std::string tmpl = cfg_tmpl;
-  if (fs::path(tmpl).filename() == "demo.toml") tmpl = (fs::path(tmpl).parent_path() / "bench.toml").string();
-  std::string err;
-  std::vector<std::uint16_t> ports;
-  {
-    auto g = bus::UdpBus::open_group(2, err);
-    if (g.size() != 2) throw std::runtime_error(err);
-    ports = {g[0]->local_port(), g[1]->local_port()};
-  }
+  const std::string tmpl = two_node_template(cfg_tmpl);
+  const std::vector<std::uint16_t> ports = free_udp_ports(2);
   const fs::path cfg = out / "latency-run.toml";
   write_run_config(tmpl, cfg, ports);
   // device seconds per wall second: one 5 us control period per wall period
@@ -74,13 +67,8 @@ int cmd_latency(const std::string& cfg_tmpl, double period_us, double seconds, c
                           "-i", std::to_string(static_cast<int>(period_us)), "-d", std::to_string(seconds)},
                          ct_log);
   const int ct_rc = wait_for(ct, seconds + 60);
-  json ctj;
-  {
-    std::ifstream f(ct_log);
-    std::string line;
-    while (std::getline(f, line))
-      if (!line.empty() && line[0] == '{') ctj = json::parse(line, nullptr, false);
-  }
+  json ctj = last_json_line(ct_log);
+  if (ctj.is_discarded()) ctj = json::object();  // cyclictest could not run: reported empty
   const json rj = read_json(out / "runner.json"), ej = read_json(out / "emulator.json");
   const json rl = rj.value("loop", json::object());
   json report;

@@ -1,5 +1,7 @@
 #include "procs.hpp"
 
+#include "gyro/bus/udp_bus.hpp"
+
 #include <fcntl.h>
 #include <signal.h>
 #include <spawn.h>
@@ -75,6 +77,28 @@ void write_run_config(const fs::path& tmpl, const fs::path& out, const std::vect
   if (!std::regex_search(text, re)) throw std::runtime_error(tmpl.string() + ": [bus] needs udp_ports");
   text = std::regex_replace(text, re, repl);
   std::ofstream(out) << text;
+}
+
+std::vector<std::uint16_t> free_udp_ports(std::size_t n) {
+  std::string err;
+  const auto g = bus::UdpBus::open_group(n, err);
+  if (g.size() != n) throw std::runtime_error(err);
+  std::vector<std::uint16_t> ports;
+  for (const auto& b : g) ports.push_back(b->local_port());
+  return ports;
+}
+
+std::string two_node_template(const std::string& cfg) {
+  const fs::path p(cfg);
+  return p.filename() == "demo.toml" ? (p.parent_path() / "bench.toml").string() : cfg;
+}
+
+json last_json_line(const fs::path& log) {
+  std::ifstream f(log);
+  std::string line, last;
+  while (std::getline(f, line))
+    if (!line.empty() && line[0] == '{') last = line;
+  return json::parse(last, nullptr, false);
 }
 
 fs::path emulator_binary() { return exe_dir().parent_path() / "plant_emulator" / "gyro-emulator"; }

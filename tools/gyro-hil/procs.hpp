@@ -21,6 +21,13 @@ std::filesystem::path exe_dir();
 // Binaries of the build tree, next to this one.
 std::filesystem::path emulator_binary();
 std::filesystem::path runner_binary();
+// Ports free now on 127.0.0.1 (bound, then released for the children to bind).
+std::vector<std::uint16_t> free_udp_ports(std::size_t n);
+// The two-node template for `cfg` (config/demo.toml has three nodes: bench.toml beside it).
+std::string two_node_template(const std::string& cfg);
+// The last line of a tool's output that is a JSON object; discarded (is_discarded()) when
+// there is none or it does not parse.
+nlohmann::json last_json_line(const std::filesystem::path& log);
 // The template with [bus] udp_ports replaced by `ports`.
 void write_run_config(const std::filesystem::path& tmpl, const std::filesystem::path& out,
                       const std::vector<std::uint16_t>& ports);

@@ -25,10 +25,6 @@ namespace {
 
 double pct(double v) { return 100.0 * v; }
 
-struct Truth {
-  double h_rel, alpha_deg, kn;
-};
-
 json id_json(const Identified& id, double kn_norm) {
   return {{"h_rel_pct", pct(id.h_N_per_m / kn_norm)},
           {"alpha_deg", rad2deg(id.alpha_rad)},

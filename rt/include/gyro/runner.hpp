@@ -136,10 +136,10 @@ class Runner {
   void fault(FaultCode f);
   void drive_safe();
   void set_drive(const DriveVoltages& v);
-  void start_identification(double kn_nom, bool electrostatics_on);
+  void start_identification(double kn_nom);
   void step_calibrate();
   void step_trim();
-  void step_operate(bool fresh);
+  void step_operate();
   bool job_ready();
 
   RunnerConfig cfg_;
