@@ -12,7 +12,8 @@
 # In the VM the host's root file system is mounted read-only and COMMAND runs chrooted
 # into it, in the current directory, so the build tree, candump/cansend and python3 are
 # the host's own.  Writable inside: OUTDIR (the host folder itself, shared over 9p),
-# /tmp, /var/tmp, /run and /dev/shm (tmpfs, lost at the end).  Environment passed in:
+# /tmp, /var/tmp, /run and /dev/shm (tmpfs, lost at the end; the repository, the working
+# folder and GYRO_VCAN_KEEP stay visible, read-only, when they lie under one of them).  Environment passed in:
 # every GYRO_*, GTEST_*, REQUIRE_VCAN* and PYTHON* variable; PATH is Debian's default
 # (GYRO_VCAN_PATH to change it: shims such as pyenv's are slow under emulation).
 # GYRO_IN_VM=1 is set inside.  No network in the VM.
@@ -41,6 +42,7 @@ note() { echo "$prog: $*" >&2; }
 
 [[ $# -ge 3 && $2 == "--" ]] || { sed -n '2,30p' "$0" >&2; die "usage: $0 OUTDIR -- COMMAND [ARG...]"; }
 outdir=$1
+repo_root=$(cd "$(dirname "$(readlink -f "$0")")/../.." && pwd -P)
 shift 2
 mkdir -p "$outdir" || die "cannot create $outdir"
 outdir=$(cd "$outdir" && pwd -P)
@@ -221,10 +223,20 @@ ln -sf /proc/self/fd/1 $m/dev/stdout
 ln -sf /proc/self/fd/2 $m/dev/stderr
 mount -t devpts devpts $m/dev/pts
 mount -t tmpfs shm $m/dev/shm
+# The host folders the run needs (the repository, the working folder, GYRO_VCAN_KEEP) stay
+# visible when they lie under a folder that gets a tmpfs: a clone in /tmp, say.  The host
+# root is mounted a second time, read-only, and those folders are bound back from it.
+mkdir -p /host
+mount -t 9p -o "$o9p,ro,cache=loose" hostroot /host || fail "cannot mount the host root again"
 for d in /tmp /var/tmp /run; do
   [ -d "$m$d" ] && { mount -t tmpfs tmp "$m$d" || fail "tmpfs on $d"; }
 done
 chmod 1777 $m/tmp $m/var/tmp 2>/dev/null
+for k in $GYRO_KEEP; do
+  case "$k" in /tmp/*|/var/tmp/*|/run/*) ;; *) continue ;; esac
+  [ -d "/host$k" ] || continue
+  mkdir -p "$m$k" && mount -o bind "/host$k" "$m$k" || fail "cannot keep $k visible"
+done
 # OUTDIR under /tmp, /var/tmp or /run: make its mount point on the tmpfs.
 [ -d "$m$GYRO_OUT" ] || mkdir -p "$m$GYRO_OUT" 2>/dev/null
 mount -o bind /out "$m$GYRO_OUT" || fail "cannot bind the out share onto $GYRO_OUT"
@@ -250,6 +262,8 @@ for spec in $ifaces; do
 done
 {
   printf 'GYRO_OUT=%q\n' "$outdir"
+  keep="$repo_root $(pwd -P) ${GYRO_VCAN_KEEP:-}"
+  printf 'GYRO_KEEP=%q\n' "$keep"
   printf 'GYRO_SETUP=%q\n' "$setup_cmd"
 } > "$state/vm.env"
 ( cd "$ird" && find . | cpio -o -H newc --quiet | gzip -1 ) > "$work/initrd.gz" || die "cpio failed"
