@@ -224,19 +224,23 @@ ln -sf /proc/self/fd/2 $m/dev/stderr
 mount -t devpts devpts $m/dev/pts
 mount -t tmpfs shm $m/dev/shm
 # The host folders the run needs (the repository, the working folder, GYRO_VCAN_KEEP) stay
-# visible when they lie under a folder that gets a tmpfs: a clone in /tmp, say.  The host
-# root is mounted a second time, read-only, and those folders are bound back from it.
-mkdir -p /host
-mount -t 9p -o "$o9p,ro,cache=loose" hostroot /host || fail "cannot mount the host root again"
+# visible when they lie under a folder that gets a tmpfs: a clone in /tmp, say.  They are
+# bound aside first (a 9p tag cannot be mounted twice) and bound back over the tmpfs.
+keep_n=0
+for k in $GYRO_KEEP; do
+  case "$k" in /tmp/*|/var/tmp/*|/run/*) ;; *) continue ;; esac
+  [ -d "$m$k" ] || continue
+  keep_n=$((keep_n + 1))
+  mkdir -p "/keep/$keep_n" && mount -o bind "$m$k" "/keep/$keep_n" || fail "cannot keep $k"
+  echo "$keep_n $k" >> /keep.list
+done
 for d in /tmp /var/tmp /run; do
   [ -d "$m$d" ] && { mount -t tmpfs tmp "$m$d" || fail "tmpfs on $d"; }
 done
 chmod 1777 $m/tmp $m/var/tmp 2>/dev/null
-for k in $GYRO_KEEP; do
-  case "$k" in /tmp/*|/var/tmp/*|/run/*) ;; *) continue ;; esac
-  [ -d "/host$k" ] || continue
-  mkdir -p "$m$k" && mount -o bind "/host$k" "$m$k" || fail "cannot keep $k visible"
-done
+[ -f /keep.list ] && while read -r n k; do
+  mkdir -p "$m$k" && mount -o bind "/keep/$n" "$m$k" || fail "cannot keep $k visible"
+done < /keep.list
 # OUTDIR under /tmp, /var/tmp or /run: make its mount point on the tmpfs.
 [ -d "$m$GYRO_OUT" ] || mkdir -p "$m$GYRO_OUT" 2>/dev/null
 mount -o bind /out "$m$GYRO_OUT" || fail "cannot bind the out share onto $GYRO_OUT"
