@@ -10,6 +10,27 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 add_compile_options(-Wall -Wextra -Wpedantic)
 
+# Sanitized build (tests/sanitize/run-sanitized.sh): AddressSanitizer + UBSan on every
+# target, an undefined-behaviour finding aborts the test that hit it.
+option(GYRO_SANITIZE "Build with -fsanitize=address,undefined (tests/sanitize)" OFF)
+if(GYRO_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined -fno-omit-frame-pointer
+                   -fno-sanitize-recover=undefined)
+endif()
+# libFuzzer targets (tests/fuzz/run-fuzz.sh; clang only): the libraries get the fuzzer's
+# coverage instrumentation, ASan and UBSan; the fuzz executables link the libFuzzer main.
+option(GYRO_FUZZ "Build the libFuzzer targets in tests/fuzz (clang)" OFF)
+if(GYRO_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "GYRO_FUZZ needs clang: -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined)
+endif()
+
 # Debian 12 packages (see tools/install-deps.sh)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(Boost 1.74 REQUIRED)            # header-only: Odeint, Math (Brent), Asio

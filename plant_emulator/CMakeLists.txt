@@ -15,13 +15,13 @@ set_source_files_properties(src/integrator.cpp PROPERTIES COMPILE_OPTIONS -Wno-m
 # gyro_emulator: the device on the bus (lockstep/realtime protocol, commands, faults);
 # pure of clocks and sockets, stepped in process by tests.  gyro_drivers is defined in
 # drivers/ after this directory; CMake resolves target names at generate time.
-add_library(gyro_emulator src/emulator.cpp)
+add_library(gyro_emulator src/emulator.cpp src/free_run.cpp)
 target_include_directories(gyro_emulator PUBLIC include)
 target_link_libraries(gyro_emulator PUBLIC gyro_model gyro_drivers PRIVATE tomlplusplus::tomlplusplus)
 
 # gyro-emulator: the process, a thin loop over a Transport.
 add_executable(gyro-emulator gyro-emulator/main.cpp)
-target_link_libraries(gyro-emulator PRIVATE gyro_emulator CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(gyro-emulator PRIVATE gyro_emulator gyro_calibration CLI11::CLI11 nlohmann_json::nlohmann_json)
 
 # Command-line behaviour of gyro-emulator (ctest -R Emulator): bad configuration gets an
 # error naming file, line and field; the realtime loop runs N periods and reports them.

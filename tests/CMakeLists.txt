@@ -13,6 +13,7 @@ gyro_test(test_drivers gyro_drivers)
 gyro_test(test_estimator gyro_studies)
 gyro_test(test_runner gyro_runner)
 gyro_test(test_emulator gyro_emulator)
+gyro_test(test_discrepancy gyro_calibration gyro_emulator)
 
 # Command-line behaviour of gyro-sim: bad configuration gets a clear error naming the field.
 set(BAD ${CMAKE_CURRENT_SOURCE_DIR}/data/bad)
@@ -62,3 +63,17 @@ set_tests_properties(latency_smoke PROPERTIES LABELS latency TIMEOUT 120
 add_test(NAME process_kill_emulator COMMAND /usr/bin/python3
          ${CMAKE_CURRENT_SOURCE_DIR}/process/test_kill_emulator.py ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(process_kill_emulator PROPERTIES LABELS process TIMEOUT 120)
+# Reliability (issue 5): the fault-injection matrix over the UDP bus, one test per case
+# (tests/process/fault_matrix.py --list; table in README "Reliability: fault matrix and
+# soak"), and a short soak (the 10^7-period one: gyro-hil soak --periods 10000000).
+foreach(case emulator_killed_operate emulator_restarted runner_killed drop_1pct drop_10pct
+        drop_burst_100 silence_beyond_deadline delayed duplicate_reorder corrupted wrong_length
+        unknown_ids nan_out_of_range voltage_limit trim_margin command_states
+        error_frames_bus_off flood_third_node)
+  add_test(NAME fault_${case} COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/process/fault_matrix.py
+           ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR} --case ${case} --out ${CMAKE_CURRENT_BINARY_DIR}/fault_matrix)
+  set_tests_properties(fault_${case} PROPERTIES LABELS process TIMEOUT 240)
+endforeach()
+add_test(NAME soak_udp_short COMMAND gyro-hil soak --periods 200000 --progress-s 2
+         --out ${CMAKE_CURRENT_BINARY_DIR}/soak_short)
+set_tests_properties(soak_udp_short PROPERTIES LABELS process TIMEOUT 300)

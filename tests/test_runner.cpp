@@ -24,6 +24,11 @@ struct Device {
   double noise_m;
   std::mt19937_64 rng{5};
   bool silent = false;
+  int drop_next = 0;             // swallow this many sample transmissions (a lost frame)
+  int repeats = 0;               // lockstep retries answered (the emulator's behaviour)
+  bool have_drive = false;
+  std::uint16_t last_drive_seq = 0;
+  bus::CanFrame last_frame{};
   const bus::FrameCodec& codec;
   bus::Transport& node;
 
@@ -40,15 +45,29 @@ struct Device {
     s.seq = seq;
     s.device_time_ns = static_cast<std::uint64_t>(std::llround(t * 1e9));
     for (int k = 0; k < 8; ++k) s.C_fF[k] = C[k] * 1e15;
-    bus::CanFrame f;
-    ASSERT_EQ(codec.encode(s, f), bus::CodecStatus::Ok);
-    node.send(f);
+    ASSERT_EQ(codec.encode(s, last_frame), bus::CodecStatus::Ok);
+    transmit();
+  }
+  void transmit() {
+    if (drop_next > 0) {
+      --drop_next;
+      return;
+    }
+    node.send(last_frame);
   }
   void serve() {
     bus::CanFrame f;
     while (node.receive(f, std::chrono::nanoseconds(0)) == bus::IoStatus::Ok) {
       bus::DriveVoltages d;
-      if (codec.decode(f, d) != bus::CodecStatus::Ok || d.answers_seq != seq) continue;
+      if (codec.decode(f, d) != bus::CodecStatus::Ok) continue;
+      if (have_drive && d.answers_seq == static_cast<std::uint16_t>(seq - 1) && d.seq == last_drive_seq) {
+        ++repeats;  // the runner never got the sample: send it again
+        if (!silent) transmit();
+        continue;
+      }
+      if (d.answers_seq != seq) continue;
+      have_drive = true;
+      last_drive_seq = d.seq;
       PlantInput in;
       if (d.mode != bus::DriveMode::Safe)
         for (int k = 0; k < 4; ++k) {
@@ -253,4 +272,195 @@ TEST(Runner, CommandedVoltagesNeverExceedTheLimit) {
   EXPECT_EQ(b.run->state(), RunState::Fault);
   EXPECT_EQ(b.run->fault(), FaultCode::TrimRefused);
   EXPECT_FALSE(b.run->results().trimmed);
+}
+
+// ---- safety limits (issue 5): commands only from the command ID and in their states,
+// trim margin, bus-off, lockstep retries and sequence numbers -----------------------------
+
+namespace {
+bus::CanFrame command_frame(const bus::FrameCodec& codec, bus::CommandCode c, std::uint8_t seq = 0) {
+  bus::Command cmd;
+  cmd.seq = seq;
+  cmd.code = c;
+  bus::CanFrame f;
+  EXPECT_EQ(codec.encode(cmd, f), bus::CodecStatus::Ok);
+  return f;
+}
+std::vector<bus::DriveVoltages> drives_seen(Bench& b) {
+  std::vector<bus::DriveVoltages> out;
+  bus::CanFrame f;
+  bus::DriveVoltages d;
+  while (b.mb.node(2).receive(f, std::chrono::nanoseconds(0)) == bus::IoStatus::Ok)
+    if (b.codec.decode(f, d) == bus::CodecStatus::Ok) out.push_back(d);
+  return out;
+}
+}  // namespace
+
+TEST(Runner, CommandsOverTheBusOnlyFromTheCommandIdAndInTheirStates) {
+  Bench b;
+  auto& other = b.mb.node(2);
+  b.step(5);
+  other.send(command_frame(b.codec, bus::CommandCode::StartCalibration, 1));
+  b.step(50);
+  ASSERT_EQ(b.run->state(), RunState::Calibrate);
+  // OPERATE from a third node during CALIBRATE: refused and counted, calibration goes on.
+  other.send(command_frame(b.codec, bus::CommandCode::Operate, 2));
+  b.step(3);
+  EXPECT_EQ(b.run->state(), RunState::Calibrate);
+  EXPECT_EQ(b.run->counters().commands, 2u);
+  EXPECT_EQ(b.run->counters().commands_refused, 1u);
+  // The same (valid, sealed) Stop payload on another ID is not a command: never acted on.
+  bus::CanFrame wrong = command_frame(b.codec, bus::CommandCode::Stop, 3);
+  wrong.id = b.codec.config().ids.command + 1;
+  other.send(wrong);
+  b.step(3);
+  EXPECT_FALSE(b.run->stop_requested());
+  EXPECT_EQ(b.run->counters().commands, 2u);
+  EXPECT_EQ(b.run->counters().bad_by_status[static_cast<int>(bus::CodecStatus::UnknownId)], 1u);
+  // Rearm outside FAULT: refused.
+  other.send(command_frame(b.codec, bus::CommandCode::Rearm, 4));
+  b.step(3);
+  EXPECT_EQ(b.run->state(), RunState::Calibrate);
+  EXPECT_EQ(b.run->counters().commands_refused, 2u);
+  // In FAULT neither StartCalibration nor Operate is taken: FAULT stays latched until Rearm.
+  b.dev->silent = true;
+  for (int i = 0; i < 10; ++i) {
+    b.wall += 0.01;
+    b.step();
+  }
+  ASSERT_EQ(b.run->state(), RunState::Fault);
+  b.dev->silent = false;
+  other.send(command_frame(b.codec, bus::CommandCode::StartCalibration, 5));
+  other.send(command_frame(b.codec, bus::CommandCode::Operate, 6));
+  b.step(3);
+  EXPECT_EQ(b.run->state(), RunState::Fault);
+  EXPECT_EQ(b.run->counters().commands_refused, 4u);
+  other.send(command_frame(b.codec, bus::CommandCode::Rearm, 7));
+  b.step(1);
+  EXPECT_EQ(b.run->state(), RunState::Idle);
+  EXPECT_EQ(b.run->fault(), FaultCode::None);
+}
+
+TEST(Runner, TrimMarginIsConfigurableAndEnforced) {
+  // The margin must be positive: a zero or negative one would let the trim reach k <= 0.
+  for (double bad : {0.0, -0.1, std::nan("")}) {
+    Bench b;
+    b.cfg.trim_margin_N_per_m = bad;
+    EXPECT_THROW(Runner(b.cfg, b.codec, b.mb.node(0)), std::invalid_argument) << bad;
+  }
+  // At the default margin the demo device trims (k_tuned about 0.92 N/m, above it) ...
+  {
+    Bench b;
+    b.step(5);
+    b.run->command(bus::CommandCode::StartCalibration);
+    ASSERT_TRUE(b.run_until(RunState::Operate, 20000)) << to_string(b.run->fault());
+    EXPECT_GT(b.run->results().trim.k_tuned_N_per_m, b.cfg.trim_margin_N_per_m);
+  }
+  // ... and a margin above what the optimum leaves refuses it: FAULT, nothing applied.
+  Bench b;
+  b.cfg.trim_margin_N_per_m = 1.0;
+  b.run = std::make_unique<Runner>(b.cfg, b.codec, b.mb.node(0));
+  b.dev->send_sample();
+  b.run->command(bus::CommandCode::StartCalibration);
+  b.run_until(RunState::Fault, 20000);
+  EXPECT_EQ(b.run->fault(), FaultCode::TrimRefused);
+  EXPECT_FALSE(b.run->results().trimmed);
+  b.step(5);
+  const auto d = drives_seen(b);
+  ASSERT_FALSE(d.empty());
+  EXPECT_EQ(d.back().mode, bus::DriveMode::Safe);
+  for (const auto& x : d) EXPECT_NE(x.mode, bus::DriveMode::Operate);
+}
+
+TEST(Runner, ErrorFramesAreCountedAndBusOffFaultsSafe) {
+  Bench b;
+  auto& other = b.mb.node(2);
+  b.step(5);
+  b.run->command(bus::CommandCode::StartCalibration);
+  b.step(100);
+  bus::CanFrame e;
+  e.error = true;
+  e.id = 0x008;  // CAN_ERR_PROT: a protocol violation somewhere on the bus
+  e.len = 8;
+  other.send(e);
+  b.step(2);
+  EXPECT_EQ(b.run->counters().error_frames, 1u);
+  EXPECT_EQ(b.run->counters().bad_by_status[static_cast<int>(bus::CodecStatus::ErrorFrame)], 1u);
+  EXPECT_EQ(b.run->state(), RunState::Calibrate);
+  e.id = 0x040;  // CAN_ERR_BUSOFF
+  other.send(e);
+  drives_seen(b);
+  b.step(3);
+  EXPECT_EQ(b.run->state(), RunState::Fault);
+  EXPECT_EQ(b.run->fault(), FaultCode::BusOff);
+  EXPECT_EQ(b.run->counters().bus_off, 1u);
+  const auto d = drives_seen(b);
+  ASSERT_FALSE(d.empty());
+  for (const auto& x : d) {
+    EXPECT_EQ(x.mode, bus::DriveMode::Safe);
+    for (double v : x.V) EXPECT_EQ(v, 0.0);
+  }
+  b.step(20);
+  EXPECT_EQ(b.run->state(), RunState::Fault);  // latched
+  b.run->command(bus::CommandCode::Rearm);
+  EXPECT_EQ(b.run->state(), RunState::Idle);
+}
+
+TEST(Runner, LockstepRetryRecoversALostSample) {
+  Bench b;
+  b.step(5);
+  b.run->command(bus::CommandCode::StartCalibration);
+  b.step(50);
+  b.dev->drop_next = 3;  // the next sample and two retries of it are lost
+  b.step();              // (the one already queued is used and answered)
+  const auto samples = b.run->counters().samples;
+  // 5 ms of wall per retry; the runner waits, repeats its drive, the device re-sends.
+  for (int i = 0; i < 4000 && b.run->counters().samples == samples; ++i) b.step();
+  EXPECT_EQ(b.run->counters().samples, samples + 1);
+  EXPECT_EQ(b.run->counters().drive_resends, 3u);
+  EXPECT_EQ(b.dev->repeats, 3);
+  EXPECT_EQ(b.run->counters().samples_lost, 0u);
+  EXPECT_EQ(b.run->state(), RunState::Calibrate);
+  ASSERT_TRUE(b.run_until(RunState::Operate, 20000)) << to_string(b.run->fault());
+  // A lost drive: the device never got it; the repeat is the drive itself.
+  b.step(10);
+  b.run->cycle(b.wall);  // uses a sample and answers it ...
+  bus::CanFrame lost;    // ... but nothing it sent reaches the device
+  while (b.mb.node(1).receive(lost, std::chrono::nanoseconds(0)) == bus::IoStatus::Ok) {
+  }
+  b.wall += 1e-5;
+  const auto s2 = b.run->counters().samples;
+  for (int i = 0; i < 4000 && b.run->counters().samples == s2; ++i) b.step();
+  EXPECT_EQ(b.run->counters().samples, s2 + 1);
+  EXPECT_EQ(b.run->counters().drive_resends, 4u);
+  EXPECT_EQ(b.run->state(), RunState::Operate);
+}
+
+TEST(Runner, LockstepSampleAheadOrRepeatedIsNeverUsed) {
+  Bench b;
+  b.step(20);
+  auto& other = b.mb.node(2);
+  // A valid, sealed sample from a third node, numbered ahead of the device.
+  bus::CapacitanceSample s;
+  s.seq = static_cast<std::uint16_t>(b.dev->seq + 5);
+  const auto C = capacitances(b.truth.el, Eigen::Vector2d(0.5e-6, 0));
+  for (int k = 0; k < 8; ++k) s.C_fF[k] = C[k] * 1e15;
+  bus::CanFrame f;
+  ASSERT_EQ(b.codec.encode(s, f), bus::CodecStatus::Ok);
+  other.send(f);
+  // An out-of-range one (deflection beyond the gap) with the number the device sends next.
+  bus::CapacitanceSample o = s;
+  o.seq = static_cast<std::uint16_t>(b.dev->seq + 1);
+  o.C_fF.fill(0.0);
+  o.C_fF[0] = 2000.0;
+  ASSERT_EQ(b.codec.encode(o, f), bus::CodecStatus::Ok);
+  other.send(f);
+  const auto n0 = b.run->counters().samples;
+  b.step(20);
+  EXPECT_EQ(b.run->counters().sequence_errors, 1u);
+  EXPECT_EQ(b.run->counters().bad_by_status[static_cast<int>(bus::CodecStatus::OutOfRange)], 1u);
+  // the device's own samples are still in order and used, one per period
+  EXPECT_EQ(b.run->counters().samples, n0 + 20);
+  EXPECT_EQ(b.run->counters().stale_samples, 0u);
+  EXPECT_EQ(b.run->counters().samples_lost, 0u);
 }

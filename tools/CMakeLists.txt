@@ -7,7 +7,7 @@ add_executable(gyro-sim gyro-sim/main.cpp)
 target_link_libraries(gyro-sim PRIVATE gyro_studies CLI11::CLI11 nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus)
 target_compile_definitions(gyro-sim PRIVATE GYRO_HIL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
-add_executable(gyro-hil gyro-hil/main.cpp gyro-hil/procs.cpp gyro-hil/demo.cpp gyro-hil/bench.cpp gyro-hil/latency.cpp)
+add_executable(gyro-hil gyro-hil/main.cpp gyro-hil/procs.cpp gyro-hil/demo.cpp gyro-hil/bench.cpp gyro-hil/latency.cpp gyro-hil/soak.cpp)
 target_link_libraries(gyro-hil PRIVATE gyro_drivers gyro_model CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_compile_definitions(gyro-hil PRIVATE GYRO_HIL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
@@ -15,3 +15,8 @@ add_subdirectory(pingpong)
 # Reference frames of the C++ codec, for the DBC and diagnostics tests (tests/diag).
 add_executable(codec_vectors diag/codec_vectors.cpp)
 target_link_libraries(codec_vectors PRIVATE gyro_drivers)
+
+# gyro-analyze: model discrepancy analysis of measured records and bus logs (issue 4).
+add_executable(gyro-analyze gyro-analyze/main.cpp gyro-analyze/bus_record.cpp)
+target_link_libraries(gyro-analyze PRIVATE gyro_calibration gyro_emulator gyro_drivers CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_compile_definitions(gyro-analyze PRIVATE GYRO_HIL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -24,10 +24,13 @@
 #include <iostream>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <sstream>
 #include <string>
 
 #include "gyro/bus/udp_bus.hpp"
 #include "gyro/emulator.hpp"
+#include "gyro/free_run.hpp"
+#include "gyro/record_io.hpp"
 #if __has_include("gyro/bus/socketcan.hpp")
 #include "gyro/bus/socketcan.hpp"
 #define GYRO_HAVE_SOCKETCAN 1
@@ -236,6 +239,40 @@ json stats_json(const emu::Emulator& emu, const bus::Transport& tr, const Loop& 
   return j;
 }
 
+// --record-csv: the emulator in process, as a bench records a ring-down (gyro/free_run.hpp).
+int record_free_vibration(const std::string& config_path, const std::string& csv_path, double seconds) {
+  try {
+    const emu::EmulatorConfig cfg = emu::load_emulator_config(config_path);
+    const emu::FreeRun run = emu::run_free_vibration(cfg, seconds);
+    MeasuredRecord r;
+    r.t_s = run.t_s;
+    r.x_m = run.x_m;
+    r.y_m = run.y_m;
+    bool rotating = false;
+    for (double w : run.omega_rad_per_s) rotating = rotating || w != 0;
+    if (rotating) r.omega_rad_per_s = run.omega_rad_per_s;
+    std::ostringstream num;
+    num.precision(17);
+    const auto text = [&](double v) { num.str(""); num << v; return num.str(); };
+    r.metadata["source"] = "gyro-emulator --record-csv " + config_path;
+    r.metadata["sample_rate_hz"] = text(cfg.emulator.control_rate_Hz);
+    r.metadata["mass_kg"] = text(cfg.model.device.m_kg);
+    r.metadata["nominal_stiffness_N_per_m"] = text(cfg.model.device.kn_N_per_m);
+    r.metadata["noise_m"] = text(cfg.emulator.noise_m);
+    std::ofstream f(csv_path);
+    if (!f) throw std::runtime_error(csv_path + ": cannot write");
+    write_csv_record(f, r);
+    f.close();
+    if (!f) throw std::runtime_error(csv_path + ": write failed");
+    std::fprintf(stderr, "gyro-emulator: recorded %zu samples (%.4f s) to %s\n", r.size(), r.t_s.back(),
+                 csv_path.c_str());
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "gyro-emulator: error: %s\n", e.what());
+    return 2;
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -250,7 +287,14 @@ int main(int argc, char** argv) {
   app.add_option("--max-periods", max_periods, "stop after N device periods (0: no limit)");
   app.add_option("--fifo", fifo, "realtime: SCHED_FIFO priority 1..99 and mlockall, if permitted")
       ->check(CLI::Range(0, 99));
+  std::string record_csv;
+  double record_s = 0.1;
+  app.add_option("--record-csv", record_csv,
+                 "no bus: record a free ring-down from emulator.x0_m (every drive 0 V) as a CSV record "
+                 "(t,x,y,omega through the codec and front end) and exit");
+  app.add_option("--record-s", record_s, "device seconds for --record-csv")->check(CLI::Range(1e-4, 100.0));
   CLI11_PARSE(app, argc, argv);
+  if (!record_csv.empty()) return record_free_vibration(config_path, record_csv, record_s);
 
   emu::EmulatorConfig cfg;
   try {

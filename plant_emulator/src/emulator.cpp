@@ -146,8 +146,9 @@ Emulator::Emulator(const EmulatorConfig& cfg)
           "capacitance_quantum_fF must be >= 0");
   require(std::isfinite(o.resend_s) && o.resend_s > 0, "resend_s must be > 0");
   require(std::isfinite(o.x0_m) && std::abs(o.x0_m) < dev_.el.d_m, "x0_m must be inside the gap");
+  // Clamped below 2^64: a finite but huge deadline (1e300 s) is "never", not UB (fuzz_config).
   deadline_periods_ = static_cast<std::uint64_t>(
-      std::max(1.0, std::ceil(o.deadline_s / o.period_wall_s() - 1e-9)));
+      std::min(1.8e19, std::max(1.0, std::ceil(o.deadline_s / o.period_wall_s() - 1e-9))));
   plant_.emplace(dev_, rot_);
   u_ << o.x0_m, 0, 0, 0;
 }
@@ -228,6 +229,11 @@ void Emulator::emit(double wall_s, bool resend) {
     return;
   }
   suppressed_ = false;
+  if (faults_.drop_burst > 0) {
+    --faults_.drop_burst;
+    ++stats_.faults.dropped;
+    return;
+  }
   if (faults_.drop_probability > 0 && uniform_(fault_rng_) < faults_.drop_probability) {
     ++stats_.faults.dropped;
     return;
@@ -372,6 +378,13 @@ void Emulator::handle_drive(const bus::CanFrame& f, double wall_s) {
   std::uint64_t lag = 0;
   if (lockstep) {
     if (d.answers_seq != last_seq_) {
+      // The drive answering the previous sample again: the runner never got the sample
+      // it answered (lockstep retry).  Send it again; the watchdog is not fed by it.
+      if (any_drive_ && d.answers_seq == static_cast<std::uint16_t>(last_seq_ - 1) &&
+          d.seq == last_drive_seq_) {
+        emit(wall_s, true);
+        return;
+      }
       ++stats_.stale_drives;
       return;
     }
@@ -577,9 +590,15 @@ void Emulator::handle_command(const bus::Command& c, double wall_s) {
           faults_.silence_until_wall_s = wall_s + c.arg[1];
           os << "fault: silent for " << c.arg[1] << " s";
           break;
+        case 5:
+          if (!(c.arg[0] >= 1 && c.arg[0] <= 1e6 && std::floor(c.arg[0]) == c.arg[0]))
+            return reject("burst count must be an integer in [1, 1e6]");
+          faults_.drop_burst = static_cast<std::uint64_t>(c.arg[0]);
+          os << "fault: drop the next " << faults_.drop_burst << " sample transmissions";
+          break;
         default:
           return reject("kind " + std::to_string(c.arg_u8) +
-                        " (0 clear, 1 drop, 2 delay, 3 corrupt, 4 silence)");
+                        " (0 clear, 1 drop, 2 delay, 3 corrupt, 4 silence, 5 drop burst)");
       }
       ++stats_.faults.commands;
       ++stats_.commands_applied;

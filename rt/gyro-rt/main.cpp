@@ -10,6 +10,7 @@
 #include <time.h>
 
 #include <cerrno>
+#include <cmath>
 #include <cstring>
 
 #include <algorithm>
@@ -66,7 +67,10 @@ Loaded load(const std::string& path) {
     auto& c = L.rc;
     L.mode = r.text("mode", L.mode);
     if (L.mode != "lockstep" && L.mode != "realtime") throw ConfigError(path + ": runner.mode: lockstep or realtime");
-    L.node = static_cast<std::size_t>(r.number("node", 0));
+    const double node = r.number("node", 0);  // a negative or huge double -> size_t is UB
+    if (!(node >= 0 && node < 1e6 && std::floor(node) == node))
+      throw ConfigError(path + ": runner.node: must be a non-negative integer");
+    L.node = static_cast<std::size_t>(node);
     L.time_scale = r.positive("time_scale", 1.0);
     c.control_rate_Hz = r.positive("control_rate_Hz", c.control_rate_Hz);
     c.noise_m = r.positive("noise_m", c.noise_m);
@@ -98,13 +102,14 @@ int main(int argc, char** argv) {
   CLI::App app{"gyro-rt: the gyro-hil real-time runner"};
   std::string cfg_path, json_path, mode;
   bool start = false;
-  long max_periods = 0;
+  long max_periods = 0, progress_every = 0;
   int fifo = 0;
   app.add_option("--config", cfg_path, "TOML configuration")->required();
   app.add_option("--mode", mode, "lockstep | realtime (overrides [runner].mode)");
   app.add_flag("--start", start, "start a calibration at once (else wait for the command)");
   app.add_option("--json", json_path, "write the statistics and results as JSON at exit");
   app.add_option("--max-periods", max_periods, "stop after N periods with a sample (0: no limit)");
+  app.add_option("--progress-every", progress_every, "print a progress line to stderr every N samples (0: none)");
   app.add_option("--fifo", fifo, "realtime: SCHED_FIFO priority 1..99 and mlockall, when permitted")
       ->check(CLI::Range(0, 99));
   CLI11_PARSE(app, argc, argv);
@@ -153,12 +158,21 @@ int main(int argc, char** argv) {
     timespec next;
     clock_gettime(CLOCK_MONOTONIC, &next);
     double t_first = -1;  // the loop's rate is counted from the first sample on
+    long next_progress = progress_every;
 
     while (!g_stop && !run.stop_requested() &&
            (max_periods == 0 || static_cast<long>(run.counters().samples) < max_periods)) {
       if (t_first < 0 && run.counters().samples > 0) {
         t_first = mono_s();
 
+      }
+      if (progress_every > 0 && static_cast<long>(run.counters().samples) >= next_progress) {
+        const auto& c = run.counters();
+        std::fprintf(stderr, "gyro-rt: progress: samples %llu periods %llu lost %llu bad %llu stale %llu resends %llu\n",
+                     static_cast<unsigned long long>(c.samples), static_cast<unsigned long long>(c.periods),
+                     static_cast<unsigned long long>(c.samples_lost), static_cast<unsigned long long>(c.bad_frames),
+                     static_cast<unsigned long long>(c.stale_samples), static_cast<unsigned long long>(c.drive_resends));
+        next_progress += progress_every;
       }
       if (L.rc.lockstep) {
         // Lockstep pacing: the device time advances only when we answer, so wait (bounded,
@@ -211,6 +225,18 @@ int main(int argc, char** argv) {
                   {"stale_samples", n.stale_samples}, {"foreign_frames", n.foreign_frames},
                   {"commands", n.commands}, {"commands_refused", n.commands_refused},
                   {"voltage_clamps", n.voltage_clamps}};
+    json bad_by = json::object();  // every RunnerCounters field, for the fault matrix
+    for (std::size_t k = 1; k < n.bad_by_status.size(); ++k)
+      bad_by[std::string(bus::to_string(static_cast<bus::CodecStatus>(k)))] = n.bad_by_status[k];
+    out["counters"] = {{"periods", n.periods}, {"samples", n.samples}, {"frames_received", n.frames_received},
+                       {"bad_frames", n.bad_frames}, {"bad_by_status", bad_by}, {"foreign_frames", n.foreign_frames},
+                       {"stale_samples", n.stale_samples}, {"sequence_errors", n.sequence_errors},
+                       {"samples_lost", n.samples_lost}, {"periods_without_sample", n.periods_without_sample},
+                       {"commands", n.commands}, {"commands_refused", n.commands_refused},
+                       {"error_frames", n.error_frames}, {"bus_off", n.bus_off}, {"drive_resends", n.drive_resends},
+                       {"voltage_clamps", n.voltage_clamps}, {"frames_sent", n.frames_sent},
+                       {"send_errors", n.send_errors}, {"faults", n.faults},
+                       {"transport_datagrams_lost", ts.datagrams_lost}, {"transport_rx_overflow", ts.rx_overflow}};
     double avg = 0;
     for (double v : lat_us) avg += v;
     if (!lat_us.empty()) avg /= static_cast<double>(lat_us.size());

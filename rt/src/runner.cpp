@@ -16,6 +16,10 @@ using bus::CodecStatus;
 using bus::CommandCode;
 using bus::RunState;
 
+namespace {
+constexpr std::uint32_t kCanErrBusOff = 0x040;  // CAN_ERR_BUSOFF (linux/can/error.h)
+}  // namespace
+
 const char* to_string(FaultCode f) {
   switch (f) {
     case FaultCode::None: return "none";
@@ -24,6 +28,7 @@ const char* to_string(FaultCode f) {
     case FaultCode::IdentificationFailed: return "identification failed";
     case FaultCode::VerificationFailed: return "trim verification failed";
     case FaultCode::DeflectionOutOfRange: return "deflection out of range";
+    case FaultCode::BusOff: return "bus-off";
   }
   return "?";
 }
@@ -33,8 +38,15 @@ Runner::Runner(const RunnerConfig& cfg, const bus::FrameCodec& codec, bus::Trans
   cfg_.nominal.validate();
   if (!(cfg_.control_rate_Hz > 0)) throw std::invalid_argument("runner: control_rate_Hz must be > 0");
   if (!(cfg_.voltage_limit_V > 0)) throw std::invalid_argument("runner: voltage_limit_V must be > 0");
-  rec_capacity_ = static_cast<std::size_t>(std::ceil(std::max(cfg_.record_s, cfg_.verify_record_s) *
-                                                     cfg_.control_rate_Hz)) + 1;
+  // A margin <= 0 would let a trim leave the tuned stiffness at or below zero (pull-in).
+  if (!(cfg_.trim_margin_N_per_m > 0 && std::isfinite(cfg_.trim_margin_N_per_m)))
+    throw std::invalid_argument("runner: trim_margin_N_per_m must be finite and > 0");
+  if (!(cfg_.lockstep_retry_s >= 0)) throw std::invalid_argument("runner: lockstep_retry_s must be >= 0");
+  // Checked before the cast: a huge record_s * rate as size_t is UB (and no record fits).
+  const double rec_samples = std::ceil(std::max(cfg_.record_s, cfg_.verify_record_s) * cfg_.control_rate_Hz);
+  if (!(rec_samples >= 0 && rec_samples <= 1e8))
+    throw std::invalid_argument("runner: record_s * control_rate_Hz must be at most 1e8 samples");
+  rec_capacity_ = static_cast<std::size_t>(rec_samples) + 1;
   rec_.x_m.reserve(rec_capacity_);
   rec_.y_m.reserve(rec_capacity_);
   rec_.fs_Hz = cfg_.control_rate_Hz;
@@ -68,7 +80,16 @@ void Runner::cycle(double t_wall_s, std::chrono::nanoseconds wait) {
       t_wall_s - last_sample_wall_ > cfg_.sample_deadline_s)
     fault(FaultCode::SampleDeadline);
   update(fresh);
-  if (fresh || state_ == RunState::Fault) write();
+  if (fresh || state_ == RunState::Fault) {
+    write();
+    last_drive_wall_ = t_wall_s;
+  } else if (cfg_.lockstep && cfg_.lockstep_retry_s > 0 && drive_sent_ && have_any_sample_ &&
+             t_wall_s - last_drive_wall_ >= cfg_.lockstep_retry_s) {
+    // Lockstep: our drive or the sample answering it was lost (or is late): say it again.
+    if (bus_.send(last_drive_frame_) == bus::IoStatus::Ok) ++n_.frames_sent; else ++n_.send_errors;
+    ++n_.drive_resends;
+    last_drive_wall_ = t_wall_s;
+  }
   ++n_.periods;
 }
 
@@ -80,6 +101,15 @@ void Runner::read(double t_wall, std::chrono::nanoseconds wait, bool& fresh) {
   while (bus_.receive(f, wait) == bus::IoStatus::Ok) {
     wait = std::chrono::nanoseconds(0);  // only the first receive may block
     ++n_.frames_received;
+    if (f.error) {
+      // The controller's bus errors: counted; bus-off means our node is off the bus, so
+      // nothing we send arrives: FAULT (safe output, latched) in any state.
+      ++n_.error_frames;
+      if (f.id & kCanErrBusOff) {
+        ++n_.bus_off;
+        fault(FaultCode::BusOff);
+      }
+    }
     bus::Message m;
     const CodecStatus st = codec_.decode(f, m);
     if (st != CodecStatus::Ok) {
@@ -89,21 +119,33 @@ void Runner::read(double t_wall, std::chrono::nanoseconds wait, bool& fresh) {
       continue;
     }
     if (const auto* s = std::get_if<bus::CapacitanceSample>(&m)) {
-      const bus::SeqEvent ev = seq_tracker_.update(s->seq);
-      n_.samples_lost = seq_tracker_.stats().lost;
-      if (have_any_sample_ && ev != bus::SeqEvent::InOrder && ev != bus::SeqEvent::Gap) {
-        ++n_.stale_samples;  // repeated, reordered or old: never used
+      // Lockstep: the source sends seq + 1 only after our drive answering seq, and
+      // re-sends seq itself when something was lost; a number further ahead is not the
+      // device's (another node's, or a restarted source before the re-arm): never used,
+      // and kept out of the tracker so that the real next sample is still in order.
+      if (cfg_.lockstep && have_any_sample_ &&
+          static_cast<std::uint16_t>(s->seq - last_seq_) >= 2 &&
+          static_cast<std::uint16_t>(s->seq - last_seq_) < 0x8000) {
+        ++n_.sequence_errors;
         continue;
       }
       std::array<double, 8> C;
       for (int k = 0; k < 8; ++k) C[k] = s->C_fF[k] * 1e-15;
       const Eigen::Vector2d q_raw = deflection_from_capacitances(cfg_.nominal.el, C);
       if (!q_raw.allFinite() || q_raw.cwiseAbs().maxCoeff() >= cfg_.nominal.el.d_m) {
+        // Before the tracker: a bad frame must not take the number of the good one.
         ++n_.bad_frames;
         ++n_.bad_by_status[static_cast<std::size_t>(CodecStatus::OutOfRange)];
         continue;
       }
+      const bus::SeqEvent ev = seq_tracker_.update(s->seq);
+      n_.samples_lost = seq_tracker_.stats().lost;
+      if (have_any_sample_ && ev != bus::SeqEvent::InOrder && ev != bus::SeqEvent::Gap) {
+        ++n_.stale_samples;  // repeated, reordered or old: never used
+        continue;
+      }
       sample_ = *s;
+      last_seq_ = s->seq;
       q_ = q_raw - offset_;
       have_any_sample_ = true;
       last_sample_wall_ = t_wall;
@@ -320,6 +362,8 @@ void Runner::step_trim() {
         } catch (const std::exception&) {
           return fault(FaultCode::TrimRefused);
         }
+        // The solver refuses k_tuned <= margin; never apply one that slipped through.
+        if (!(res_.trim.k_tuned_N_per_m > cfg_.trim_margin_N_per_m)) return fault(FaultCode::TrimRefused);
         // A trim the electrodes cannot carry within the limit would be applied clipped,
         // i.e. wrong: refuse it rather than drive a mis-trimmed device.
         const ElectrodeVoltages Vff = electrode_voltages(res_.trim.v);
@@ -448,13 +492,17 @@ void Runner::write() {
   auto send = [&](const auto& msg) {
     if (codec_.encode(msg, f) != CodecStatus::Ok) {
       ++n_.send_errors;
-      return;
+      return false;
     }
     if (bus_.send(f) == bus::IoStatus::Ok) ++n_.frames_sent; else ++n_.send_errors;
+    return true;
   };
   drive_.seq = drive_seq_++;
   drive_.answers_seq = sample_.seq;
-  send(drive_);
+  if (send(drive_)) {
+    last_drive_frame_ = f;  // what a lockstep retry repeats
+    drive_sent_ = true;
+  }
   if (status_due_ || n_.periods % static_cast<std::uint64_t>(cfg_.status_every) == 0) {
     bus::StatusReport s;
     s.seq = status_seq_++;

@@ -25,8 +25,12 @@ set(GYRO_VCAN_CHECKS
   "demo_socketcan::bash ${CMAKE_CURRENT_SOURCE_DIR}/demo-socketcan.sh $<TARGET_FILE:gyro-hil> ${PROJECT_SOURCE_DIR} vcan0"
   # tools/diag scripts (cansend/candump) driving gyro-emulator + gyro-rt started by hand.
   "diag_scripts_live::bash ${CMAKE_CURRENT_SOURCE_DIR}/diag-live.sh $<TARGET_FILE:gyro-emulator> $<TARGET_FILE:gyro-rt> ${PROJECT_SOURCE_DIR} vcan0"
+  # Fault matrix, the SocketCAN part (issue 5): a cangen flood from a third node (foreign
+  # ID filtered in the kernel, wrong-length frames on our IDs counted), cansend error
+  # frames (counted) and bus-off (FAULT code 6, Safe 0 V drives, latched until Rearm).
+  "fault_vcan_errors_busoff_flood::bash ${CMAKE_CURRENT_SOURCE_DIR}/fault-vcan.sh $<TARGET_FILE:gyro-emulator> $<TARGET_FILE:gyro-rt> ${PROJECT_SOURCE_DIR} vcan0"
 )
 add_test(NAME vcan_tier
-  COMMAND ${CMAKE_COMMAND} -E env "GYRO_VCAN_IFACES=vcan0 vcan1:16"
+  COMMAND ${CMAKE_COMMAND} -E env "GYRO_VCAN_IFACES=vcan0 vcan1:16" GYRO_VCAN_TIMEOUT=900
           ${GYRO_RUN_IN_VM} ${GYRO_VCAN_OUT} -- ${GYRO_VCAN_TIER} ${GYRO_VCAN_CHECKS})
-set_tests_properties(vcan_tier PROPERTIES LABELS vcan TIMEOUT 420 SKIP_RETURN_CODE 77)
+set_tests_properties(vcan_tier PROPERTIES LABELS vcan TIMEOUT 1000 SKIP_RETURN_CODE 77)

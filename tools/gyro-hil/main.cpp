@@ -2,6 +2,7 @@
 //   gyro-hil demo [--config config/demo.toml] [--out DIR] [--json FILE]
 //   gyro-hil bench --transport udp|socketcan --periods N [--json FILE]
 //   gyro-hil latency [--period-us P] [--seconds S] [--json FILE]
+//   gyro-hil soak --periods N [--out DIR] [--json FILE]
 #include <CLI/CLI.hpp>
 #include <signal.h>
 
@@ -15,6 +16,8 @@ int cmd_latency(const std::string& cfg_tmpl, double period_us, double seconds, c
                 const std::string& json_path);
 int cmd_bench(const std::string& cfg_tmpl, const std::string& transport, long periods,
               const std::string& out_dir, const std::string& json_path);
+int cmd_soak(const std::string& cfg_tmpl, long periods, const std::string& out_dir, const std::string& json_path,
+             double progress_s, long max_rss_growth_kib);
 }  // namespace gyro::hil
 
 int main(int argc, char** argv) {
@@ -47,12 +50,23 @@ int main(int argc, char** argv) {
   bench->add_option("--periods", periods, "lockstep periods to run")->check(CLI::Range(100L, 1000000000L));
   bench->add_option("--out", bench_out, "output folder");
   bench->add_option("--json", json_path, "write the report as JSON");
+  long soak_periods = 10000000, soak_growth_kib = 1024;
+  double soak_progress_s = 10;
+  std::string soak_out = "out/soak";
+  auto* soak = app.add_subcommand("soak", "long lockstep run over udp: frames lost, memory growth, loop statistics");
+  soak->add_option("--config", cfg, "template configuration");
+  soak->add_option("--periods", soak_periods, "lockstep periods to run")->check(CLI::Range(1000L, 10000000000L));
+  soak->add_option("--out", soak_out, "output folder");
+  soak->add_option("--json", json_path, "write the report as JSON");
+  soak->add_option("--progress-s", soak_progress_s, "seconds between progress lines")->check(CLI::Range(0.2, 3600.0));
+  soak->add_option("--max-rss-growth-kib", soak_growth_kib, "fail if VmRSS or VmHWM of either grows more (KiB)");
   CLI11_PARSE(app, argc, argv);
   signal(SIGPIPE, SIG_IGN);
   try {
     if (*demo) return gyro::hil::cmd_demo(cfg, out, json_path, operate_s, demo_transport, iface);
     if (*lat) return gyro::hil::cmd_latency(cfg, period_us, seconds, lat_out, json_path);
     if (*bench) return gyro::hil::cmd_bench(cfg, transport, periods, bench_out, json_path);
+    if (*soak) return gyro::hil::cmd_soak(cfg, soak_periods, soak_out, json_path, soak_progress_s, soak_growth_kib);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "gyro-hil: error: %s\n", e.what());
     return 2;

@@ -10,6 +10,8 @@
 //    valid DriveVoltages (decodes Ok and answers_seq == seq of the last sample produced)
 //    applies its 8 voltages (clamped to +-voltage_limit_V; DriveMode::Safe = all 0 V),
 //    advances the plant by dt = 1/control_rate_Hz and queues the next sample (seq + 1).
+//    A repeat of the drive that answered the previous sample (same seq; the runner's
+//    lockstep retry: the sample it answers never arrived) re-sends the last sample.
 //    Any other drive is stale: ignored and counted.  The last sample is re-sent every
 //    resend_s of wall time while no valid drive has arrived yet, or while the deadline
 //    is tripped (so that a lost sample cannot dead-lock the pair for good), and once at
@@ -151,8 +153,9 @@ struct Faults {
   double corrupt_probability = 0;
   double delay_s = 0;
   double silence_until_wall_s = -1;  // wall time the silence ends (< now: none)
+  std::uint64_t drop_burst = 0;      // the next this many sample transmissions are dropped
   bool any(double wall_s) const {
-    return drop_probability > 0 || corrupt_probability > 0 || delay_s > 0 ||
+    return drop_probability > 0 || corrupt_probability > 0 || delay_s > 0 || drop_burst > 0 ||
            wall_s < silence_until_wall_s;
   }
 };

@@ -37,8 +37,13 @@ struct RunnerConfig {
   double control_rate_Hz = 200e3;    // one sample and one drive frame per period
   double noise_m = 1e-9;             // expected sensor noise (estimator)
   double voltage_limit_V = 20.0;     // no electrode is ever commanded beyond this
-  double trim_margin_N_per_m = 0.05; // refuse trims leaving less tuned stiffness
+  double trim_margin_N_per_m = 0.05; // refuse trims leaving less tuned stiffness (must be > 0)
   double sample_deadline_s = 0.05;   // no valid sample for this long -> FAULT
+  // Lockstep: no new sample this long after our last drive -> send that drive again.  The
+  // emulator answers a repeated drive by re-sending its last sample (a lost sample) or
+  // takes it as the drive it never got (a lost drive), so a lost frame costs one retry,
+  // not the deadline.  0: never.
+  double lockstep_retry_s = 5e-3;
   // calibration
   double settle_s = 0.5e-3;          // at 0 V before anything (front-end offset)
   double deflect_x_m = 0.1e-6;       // deflect-and-release amplitude
@@ -73,6 +78,7 @@ enum class FaultCode : std::uint16_t {
   IdentificationFailed = 3,
   VerificationFailed = 4,
   DeflectionOutOfRange = 5,
+  BusOff = 6,                // an error frame reported bus-off (CAN_ERR_BUSOFF)
 };
 const char* to_string(FaultCode f);
 
@@ -84,9 +90,13 @@ struct RunnerCounters {
   std::array<std::uint64_t, 7> bad_by_status{};  // indexed by CodecStatus
   std::uint64_t foreign_frames = 0;   // valid frames not for us (status of others, ...)
   std::uint64_t stale_samples = 0;    // seq not newer than the last one used
+  std::uint64_t sequence_errors = 0;  // lockstep: seq ahead of the next one (never used)
   std::uint64_t samples_lost = 0;     // sequence gaps
   std::uint64_t periods_without_sample = 0;
   std::uint64_t commands = 0, commands_refused = 0;
+  std::uint64_t error_frames = 0;     // CAN error frames (also in bad_frames, ErrorFrame)
+  std::uint64_t bus_off = 0;          // ... of them reporting bus-off (-> FAULT BusOff)
+  std::uint64_t drive_resends = 0;    // lockstep retries (lockstep_retry_s)
   std::uint64_t voltage_clamps = 0;
   std::uint64_t frames_sent = 0, send_errors = 0;
   std::uint64_t faults = 0;
@@ -176,6 +186,9 @@ class Runner {
   double omega_eff_ = 0;
   Eigen::Vector2d F_prev_ = Eigen::Vector2d::Zero();
   std::uint16_t drive_seq_ = 0;
+  bool drive_sent_ = false;    // a drive frame went out (lockstep retries repeat it)
+  double last_drive_wall_ = 0;
+  bus::CanFrame last_drive_frame_{};
   std::uint8_t status_seq_ = 0, params_seq_ = 0, angle_seq_ = 0;
   bool status_due_ = true, params_due_ = false;
   const Identified* params_src_ = nullptr;  // what the next IdentifiedParams frame carries

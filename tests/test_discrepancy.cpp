@@ -1,0 +1,284 @@
+// calibration/ discrepancy analysis (issue 4): the CSV record reader, the fit model
+// against the emulator's plant, and hidden effects in records made by the emulator
+// (in process, through its codec and front end) with parameters drawn from seeded
+// random ranges: the analysis must name each effect, recover its parameters, say
+// `none` where there is none, and predict held-out data at least twice as well.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <sstream>
+
+#include "gyro/discrepancy.hpp"
+#include "gyro/free_run.hpp"
+#include "gyro/integrator.hpp"
+
+using namespace gyro;
+
+namespace {
+
+// ---------------------------------------------------------------- CSV reader -------
+MeasuredRecord parse(const std::string& text) {
+  std::istringstream in(text);
+  return read_csv_record(in, "rec.csv");
+}
+
+std::string error_of(const std::string& text) {
+  try {
+    parse(text);
+  } catch (const RecordError& e) {
+    return e.what();
+  }
+  return "(no error)";
+}
+
+TEST(RecordCsv, ReadsMetadataColumnsAndVoltages) {
+  const auto r = parse(
+      "# bench run 7\n# sample_rate_hz=200000\n# mass_kg = 4.1e-10\n"
+      "t,y,x,omega,vx1,vx2,vx3,vx4,vy1,vy2,vy3,vy4,temp\n"
+      "0,2e-9,1e-7,300,1,2,3,4,5,6,7,8,25\n"
+      "5e-6,3e-9,0.9e-7,300,0,0,0,0,0,0,0,0,25\n");
+  ASSERT_EQ(r.size(), 2u);
+  EXPECT_DOUBLE_EQ(r.x_m[0], 1e-7);
+  EXPECT_DOUBLE_EQ(r.y_m[1], 3e-9);
+  EXPECT_DOUBLE_EQ(r.omega(1), 300);
+  ASSERT_TRUE(r.driven());
+  EXPECT_DOUBLE_EQ(r.V[0].Vx[3], 4);
+  EXPECT_DOUBLE_EQ(r.V[0].Vy[0], 5);
+  EXPECT_DOUBLE_EQ(r.meta_number("sample_rate_hz", 0), 200000);
+  EXPECT_DOUBLE_EQ(r.meta_number("mass_kg", 0), 4.1e-10);
+  ASSERT_EQ(r.warnings.size(), 1u);  // temp ignored, said so
+}
+
+TEST(RecordCsv, RoundTripsExactly) {
+  MeasuredRecord r;
+  r.source = "x";
+  r.metadata["sample_rate_hz"] = "200000";
+  std::mt19937_64 g(3);
+  std::normal_distribution<double> n(0, 1e-7);
+  for (int k = 0; k < 50; ++k) {
+    r.t_s.push_back(k * 5e-6);
+    r.x_m.push_back(n(g));
+    r.y_m.push_back(n(g));
+    r.omega_rad_per_s.push_back(100 + k);
+  }
+  std::ostringstream out;
+  write_csv_record(out, r);
+  const auto back = parse(out.str());
+  EXPECT_EQ(back.t_s, r.t_s);
+  EXPECT_EQ(back.x_m, r.x_m);
+  EXPECT_EQ(back.y_m, r.y_m);
+  EXPECT_EQ(back.omega_rad_per_s, r.omega_rad_per_s);
+  EXPECT_EQ(back.metadata, r.metadata);
+}
+
+TEST(RecordCsv, BadInputNamesLineAndField) {
+  EXPECT_NE(error_of("t,x\n0,1\n").find("rec.csv:1: missing required column 'y'"), std::string::npos);
+  EXPECT_NE(error_of("t,x,y\n0,1e-7,0\n5e-6,abc,0\n").find("rec.csv:3: column 'x': 'abc' is not a number"),
+            std::string::npos);
+  EXPECT_NE(error_of("t,x,y\n0,1e-7,0\n0,1e-7,0\n").find("rec.csv:3: column 't': time 0 does not increase"),
+            std::string::npos);
+  EXPECT_NE(error_of("t,x,y\n0,1e-7,0\n5e-6,nan,0\n").find("rec.csv:3: column 'x': nan is not finite"),
+            std::string::npos);
+  EXPECT_NE(error_of("t,x,y\n0,1e-7\n").find("rec.csv:2: 2 cells, the header (line 1) has 3"), std::string::npos);
+  EXPECT_NE(error_of("t,x,y,x\n").find("rec.csv:1: column 'x' appears twice"), std::string::npos);
+  EXPECT_NE(error_of("t,x,y,vx1\n").find("all eight voltage columns"), std::string::npos);
+  EXPECT_NE(error_of("0,1e-7,0\n").find("rec.csv:1: expected a header row"), std::string::npos);
+  EXPECT_NE(error_of("# only a comment\n").find("no header row"), std::string::npos);
+  EXPECT_NE(error_of("t,x,y\n").find("rec.csv:1: header but no data rows"), std::string::npos);
+  EXPECT_NE(error_of("# mass_kg=heavy\nt,x,y\n").find("rec.csv:1: metadata mass_kg: 'heavy'"), std::string::npos);
+  EXPECT_NE(error_of("t,x,y\n0,1e-7,0\n# late\n").find("rec.csv:3: comment after the header"), std::string::npos);
+}
+
+// ------------------------------------------------------------ the fit model -------
+// The fit's model integrates the issue's equations; the emulator's plant (RKF78 with
+// error control) is the reference.  Every extension on, with rotation and a drive.
+TEST(DiscrepancyModel, MatchesThePlantWithEveryExtension) {
+  DeviceParams dev = paper_device(0.02, 20);
+  dev.tau1_s = 0.02;
+  dev.tau2_s = 0.05;
+  dev.theta_tau_rad = deg2rad(35);
+  dev.k3_N_per_m3 = 2e10;
+  dev.dkn_per_s = 0.01;
+  dev.mu_per_m2 = 5e13;
+  const double W = 200;
+  const Plant plant(dev, RotationProfile::constant(W));
+  Integrator integ;
+  MeasuredRecord r;
+  r.source = "plant";
+  State u(1e-7, 0, 0, 2e-3);
+  const double fs = 200e3;
+  const int N = 4000;
+  ElectrodeVoltages V{};
+  for (int k = 0; k < N; ++k) {
+    const double t = k / fs;
+    r.t_s.push_back(t);
+    r.x_m.push_back(u[0]);
+    r.y_m.push_back(u[1]);
+    r.omega_rad_per_s.push_back(W);
+    V = ElectrodeVoltages{};
+    if (k > 1000 && k < 1500) V.Vx = {3, 3, 0, 0};  // a pull on x for 2.5 ms
+    r.V.push_back(V);
+    PlantInput in;
+    in.V = V;
+    ASSERT_EQ(integ.advance(plant, u, t, 1 / fs, in), StepStatus::Ok);
+  }
+  ModelParams p;
+  p.kn_N_per_m = dev.kn_N_per_m;
+  p.h_N_per_m = dev.h_N_per_m;
+  p.alpha_rad = dev.alpha_rad;
+  p.tau1_s = dev.tau1_s;
+  p.tau2_s = dev.tau2_s;
+  p.theta_tau_rad = dev.theta_tau_rad;
+  p.k3_N_per_m3 = dev.k3_N_per_m3;
+  p.dkn_per_s = dev.dkn_per_s;
+  p.mu_per_m2 = dev.mu_per_m2;
+  p.u0 = State(1e-7, 0, 0, 2e-3);
+  NominalDevice nd{dev.m_kg, dev.kn_N_per_m, dev.el};
+  std::vector<double> x, y;
+  ASSERT_TRUE(simulate_model(r, nd, p, r.size(), x, y));
+  double worst = 0;
+  for (int k = 0; k < N; ++k) worst = std::max(worst, std::hypot(x[k] - r.x_m[k], y[k] - r.y_m[k]));
+  EXPECT_LT(worst, 1e-13) << "fit model and plant disagree";  // 1e-6 of the amplitude
+  // ... and it is not trivially so: without the drive the trajectories part.
+  MeasuredRecord undriven = r;
+  undriven.V.clear();
+  ASSERT_TRUE(simulate_model(undriven, nd, p, r.size(), x, y));
+  worst = 0;
+  for (int k = 0; k < N; ++k) worst = std::max(worst, std::hypot(x[k] - r.x_m[k], y[k] - r.y_m[k]));
+  EXPECT_GT(worst, 1e-9);
+}
+
+// ------------------------------------------------------ hidden effects ----------
+// A record of the emulator with effects drawn from seeded ranges: 100 ms at 200 kHz,
+// released from 0.1 um, 0.2-0.7 nm read-out noise, h/kn 0.3-3 % at 5-40 deg, Q per case.
+struct HiddenCase {
+  std::string name;
+  std::vector<Extension> effects;
+  std::uint64_t seed;
+  double Q_lo, Q_hi;  // where the effect shows: decay-borne effects need a ring-down that decays
+  double strength = 1;  // scales the effects' ranges below
+};
+
+constexpr double kRecordSeconds = 0.1;
+
+void PrintTo(const HiddenCase& c, std::ostream* os) { *os << c.name; }
+
+struct Drawn {
+  emu::EmulatorConfig cfg;
+  MeasuredRecord rec;
+};
+
+double uni(std::mt19937_64& g, double a, double b) { return std::uniform_real_distribution<double>(a, b)(g); }
+
+Drawn draw(const HiddenCase& c) {
+  std::mt19937_64 g(c.seed);
+  Drawn d;
+  auto& dev = d.cfg.model.device;
+  dev = paper_device(uni(g, 0.003, 0.03), uni(g, 5, 40));
+  const double Q = uni(g, c.Q_lo, c.Q_hi);
+  dev.set_Q(Q);
+  const double A = 0.1e-6;
+  d.cfg.emulator.x0_m = A;
+  d.cfg.emulator.noise_m = uni(g, 0.2e-9, 0.7e-9);
+  d.cfg.emulator.seed = g();
+  d.cfg.emulator.control_rate_Hz = 200e3;
+  for (Extension e : c.effects) {
+    switch (e) {
+      case Extension::Anisodamping: {
+        const double lbar = dev.omega_n() / Q, r = std::min(0.9, c.strength * uni(g, 0.5, 0.85));
+        dev.tau1_s = 2 / (lbar * (1 + r));
+        dev.tau2_s = 2 / (lbar * (1 - r));
+        dev.theta_tau_rad = deg2rad(uni(g, -80, 80));
+        break;
+      }
+      case Extension::CubicStiffness:  // (3/8) k3 A^2 / kn: 3e-4 .. 1e-3 frequency shift at release
+        dev.k3_N_per_m3 = c.strength * uni(g, 3e-4, 1e-3) * dev.kn_N_per_m * 8 / (3 * A * A);
+        break;
+      case Extension::StiffnessDrift:
+        dev.dkn_per_s = c.strength * uni(g, 5e-3, 2e-2) * (g() % 2 ? 1 : -1);
+        break;
+      case Extension::NonlinearDamping:
+        dev.mu_per_m2 = c.strength * uni(g, 2.0, 4.0) / (A * A);
+        break;
+    }
+  }
+  const auto run = emu::run_free_vibration(d.cfg, kRecordSeconds);
+  d.rec.source = c.name;
+  d.rec.t_s = run.t_s;
+  d.rec.x_m = run.x_m;
+  d.rec.y_m = run.y_m;
+  return d;
+}
+
+double angle_diff_mod_pi(double a, double b) {
+  double d = std::fmod(a - b, kPi);
+  if (d > kPi / 2) d -= kPi;
+  if (d < -kPi / 2) d += kPi;
+  return d;
+}
+
+class HiddenEffect : public ::testing::TestWithParam<HiddenCase> {};
+
+TEST_P(HiddenEffect, IsNamedAndRecovered) {
+  const HiddenCase& c = GetParam();
+  const Drawn d = draw(c);
+  const auto& dev = d.cfg.model.device;
+  NominalDevice nd{dev.m_kg, 1.55, dev.el};
+  const Analysis an = analyze_discrepancy(d.rec, nd);
+  for (const auto& l : an.log) std::printf("    %s\n", l.c_str());
+  ExtensionSet want{};
+  for (Extension e : c.effects) want = want.with(e);
+  EXPECT_EQ(an.causes.str(), want.str());
+  const ModelParams& p = an.extended_full.p;
+  std::printf("    gain %.2f; kn %.6g (true %.6g), h/kn %.5f (%.5f), alpha %.3f (%.3f) deg, Q %.1f (%.1f)\n", an.gain,
+              p.kn_N_per_m, dev.kn_N_per_m, p.h_N_per_m / p.kn_N_per_m, dev.h_N_per_m / dev.kn_N_per_m,
+              rad2deg(p.alpha_rad), rad2deg(dev.alpha_rad), p.Q(dev.m_kg), dev.Q());
+  if (!want.empty()) {
+    EXPECT_GE(an.gain, 2.0);
+  }
+  if (want.has(Extension::Anisodamping)) {
+    // Canonical order of the truth: tau1 <= tau2.
+    double t1 = dev.tau1_s, t2 = dev.tau2_s, th = dev.theta_tau_rad;
+    if (t1 > t2) { std::swap(t1, t2); th += kPi / 2; }
+    std::printf("    tau1 %.5g (%.5g), tau2 %.5g (%.5g), theta %.2f (%.2f) deg\n", p.tau1_s, t1, p.tau2_s, t2,
+                rad2deg(p.theta_tau_rad), rad2deg(th));
+    EXPECT_NEAR(p.tau1_s / t1, 1, 0.05);
+    EXPECT_NEAR(p.tau2_s / t2, 1, 0.05);
+    EXPECT_LT(std::abs(rad2deg(angle_diff_mod_pi(p.theta_tau_rad, th))), 5.0);
+  }
+  if (want.has(Extension::CubicStiffness)) {
+    std::printf("    k3 %.5g (%.5g)\n", p.k3_N_per_m3, dev.k3_N_per_m3);
+    EXPECT_NEAR(p.k3_N_per_m3 / dev.k3_N_per_m3, 1, 0.10);
+  }
+  if (want.has(Extension::StiffnessDrift)) {
+    std::printf("    dkn %.5g (%.5g)\n", p.dkn_per_s, dev.dkn_per_s);
+    EXPECT_NEAR(p.dkn_per_s / dev.dkn_per_s, 1, 0.10);
+  }
+  if (want.has(Extension::NonlinearDamping)) {
+    std::printf("    mu %.5g (%.5g)\n", p.mu_per_m2, dev.mu_per_m2);
+    EXPECT_NEAR(p.mu_per_m2 / dev.mu_per_m2, 1, 0.15);
+  }
+}
+
+std::vector<HiddenCase> hidden_cases() {
+  using E = Extension;
+  std::vector<HiddenCase> v;
+  const auto three = [&](const std::string& name, std::vector<E> e, std::uint64_t s0, double lo, double hi) {
+    for (std::uint64_t s = s0; s < s0 + 3; ++s) v.push_back({name + "_" + std::to_string(s), e, s, lo, hi});
+  };
+  three("none", {}, 11, 1000, 1e5);
+  three("anisodamping", {E::Anisodamping}, 21, 2000, 5000);
+  three("cubic", {E::CubicStiffness}, 31, 1500, 4000);
+  three("drift", {E::StiffnessDrift}, 41, 2000, 5000);
+  three("nldamping", {E::NonlinearDamping}, 51, 2000, 5000);
+  v.push_back({"aniso_cubic_61", {E::Anisodamping, E::CubicStiffness}, 61, 800, 1500});
+  v.push_back({"drift_nldamping_62", {E::StiffnessDrift, E::NonlinearDamping}, 62, 800, 1500});
+  v.push_back({"cubic_drift_63", {E::CubicStiffness, E::StiffnessDrift}, 63, 700, 1200, 2});
+  return v;
+}
+
+INSTANTIATE_TEST_SUITE_P(Emulator, HiddenEffect, ::testing::ValuesIn(hidden_cases()),
+                         [](const auto& info) { return info.param.name; });
+
+}  // namespace

@@ -1,0 +1,250 @@
+// gyro-analyze: what the device model gets wrong, given measured data (issue 4).
+//   gyro-analyze discrepancy FILE [--config TOML] [--json OUT] [--plots DIR]
+//                [--train-fraction F] [--quiet]
+// FILE is a CSV record (t,x,y[,omega][,vx1..vy4]) or a candump -L log of the project's
+// bus (recognised by its "(sec.usec) iface frame" lines).  The nominal device (m, kn,
+// electrodes; the bus layout and rotation for logs) comes from the configuration file the
+// runner and emulator use (default: the paper's device), overridden by the CSV's metadata.
+// A thin main over calibration/ (gyro/discrepancy.hpp) and the bus-log reader beside it.
+#include <CLI/CLI.hpp>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <nlohmann/json.hpp>
+
+#include "bus_record.hpp"
+#include "gyro/config.hpp"
+#include "gyro/discrepancy.hpp"
+#include "gyro/emulator.hpp"
+
+using namespace gyro;
+using json = nlohmann::json;
+namespace fs = std::filesystem;
+
+namespace {
+
+fs::path plot_script() {
+  if (const char* s = std::getenv("GYRO_HIL_SOURCE")) return fs::path(s) / "tools/plots/discrepancy_plots.py";
+  return fs::path(GYRO_HIL_SOURCE_DIR) / "tools/plots/discrepancy_plots.py";
+}
+
+// JSON has no infinity: an undamped axis is null.
+json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+
+json params_json(const ModelParams& p, const NominalDevice& dev, ExtensionSet ext) {
+  json j = {{"kn_N_per_m", p.kn_N_per_m}, {"h_rel", p.h_N_per_m / p.kn_N_per_m}, {"alpha_deg", rad2deg(p.alpha_rad)},
+            {"Q", num(p.Q(dev.m_kg))}};
+  if (ext.has(Extension::Anisodamping)) {
+    j["tau1_s"] = num(p.tau1_s);
+    j["tau2_s"] = num(p.tau2_s);
+    j["theta_tau_deg"] = rad2deg(p.theta_tau_rad);
+  } else {
+    j["tau1_s"] = num(p.tau1_s);  // isotropic: both the same
+    j["tau2_s"] = num(p.tau2_s);
+  }
+  if (ext.has(Extension::CubicStiffness)) j["k3_N_per_m3"] = p.k3_N_per_m3;
+  if (ext.has(Extension::StiffnessDrift)) j["dkn_per_s"] = p.dkn_per_s;
+  if (ext.has(Extension::NonlinearDamping)) j["mu_per_m2"] = p.mu_per_m2;
+  return j;
+}
+
+json sigma_json(const ModelParams& s, ExtensionSet ext) {
+  json j = {{"kn_N_per_m", s.kn_N_per_m}, {"h_N_per_m", s.h_N_per_m}, {"alpha_deg", rad2deg(s.alpha_rad)},
+            {"tau1_s", num(s.tau1_s)}, {"tau2_s", num(s.tau2_s)}};
+  if (ext.has(Extension::Anisodamping)) j["theta_tau_deg"] = rad2deg(s.theta_tau_rad);
+  if (ext.has(Extension::CubicStiffness)) j["k3_N_per_m3"] = s.k3_N_per_m3;
+  if (ext.has(Extension::StiffnessDrift)) j["dkn_per_s"] = s.dkn_per_s;
+  if (ext.has(Extension::NonlinearDamping)) j["mu_per_m2"] = s.mu_per_m2;
+  return j;
+}
+
+void write_plot_data(const fs::path& dir, const MeasuredRecord& r, const Analysis& an) {
+  fs::create_directories(dir);
+  {
+    std::ofstream f(dir / "discrepancy_trace.csv");
+    f << "t_s,x_m,y_m,x_nominal_m,y_nominal_m,x_extended_m,y_extended_m,train\n";
+    f.precision(10);
+    for (std::size_t k = 0; k < r.size(); ++k)
+      f << r.t_s[k] << "," << r.x_m[k] << "," << r.y_m[k] << "," << an.x_nominal_m[k] << "," << an.y_nominal_m[k]
+        << "," << an.x_extended_m[k] << "," << an.y_extended_m[k] << "," << (k < an.n_train ? 1 : 0) << "\n";
+  }
+  std::ofstream f(dir / "discrepancy_signatures.csv");
+  f << "which,t_s,amplitude_m,freq_Hz,phi_rad,quadrature_m\n";
+  f.precision(10);
+  for (const auto& [name, s] : {std::pair{"data", &an.sig_data}, std::pair{"nominal", &an.sig_nominal},
+                                std::pair{"extended", &an.sig_extended}})
+    for (std::size_t k = 0; k < s->t_s.size(); ++k)
+      f << name << "," << s->t_s[k] << "," << s->amplitude_m[k] << "," << s->freq_Hz[k] << "," << s->phi_rad[k]
+        << "," << s->quadrature_m[k] << "\n";
+}
+
+int cmd_discrepancy(const std::string& file, const std::string& cfg_path, const std::string& json_path,
+                    const std::string& plots_dir, double train_fraction, bool quiet) {
+  const auto t_start = std::chrono::steady_clock::now();
+  // Nominal device, bus layout and rotation from the configuration ([runner] and [demo]
+  // are skipped; the device's imperfections in an emulator file are what we look for,
+  // so only m, kn and the electrodes are taken from it).
+  emu::EmulatorConfig cfg;
+  cfg.model.device = paper_device(0, 0);
+  if (!cfg_path.empty()) cfg = emu::load_emulator_config(cfg_path);
+  NominalDevice dev{cfg.model.device.m_kg, cfg.model.device.kn_N_per_m, cfg.model.device.el,
+                    cfg.emulator.voltage_limit_V};
+
+  if (!fs::exists(file)) throw RecordError(file + ": cannot open");
+  MeasuredRecord r;
+  std::string kind;
+  analyze::BusLogStats ls;
+  if (analyze::looks_like_candump(file)) {
+    kind = "candump log";
+    r = analyze::read_bus_log(file, cfg.bus, dev.el, cfg.model.rotation, ls);
+  } else {
+    kind = "CSV record";
+    r = read_csv_record_file(file);
+    dev.m_kg = r.meta_number("mass_kg", dev.m_kg);
+    dev.kn_N_per_m = r.meta_number("nominal_stiffness_N_per_m", dev.kn_N_per_m);
+    if (!r.has_rate() && !cfg_path.empty()) {  // the configured rotation, as for a log
+      bool any = false;
+      for (double t : r.t_s) any = any || cfg.model.rotation.rate(t) != 0;
+      if (any)
+        for (double t : r.t_s) r.omega_rad_per_s.push_back(cfg.model.rotation.rate(t));
+    }
+  }
+  r.validate();
+  const double fs_meta = r.meta_number("sample_rate_hz", 0);
+  std::printf("gyro-analyze discrepancy: %s (%s)\n", file.c_str(), kind.c_str());
+  std::printf("  %zu samples over %.4f s at %.0f Hz%s; %s; rate %s\n", r.size(), r.t_s.back() - r.t_s.front(),
+              r.mean_rate_Hz(), fs_meta > 0 && std::abs(fs_meta / r.mean_rate_Hz() - 1) > 1e-3 ? " (metadata says otherwise!)" : "",
+              r.driven() ? "driven (electrode voltages applied)" : "free vibration (electrodes at 0 V)",
+              r.has_rate() ? "given" : "0");
+  if (kind == "candump log")
+    std::printf("  log: %zu lines, %zu samples, %zu drives, %zu re-sent samples dropped, %zu undecodable, "
+                "%zu periods missing, %zu samples flagged by the device\n",
+                ls.lines, ls.samples, ls.drives, ls.duplicate_samples, ls.undecodable, ls.gaps, ls.flagged);
+  for (const auto& w : r.warnings) std::printf("  note: %s\n", w.c_str());
+  std::printf("  nominal device: m = %.4g kg, kn = %.4g N/m (f_n = %.1f Hz)%s\n", dev.m_kg, dev.kn_N_per_m,
+              std::sqrt(dev.kn_N_per_m / dev.m_kg) / (2 * kPi), cfg_path.empty() ? ", the paper's" : "");
+  std::fflush(stdout);
+
+  AnalysisOptions opt;
+  opt.train_fraction = train_fraction;
+  const Progress progress = [&](double f, const std::string& what) {
+    if (quiet) return;
+    const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+    std::fprintf(stderr, "  [%3.0f %%  %5.1f s] %s\n", 100 * f, el, what.c_str());
+  };
+  const Analysis an = analyze_discrepancy(r, dev, opt, progress);
+
+  const auto& nf = an.nominal_full.p;
+  const auto& S = an.summary;
+  std::printf("\n1. The paper's model fitted to the whole record\n");
+  std::printf("   kn = %.6g N/m, h/kn = %.5f %%, alpha = %.3f deg, Q = %.1f; rms residual %.3f nm\n", nf.kn_N_per_m,
+              100 * nf.h_N_per_m / nf.kn_N_per_m, rad2deg(nf.alpha_rad), nf.Q(dev.m_kg), 1e9 * an.nominal_full.rms_m);
+  std::printf("\n2. What it gets wrong (signatures: data | paper's model)\n");
+  std::printf("   decay envelope, rms of ln A off one exponential: %9.4f | %9.4f\n", S.envelope_curvature_data,
+              S.envelope_curvature_nominal);
+  std::printf("   frequency against amplitude^2 (Hz/um^2):         %9.3f | %9.3f\n", S.dfreq_dA2_data, S.dfreq_dA2_nominal);
+  std::printf("   frequency against time (Hz/s):                   %9.3f | %9.3f\n", S.dfreq_dt_data, S.dfreq_dt_nominal);
+  std::printf("   pattern angle drift (deg/s):                     %9.3f | %9.3f\n", S.phi_rate_data_deg_per_s,
+              S.phi_rate_nominal_deg_per_s);
+  std::printf("   quadrature growth (nm/s):                        %9.3f | %9.3f\n", S.quad_rate_data_nm_per_s,
+              S.quad_rate_nominal_nm_per_s);
+  std::printf("\n3. Causes (fit on the first %.0f %%: %zu samples; predict the remaining %zu)\n",
+              100 * train_fraction, an.n_train, an.n - an.n_train);
+  for (const auto& l : an.log) std::printf("   %s\n", l.c_str());
+  std::printf("   => causes: %s\n", an.causes.empty() ? "none (the paper's model explains the record to the noise)"
+                                                      : an.causes.str().c_str());
+  const auto& p = an.extended_full.p;
+  const auto& sg = an.extended_full.sigma;
+  if (!an.causes.empty()) {
+    std::printf("   extended model on the whole record (+- 1 sigma):\n");
+    std::printf("     kn = %.7g +- %.2g N/m, h/kn = %.5f %%, alpha = %.3f +- %.3f deg, Q = %.1f\n", p.kn_N_per_m,
+                sg.kn_N_per_m, 100 * p.h_N_per_m / p.kn_N_per_m, rad2deg(p.alpha_rad), rad2deg(sg.alpha_rad),
+                p.Q(dev.m_kg));
+    if (an.causes.has(Extension::Anisodamping))
+      std::printf("     anisodamping: tau1 = %.5g +- %.2g s, tau2 = %.5g +- %.2g s, theta_tau = %.2f +- %.2f deg\n",
+                  p.tau1_s, sg.tau1_s, p.tau2_s, sg.tau2_s, rad2deg(p.theta_tau_rad), rad2deg(sg.theta_tau_rad));
+    if (an.causes.has(Extension::CubicStiffness))
+      std::printf("     cubic_stiffness: k3 = %.5g +- %.2g N/m^3\n", p.k3_N_per_m3, sg.k3_N_per_m3);
+    if (an.causes.has(Extension::StiffnessDrift))
+      std::printf("     stiffness_drift: dkn = %.5g +- %.2g 1/s\n", p.dkn_per_s, sg.dkn_per_s);
+    if (an.causes.has(Extension::NonlinearDamping))
+      std::printf("     nonlinear_damping: mu = %.5g +- %.2g 1/m^2\n", p.mu_per_m2, sg.mu_per_m2);
+  }
+  std::printf("\n4. Validation on the held-out part\n");
+  std::printf("   rms residual: paper's model %.3f nm, extended %.3f nm: gain %.2f x\n", 1e9 * an.nominal.rms_holdout_m,
+              1e9 * an.chosen.rms_holdout_m, an.gain);
+  std::printf("   BIC on the training part: paper's model %.1f, extended %.1f\n", an.nominal.train.bic,
+              an.chosen.train.bic);
+  std::printf("   residual of the chosen model on the whole record: %.3f nm rms (the noise, if the model is right)\n",
+              1e9 * an.noise_estimate_m);
+
+  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  json out;
+  out["causes"] = an.causes.names();
+  out["parameters"] = params_json(p, dev, an.causes);
+  out["uncertainty"] = sigma_json(sg, an.causes);
+  out["validation"] = {{"rms_nominal_m", an.nominal.rms_holdout_m},
+                       {"rms_extended_m", an.chosen.rms_holdout_m},
+                       {"gain", an.gain},
+                       {"criterion", {{"name", "BIC"}, {"nominal", an.nominal.train.bic}, {"extended", an.chosen.train.bic}}},
+                       {"train_samples", an.n_train},
+                       {"holdout_samples", an.n - an.n_train}};
+  out["nominal_fit"] = params_json(nf, dev, ExtensionSet{});
+  out["nominal_fit"]["rms_m"] = an.nominal_full.rms_m;
+  out["record"] = {{"file", file}, {"kind", kind}, {"samples", r.size()}, {"fs_Hz", r.mean_rate_Hz()},
+                   {"duration_s", r.t_s.back() - r.t_s.front()}, {"driven", r.driven()}};
+  out["signatures"] = {{"envelope_curvature", {S.envelope_curvature_data, S.envelope_curvature_nominal}},
+                       {"dfreq_dA2_Hz_per_um2", {S.dfreq_dA2_data, S.dfreq_dA2_nominal}},
+                       {"dfreq_dt_Hz_per_s", {S.dfreq_dt_data, S.dfreq_dt_nominal}},
+                       {"phi_rate_deg_per_s", {S.phi_rate_data_deg_per_s, S.phi_rate_nominal_deg_per_s}},
+                       {"quadrature_rate_nm_per_s", {S.quad_rate_data_nm_per_s, S.quad_rate_nominal_nm_per_s}}};
+  json cands = json::array();
+  for (const auto& c : an.candidates)
+    cands.push_back({{"model", c.ext.str()}, {"bic", c.train.bic}, {"rms_train_m", c.train.rms_m},
+                     {"rms_holdout_m", c.rms_holdout_m}, {"params", c.train.n_params}});
+  out["candidates"] = cands;
+  out["selection"] = an.log;
+  out["elapsed_s"] = elapsed;
+  if (!json_path.empty()) {
+    if (fs::path(json_path).has_parent_path()) fs::create_directories(fs::path(json_path).parent_path());
+    std::ofstream(json_path) << out.dump(2) << "\n";
+  }
+  if (!plots_dir.empty()) {
+    write_plot_data(plots_dir, r, an);
+    std::ofstream(fs::path(plots_dir) / "discrepancy.json") << out.dump(2) << "\n";
+    const std::string cmd = "/usr/bin/python3 '" + plot_script().string() + "' '" + plots_dir + "'";
+    if (std::system(cmd.c_str()) != 0) std::fprintf(stderr, "gyro-analyze: the plotting script failed\n");
+    else std::printf("\nplots: %s/discrepancy_*.png\n", plots_dir.c_str());
+  }
+  std::printf("analysed in %.1f s\n", elapsed);
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"gyro-analyze: what the device model gets wrong, given measured data"};
+  app.require_subcommand(1);
+  std::string file, cfg, json_path, plots;
+  double train_fraction = 0.5;
+  bool quiet = false;
+  auto* d = app.add_subcommand("discrepancy", "fit the paper's model, name the cause, fit the extended model, validate");
+  d->add_option("file", file, "CSV record or candump -L log")->required();
+  d->add_option("--config", cfg, "TOML configuration ([device], [electrodes], [rotation], [bus], [emulator])");
+  d->add_option("--json", json_path, "write the result as JSON");
+  d->add_option("--plots", plots, "write CSV data and PNG plots into this folder");
+  d->add_option("--train-fraction", train_fraction, "fit on this first part, predict the rest")
+      ->check(CLI::Range(0.2, 0.9));
+  d->add_flag("--quiet", quiet, "no progress lines");
+  CLI11_PARSE(app, argc, argv);
+  try {
+    if (*d) return cmd_discrepancy(file, cfg, json_path, plots, train_fraction, quiet);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "gyro-analyze: error: %s\n", e.what());
+    return 2;
+  }
+  return 0;
+}
