@@ -1,0 +1,109 @@
+#!/usr/bin/python3
+"""PNG plots of `gyro-analyze discrepancy --plots DIR`: residuals in time and the
+signatures that tell the causes apart (decay envelope, frequency against amplitude and
+time, pattern angle, quadrature), for the data and both fitted models.
+    discrepancy_plots.py DIR
+reads DIR/discrepancy_trace.csv, DIR/discrepancy_signatures.csv, DIR/discrepancy.json."""
+import csv
+import json
+import os
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def main(d):
+    with open(os.path.join(d, "discrepancy.json")) as f:
+        rep = json.load(f)
+    tr = np.genfromtxt(os.path.join(d, "discrepancy_trace.csv"), delimiter=",", names=True)
+    sig = {}
+    with open(os.path.join(d, "discrepancy_signatures.csv")) as f:
+        for row in csv.DictReader(f):
+            s = sig.setdefault(row["which"], {k: [] for k in row if k != "which"})
+            for k, v in row.items():
+                if k != "which":
+                    s[k].append(float(v))
+    sig = {k: {kk: np.array(vv) for kk, vv in v.items()} for k, v in sig.items()}
+    causes = ", ".join(rep["causes"]) or "none"
+    val = rep["validation"]
+    t_ms = tr["t_s"] * 1e3
+    split_ms = t_ms[tr["train"] > 0][-1] if np.any(tr["train"] > 0) else None
+
+    # Residuals in time.
+    fig, ax = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    # Thin a long record for drawing (every point of a 40000-sample record is a smear).
+    step = max(1, len(t_ms) // 20000)
+    for a, (name, lab) in zip(ax, (("nominal", "paper's model"), ("extended", "extended model: " + causes))):
+        for q, c in (("x", "C0"), ("y", "C1")):
+            res = (tr[q + "_" + name + "_m"] - tr[q + "_m"]) * 1e9
+            a.plot(t_ms[::step], res[::step], c, lw=0.5, label=q + " residual")
+        if split_ms is not None:
+            a.axvline(split_ms, color="k", ls="--", lw=1)
+            a.text(split_ms, a.get_ylim()[1] * 0.9, "  held-out ->", fontsize=8)
+        a.set_ylabel("model - data (nm)")
+        a.set_title(lab, fontsize=10)
+        a.legend(loc="upper left", fontsize=8)
+        a.grid(alpha=0.3)
+    ax[-1].set_xlabel("t (ms)")
+    fig.suptitle("Residuals: held-out rms %.3g nm (paper's model) vs %.3g nm (extended), gain %.2fx"
+                 % (val["rms_nominal_m"] * 1e9, val["rms_extended_m"] * 1e9, val["gain"]))
+    fig.tight_layout()
+    fig.savefig(os.path.join(d, "discrepancy_residuals.png"), dpi=110)
+    plt.close(fig)
+
+    # Signatures.
+    style = {"data": ("k", "o", "data"), "nominal": ("C3", None, "paper's model"),
+             "extended": ("C2", None, "extended: " + causes)}
+    fig, ax = plt.subplots(2, 3, figsize=(14, 7.5))
+    ax = ax.ravel()
+    for name, (c, m, lab) in style.items():
+        if name not in sig:
+            continue
+        s = sig[name]
+        kw = dict(color=c, label=lab)
+        if m:
+            kw.update(marker=m, ms=2.5, ls="none")
+        else:
+            kw.update(lw=1.4)
+        t = s["t_s"] * 1e3
+        ax[0].semilogy(t, s["amplitude_m"] * 1e9, **kw)
+        ax[1].plot((s["amplitude_m"] * 1e6) ** 2, s["freq_Hz"], **kw)
+        ax[2].plot(t, s["freq_Hz"], **kw)
+        ax[3].plot(t, np.degrees(s["phi_rad"]), **kw)
+        ax[4].plot(t, s["quadrature_m"] * 1e9, **kw)
+    if "data" in sig:  # the data's envelope against one exponential
+        s = sig["data"]
+        c1 = np.polyfit(s["t_s"], np.log(s["amplitude_m"]), 1)
+        ax[0].semilogy(s["t_s"] * 1e3, np.exp(np.polyval(c1, s["t_s"])) * 1e9, "k:", lw=1, label="one exponential")
+    titles = ["decay envelope sqrt(a^2+b^2)", "frequency against amplitude^2", "frequency against time",
+              "pattern angle", "quadrature (semi-minor axis b)"]
+    xl = ["t (ms)", "A^2 (um^2)", "t (ms)", "t (ms)", "t (ms)"]
+    yl = ["amplitude (nm)", "f (Hz)", "f (Hz)", "phi (deg)", "b (nm)"]
+    for a, ti, x, y in zip(ax, titles, xl, yl):
+        a.set_title(ti, fontsize=10)
+        a.set_xlabel(x)
+        a.set_ylabel(y)
+        a.grid(alpha=0.3)
+    ax[0].legend(fontsize=8)
+    ax[5].axis("off")
+    lines = ["causes: " + causes, ""]
+    for k, v in rep["parameters"].items():
+        if v is not None:
+            lines.append("%-14s %.6g" % (k, v))
+    lines += ["", "BIC (training): %.1f -> %.1f" % (val["criterion"]["nominal"], val["criterion"]["extended"]),
+              "held-out gain: %.2fx" % val["gain"]]
+    ax[5].text(0.0, 1.0, "\n".join(lines), va="top", family="monospace", fontsize=9)
+    fig.suptitle("What the paper's model gets wrong: signatures of %s" % os.path.basename(rep["record"]["file"]))
+    fig.tight_layout()
+    fig.savefig(os.path.join(d, "discrepancy_signatures.png"), dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 2:
+        sys.exit("usage: discrepancy_plots.py DIR")
+    main(sys.argv[1])
