@@ -77,3 +77,17 @@ endforeach()
 add_test(NAME soak_udp_short COMMAND gyro-hil soak --periods 200000 --progress-s 2
          --out ${CMAKE_CURRENT_BINARY_DIR}/soak_short)
 set_tests_properties(soak_udp_short PROPERTIES LABELS process TIMEOUT 300)
+# Discrepancy analysis (issue 4): hidden effects in emulator records, as CSV
+# (gyro-emulator --record-csv) and as candump logs of a calibration over the UDP bus
+# (gyro-hil record), analysed by gyro-analyze and checked against the truth; bad input;
+# and the 0.2 s / 200 kHz benchmark record.
+foreach(case csv_none csv_anisodamping csv_cubic csv_drift csv_nldamping csv_aniso_cubic
+        csv_drift_nldamping bus_none bus_anisodamping bus_cubic_drift bench_0p2s)
+  add_test(NAME analyze_${case} COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/analyze/discrepancy_cli.py
+           ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR} --case ${case} --out ${CMAKE_CURRENT_BINARY_DIR}/analyze)
+  set_tests_properties(analyze_${case} PROPERTIES LABELS cli TIMEOUT 300)
+endforeach()
+set_tests_properties(analyze_bus_none analyze_bus_anisodamping analyze_bus_cubic_drift PROPERTIES LABELS process)
+add_test(NAME analyze_bad_input COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/analyze/bad_input.py
+         ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/analyze_bad_input)
+set_tests_properties(analyze_bad_input PROPERTIES LABELS cli TIMEOUT 300)

@@ -186,10 +186,13 @@ Drawn draw(const HiddenCase& c) {
   for (Extension e : c.effects) {
     switch (e) {
       case Extension::Anisodamping: {
-        const double lbar = dev.omega_n() / Q, r = std::min(0.9, c.strength * uni(g, 0.5, 0.85));
+        const double lbar = dev.omega_n() / Q, r = std::min(0.9, c.strength * uni(g, 0.4, 0.8));
         dev.tau1_s = 2 / (lbar * (1 + r));
         dev.tau2_s = 2 / (lbar * (1 - r));
-        dev.theta_tau_rad = deg2rad(uni(g, -80, 80));
+        // Damping axes within 20 deg of the stiffness axes (or of the other one): the
+        // modes then decay at rates differing by rho cos 2(alpha - theta); near 45 deg the
+        // mismatch only couples the split modes and all but vanishes from the record.
+        dev.theta_tau_rad = dev.alpha_rad + deg2rad(uni(g, -20, 20) + (g() % 2 ? 90 : 0));
         break;
       }
       case Extension::CubicStiffness:  // (3/8) k3 A^2 / kn: 3e-4 .. 1e-3 frequency shift at release

@@ -396,9 +396,16 @@ FitResult fit_model(const MeasuredRecord& r, const NominalDevice& dev, Extension
     // Continuation: from a span of ~40 cycles, growing 1.6-fold, so that each stage starts
     // well inside the basin of its optimum (the phase predicted from the previous span
     // is off by far less than a radian at the end of the next).
+    // The first span reaches 40 cycles past the start of the motion (a log may begin at
+    // rest, before the calibration deflects the mass): a span at rest fixes nothing.
     const double wn = std::sqrt(std::max(p.kn_N_per_m, 1e-30) / dev.m_kg);
+    double peak = 0;
+    for (std::size_t k = 0; k < n; ++k) peak = std::max(peak, std::hypot(r.x_m[k], r.y_m[k]));
+    std::size_t k0 = 0;
+    while (k0 < n && std::hypot(r.x_m[k0], r.y_m[k0]) < 0.1 * peak) ++k0;
     const double T = r.t_s[n - 1] - r.t_s[0];
-    for (double f = std::min(1.0, 40 * 2 * kPi / wn / std::max(T, 1e-12)); f < 1.0; f *= 1.6) stages.push_back(f);
+    const double t_first = std::min(T, r.t_s[std::min(k0, n - 1)] - r.t_s[0] + 40 * 2 * kPi / wn);
+    for (double f = std::max(t_first / std::max(T, 1e-12), 1e-3); f < 1.0; f *= 1.6) stages.push_back(f);
     stages.push_back(1.0);
   }
   for (double frac : stages) {
@@ -741,6 +748,9 @@ Analysis analyze_discrepancy(const MeasuredRecord& r, const NominalDevice& dev, 
 
   fit_batch({Job{ExtensionSet{}, p0, std::nullopt}});
   an.nominal = cache[0];
+  if (!an.nominal.train.ok || !std::isfinite(an.nominal.train.sse_m2))
+    throw RecordError(r.source + ": the paper's model could not be fitted to the record (the fit left the gap or "
+                                 "diverged): is the nominal device right for it?");
   std::ostringstream lg;
   const auto describe = [](const CandidateFit& c) {
     std::ostringstream os;

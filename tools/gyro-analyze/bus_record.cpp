@@ -25,7 +25,7 @@ MeasuredRecord read_bus_log(const std::string& path, const bus::BusConfig& bc, c
   const bus::LogReadResult log = bus::read_candump_file(path);
   st.lines = log.lines;
   if (!log.ok()) {
-    std::string msg = path + ":" + log.errors.front().message;
+    std::string msg = log.errors.front().message;  // names the file and line already
     if (log.errors.size() > 1) msg += " (and " + std::to_string(log.errors.size() - 1) + " more bad lines)";
     throw RecordError(msg);
   }
@@ -34,13 +34,17 @@ MeasuredRecord read_bus_log(const std::string& path, const bus::BusConfig& bc, c
     std::uint64_t t_ns;
     std::uint16_t seq;
     Eigen::Vector2d q;
+    std::size_t log_pos;
+  };
+  struct Drive {
+    std::uint16_t answers;
+    ElectrodeVoltages V;
+    std::size_t log_pos;
   };
   std::vector<Sample> samples;
-  // The last drive answering each sample seq, in log order (a sample's seq recurs after
-  // 65536 periods: drives are matched to the newest sample with that seq seen so far).
-  std::map<std::size_t, ElectrodeVoltages> drive_for;  // index into samples -> voltages
-  std::map<std::uint16_t, std::size_t> last_index_of_seq;
-  for (const auto& rec : log.records) {
+  std::vector<Drive> drives;
+  for (std::size_t i = 0; i < log.records.size(); ++i) {
+    const auto& rec = log.records[i];
     bus::Message m;
     const bus::CodecStatus cs = codec.decode(rec.frame, m);
     if (cs != bus::CodecStatus::Ok) {
@@ -56,22 +60,42 @@ MeasuredRecord read_bus_log(const std::string& path, const bus::BusConfig& bc, c
       std::array<double, 8> C;
       for (int k = 0; k < 8; ++k) C[k] = s->C_fF[k] * 1e-15;
       if (s->status != 0) ++st.flagged;
-      samples.push_back({s->device_time_ns, s->seq, deflection_from_capacitances(el, C)});
-      last_index_of_seq[s->seq] = samples.size() - 1;
+      samples.push_back({s->device_time_ns, s->seq, deflection_from_capacitances(el, C), i});
     } else if (const auto* d = std::get_if<bus::DriveVoltages>(&m)) {
       ++st.drives;
-      const auto it = last_index_of_seq.find(d->answers_seq);
-      if (it == last_index_of_seq.end()) continue;
-      ElectrodeVoltages V{};
+      Drive dv{d->answers_seq, ElectrodeVoltages{}, i};
       if (d->mode != bus::DriveMode::Safe)
         for (int k = 0; k < 4; ++k) {
-          V.Vx[k] = d->V[k];
-          V.Vy[k] = d->V[k + 4];
+          dv.V.Vx[k] = d->V[k];
+          dv.V.Vy[k] = d->V[k + 4];
         }
-      drive_for[it->second] = V;
+      drives.push_back(dv);
     } else {
       ++st.other_frames;
     }
+  }
+  // Each drive to the sample it answers.  A monitor's log is not causal across senders (the
+  // runner's answer can reach the monitor before the emulator's sample does), and the
+  // 16-bit counter recurs every 65536 periods: the sample with that counter nearest in the
+  // log is the one.
+  std::map<std::uint16_t, std::vector<std::size_t>> by_seq;  // seq -> sample indices, in order
+  for (std::size_t k = 0; k < samples.size(); ++k) by_seq[samples[k].seq].push_back(k);
+  std::map<std::size_t, ElectrodeVoltages> drive_for;  // sample index -> voltages (the last drive wins)
+  for (const auto& dv : drives) {
+    const auto it = by_seq.find(dv.answers);
+    if (it == by_seq.end()) continue;
+    const auto& cand = it->second;
+    auto pos = std::lower_bound(cand.begin(), cand.end(), dv.log_pos,
+                                [&](std::size_t k, std::size_t p) { return samples[k].log_pos < p; });
+    std::size_t best = pos == cand.end() ? cand.back() : *pos;
+    if (pos != cand.begin()) {
+      const std::size_t prev = *std::prev(pos);
+      const auto dist = [&](std::size_t k) {
+        return samples[k].log_pos > dv.log_pos ? samples[k].log_pos - dv.log_pos : dv.log_pos - samples[k].log_pos;
+      };
+      if (dist(prev) <= dist(best)) best = prev;
+    }
+    drive_for[best] = dv.V;
   }
   st.samples = samples.size();
   if (samples.empty())

@@ -82,7 +82,7 @@ void write_plot_data(const fs::path& dir, const MeasuredRecord& r, const Analysi
 }
 
 int cmd_discrepancy(const std::string& file, const std::string& cfg_path, const std::string& json_path,
-                    const std::string& plots_dir, double train_fraction, bool quiet) {
+                    const std::string& plots_dir, double train_fraction, bool quiet, const std::string& dump_csv) {
   const auto t_start = std::chrono::steady_clock::now();
   // Nominal device, bus layout and rotation from the configuration ([runner] and [demo]
   // are skipped; the device's imperfections in an emulator file are what we look for,
@@ -113,6 +113,11 @@ int cmd_discrepancy(const std::string& file, const std::string& cfg_path, const 
     }
   }
   r.validate();
+  if (!dump_csv.empty()) {  // the record as read (a bus log converted), for other tools
+    std::ofstream f(dump_csv);
+    write_csv_record(f, r);
+    if (!f) throw RecordError(dump_csv + ": cannot write");
+  }
   const double fs_meta = r.meta_number("sample_rate_hz", 0);
   std::printf("gyro-analyze discrepancy: %s (%s)\n", file.c_str(), kind.c_str());
   std::printf("  %zu samples over %.4f s at %.0f Hz%s; %s; rate %s\n", r.size(), r.t_s.back() - r.t_s.front(),
@@ -239,9 +244,11 @@ int main(int argc, char** argv) {
   d->add_option("--train-fraction", train_fraction, "fit on this first part, predict the rest")
       ->check(CLI::Range(0.2, 0.9));
   d->add_flag("--quiet", quiet, "no progress lines");
+  std::string dump_csv;
+  d->add_option("--record-csv", dump_csv, "also write the record as read (e.g. a bus log converted) as CSV");
   CLI11_PARSE(app, argc, argv);
   try {
-    if (*d) return cmd_discrepancy(file, cfg, json_path, plots, train_fraction, quiet);
+    if (*d) return cmd_discrepancy(file, cfg, json_path, plots, train_fraction, quiet, dump_csv);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "gyro-analyze: error: %s\n", e.what());
     return 2;

@@ -162,8 +162,10 @@ int peek_kernel_fdf(int fd, int timeout_ms) {
 
 }  // namespace
 
+// record_s > 0: `gyro-hil record`: the same run, stopped once the device time reaches
+// record_s (the calibration's settle, deflection and ring-down), leaving bus.log.
 int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std::string& json_path,
-             double operate_s, const std::string& transport, const std::string& interface) {
+             double operate_s, const std::string& transport, const std::string& interface, double record_s) {
   if (transport != "auto" && transport != "udp" && transport != "socketcan")
     throw std::runtime_error("demo: --transport auto | udp | socketcan, not \"" + transport + "\"");
   const fs::path out(out_dir);
@@ -310,6 +312,7 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
       perturbed = true;
     }
     if (!stopping && t_op0 >= 0 && t_dev >= t_op0 + operate_s) stopping = true;
+    if (record_s > 0 && t_dev >= record_s) stopping = true;
     if (stopping) break;
     if (Clock::now() - last_progress > std::chrono::seconds(2)) {
       std::fprintf(stderr, "  device time %.1f ms, state %s, %llu frames\n", 1e3 * t_dev,
@@ -329,6 +332,13 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
     while (me->receive(f, std::chrono::milliseconds(0), &rx_ns) == bus::IoStatus::Ok) log.write(rx_ns / 1000, log_iface, f);
   }
   log.flush();
+  if (record_s > 0) {
+    std::printf("recorded %llu frames up to device time %.4f s (states:", static_cast<unsigned long long>(log.lines()),
+                t_dev);
+    for (const auto& s : states) std::printf(" %s", s.c_str());
+    std::printf(") in %s; runner exit %d, emulator exit %d\n", (out / "bus.log").c_str(), rt_rc, emu_rc);
+    return (rt_rc == 0 && emu_rc == 0 && t_dev >= record_s) ? 0 : 1;
+  }
   const json rj = read_json(out / "runner.json"), ej = read_json(out / "emulator.json");
 
   json report;

@@ -3,6 +3,7 @@
 //   gyro-hil bench --transport udp|socketcan --periods N [--json FILE]
 //   gyro-hil latency [--period-us P] [--seconds S] [--json FILE]
 //   gyro-hil soak --periods N [--out DIR] [--json FILE]
+//   gyro-hil record --config FILE --seconds T [--out DIR]   calibration's ring-down as bus.log
 #include <CLI/CLI.hpp>
 #include <signal.h>
 
@@ -11,7 +12,7 @@
 
 namespace gyro::hil {
 int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std::string& json_path,
-             double operate_s, const std::string& transport, const std::string& interface);
+             double operate_s, const std::string& transport, const std::string& interface, double record_s = 0);
 int cmd_latency(const std::string& cfg_tmpl, double period_us, double seconds, const std::string& out_dir,
                 const std::string& json_path);
 int cmd_bench(const std::string& cfg_tmpl, const std::string& transport, long periods,
@@ -60,12 +61,22 @@ int main(int argc, char** argv) {
   soak->add_option("--json", json_path, "write the report as JSON");
   soak->add_option("--progress-s", soak_progress_s, "seconds between progress lines")->check(CLI::Range(0.2, 3600.0));
   soak->add_option("--max-rss-growth-kib", soak_growth_kib, "fail if VmRSS or VmHWM of either grows more (KiB)");
+  double record_s = 0.05;
+  std::string rec_out = "out/record";
+  auto* rec = app.add_subcommand("record", "start a calibration over the bus and keep the first T device seconds "
+                                           "as a candump -L log (bus.log), e.g. for gyro-analyze discrepancy");
+  rec->add_option("--config", cfg, "template configuration (ports are replaced)");
+  rec->add_option("--seconds", record_s, "device seconds to record")->check(CLI::Range(1e-3, 100.0));
+  rec->add_option("--out", rec_out, "output folder: bus.log, process logs");
+  rec->add_option("--transport", demo_transport, "auto | udp | socketcan")->check(CLI::IsMember({"auto", "udp", "socketcan"}));
+  rec->add_option("--interface", iface, "SocketCAN interface");
   CLI11_PARSE(app, argc, argv);
   signal(SIGPIPE, SIG_IGN);
   try {
     if (*demo) return gyro::hil::cmd_demo(cfg, out, json_path, operate_s, demo_transport, iface);
     if (*lat) return gyro::hil::cmd_latency(cfg, period_us, seconds, lat_out, json_path);
     if (*bench) return gyro::hil::cmd_bench(cfg, transport, periods, bench_out, json_path);
+    if (*rec) return gyro::hil::cmd_demo(cfg, rec_out, json_path, operate_s, demo_transport, iface, record_s);
     if (*soak) return gyro::hil::cmd_soak(cfg, soak_periods, soak_out, json_path, soak_progress_s, soak_growth_kib);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "gyro-hil: error: %s\n", e.what());

@@ -16,6 +16,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+def fmt(v, scale=1.0):
+    """A number of the report (null where the fit diverged) for a title."""
+    return "n/a" if v is None else "%.4g" % (v * scale)
+
+
 def main(d):
     with open(os.path.join(d, "discrepancy.json")) as f:
         rep = json.load(f)
@@ -49,8 +54,8 @@ def main(d):
         a.legend(loc="upper left", fontsize=8)
         a.grid(alpha=0.3)
     ax[-1].set_xlabel("t (ms)")
-    fig.suptitle("Residuals: held-out rms %.3g nm (paper's model) vs %.3g nm (extended), gain %.2fx"
-                 % (val["rms_nominal_m"] * 1e9, val["rms_extended_m"] * 1e9, val["gain"]))
+    fig.suptitle("Residuals: held-out rms %s nm (paper's model) vs %s nm (extended), gain %sx"
+                 % (fmt(val["rms_nominal_m"], 1e9), fmt(val["rms_extended_m"], 1e9), fmt(val["gain"])))
     fig.tight_layout()
     fig.savefig(os.path.join(d, "discrepancy_residuals.png"), dpi=110)
     plt.close(fig)
@@ -94,8 +99,8 @@ def main(d):
     for k, v in rep["parameters"].items():
         if v is not None:
             lines.append("%-14s %.6g" % (k, v))
-    lines += ["", "BIC (training): %.1f -> %.1f" % (val["criterion"]["nominal"], val["criterion"]["extended"]),
-              "held-out gain: %.2fx" % val["gain"]]
+    lines += ["", "BIC (training): %s -> %s" % (fmt(val["criterion"]["nominal"]), fmt(val["criterion"]["extended"])),
+              "held-out gain: %sx" % fmt(val["gain"])]
     ax[5].text(0.0, 1.0, "\n".join(lines), va="top", family="monospace", fontsize=9)
     fig.suptitle("What the paper's model gets wrong: signatures of %s" % os.path.basename(rep["record"]["file"]))
     fig.tight_layout()

@@ -1,0 +1,176 @@
+#!/usr/bin/python3
+"""End-to-end hidden-effect tests of `gyro-analyze discrepancy` (issue 4).
+
+Each case draws a device from a seeded random range, hides the effect(s) in it, makes a
+record with the emulator -- as a CSV (gyro-emulator --record-csv) or as a candump -L log
+of a calibration over the UDP bus (gyro-hil record: settle, electrostatic deflection,
+ring-down, with the runner's drive frames) -- and runs the analyzer on it with the same
+configuration file.  It then checks the JSON: the causes named (exactly), the recovered
+parameters (tau within 5 %, theta_tau within 5 deg, k3 and drift within 10 %, mu within
+15 %) and the held-out gain (>= 2 when an effect is hidden).
+    discrepancy_cli.py BUILD SOURCE --case NAME [--out DIR]     (--list: the cases)"""
+import argparse
+import json
+import math
+import os
+import random
+import re
+import subprocess
+import sys
+
+A = 1e-7  # release / deflection amplitude (m)
+KN, M = 1.55, 4.10e-10
+WN = math.sqrt(KN / M)
+
+# name: (effects, transport, Q range, seed)
+CASES = {
+    "csv_none": ([], "csv", (2000, 20000), 101),
+    "csv_anisodamping": (["anisodamping"], "csv", (2000, 5000), 102),
+    "csv_cubic": (["cubic_stiffness"], "csv", (1500, 4000), 103),
+    "csv_drift": (["stiffness_drift"], "csv", (2000, 5000), 104),
+    "csv_nldamping": (["nonlinear_damping"], "csv", (2000, 5000), 105),
+    "csv_aniso_cubic": (["anisodamping", "cubic_stiffness"], "csv", (800, 1500), 106),
+    "csv_drift_nldamping": (["stiffness_drift", "nonlinear_damping"], "csv", (800, 1500), 107),
+    "bus_none": ([], "bus", (2000, 20000), 201),
+    "bus_anisodamping": (["anisodamping"], "bus", (2000, 5000), 202),
+    "bus_cubic_drift": (["cubic_stiffness", "stiffness_drift"], "bus", (700, 1200), 203),
+    # The benchmark of the issue: a 0.2 s record at 200 kHz (40001 samples), two effects.
+    "bench_0p2s": (["cubic_stiffness", "stiffness_drift"], "csv", (2000, 4000), 301),
+}
+SECONDS = {"bench_0p2s": 0.2}
+
+
+def draw(effects, qr, seed):
+    g = random.Random(seed)
+    d = {"h_rel": g.uniform(0.003, 0.03), "alpha_deg": g.uniform(5, 40)}
+    Q = g.uniform(*qr)
+    noise = g.uniform(0.2e-9, 0.7e-9)
+    strength = 2.0 if len(effects) == 2 and "stiffness_drift" in effects and "cubic_stiffness" in effects else 1.0
+    if "anisodamping" in effects:
+        lbar = WN / Q
+        r = min(0.9, strength * g.uniform(0.4, 0.8))
+        d["tau1_s"] = 2 / (lbar * (1 + r))
+        d["tau2_s"] = 2 / (lbar * (1 - r))
+        # within 20 deg of a stiffness axis: the modal decay rates then differ by
+        # rho cos 2(alpha - theta) (near 45 deg the mismatch all but vanishes from the record)
+        d["theta_tau_deg"] = d["alpha_deg"] + g.uniform(-20, 20) + g.choice([0, 90])
+    else:
+        d["Q"] = Q
+    if "cubic_stiffness" in effects:
+        d["k3_N_per_m3"] = strength * g.uniform(3e-4, 1e-3) * KN * 8 / (3 * A * A)
+    if "stiffness_drift" in effects:
+        d["dkn_per_s"] = strength * g.uniform(5e-3, 2e-2) * g.choice([-1, 1])
+    if "nonlinear_damping" in effects:
+        d["mu_per_m2"] = strength * g.uniform(2.0, 4.0) / (A * A)
+    return d, noise, g.randrange(1, 2**31)
+
+
+def config_text(source, device, noise, seed, transport):
+    """config/demo.toml with the drawn [device], no rotation, and the runner recording long."""
+    with open(os.path.join(source, "config", "demo.toml")) as f:
+        text = f.read()
+    dev = "[device]\nm_kg = %r\nkn_N_per_m = %r\n" % (M, KN) + "".join("%s = %r\n" % kv for kv in device.items())
+    text = re.sub(r"\[device\].*?(?=\n\[electrodes\])", dev.rstrip("\n"), text, flags=re.S)
+    text = re.sub(r"rate_rad_per_s = [0-9.]+", "rate_rad_per_s = 0.0", text)
+    text = re.sub(r"noise_m = 1e-9 ", "noise_m = %r " % noise, text)
+    text = re.sub(r"\nseed = 1\n", "\nseed = %d\n" % seed, text)
+    text = re.sub(r"x0_m = 0.0", "x0_m = %r" % (A if transport == "csv" else 0.0), text)
+    # The runner's calibration record outlasts the recording: the log is settle, ramp and ring-down.
+    text = text.replace("[runner]\n", "[runner]\nrecord_s = 0.5\ndeflect_x_m = %r\n" % A, 1)
+    return text
+
+
+def run(cmd, log):
+    with open(log, "w") as f:
+        p = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, timeout=600)
+    if p.returncode != 0:
+        sys.stdout.write(open(log).read())
+        raise SystemExit("FAIL: %s exited %d" % (" ".join(cmd), p.returncode))
+
+
+def angle_diff_mod_180(a, b):
+    d = (a - b) % 180.0
+    return d - 180.0 if d > 90.0 else d
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("build")
+    ap.add_argument("source")
+    ap.add_argument("--case")
+    ap.add_argument("--out", default="/tmp/discrepancy_cli")
+    ap.add_argument("--list", action="store_true")
+    a = ap.parse_args()
+    if a.list:
+        print("\n".join(CASES))
+        return
+    effects, transport, qr, seed = CASES[a.case]
+    out = os.path.join(a.out, a.case)
+    os.makedirs(out, exist_ok=True)
+    device, noise, emu_seed = draw(effects, qr, seed)
+    cfg = os.path.join(out, "device.toml")
+    with open(cfg, "w") as f:
+        f.write(config_text(a.source, device, noise, emu_seed, transport))
+    print("case %s: %s record, hidden %s\n  device %s, noise %.2f nm" %
+          (a.case, transport, effects or "nothing", device, noise * 1e9))
+    if transport == "csv":
+        rec = os.path.join(out, "record.csv")
+        run([os.path.join(a.build, "plant_emulator", "gyro-emulator"), "--config", cfg, "--record-csv", rec,
+             "--record-s", str(SECONDS.get(a.case, 0.1))], os.path.join(out, "record.out"))
+    else:
+        run([os.path.join(a.build, "tools", "gyro-hil"), "record", "--config", cfg, "--seconds", "0.1",
+             "--transport", "udp", "--out", out], os.path.join(out, "record.out"))
+        rec = os.path.join(out, "bus.log")
+    res = os.path.join(out, "analysis.json")
+    run([os.path.join(a.build, "tools", "gyro-analyze"), "discrepancy", rec, "--config", cfg, "--json", res,
+         "--plots", os.path.join(out, "plots")], os.path.join(out, "analyze.out"))
+    with open(os.path.join(out, "analyze.out")) as f:
+        report = f.read()
+    sys.stdout.write(report[report.find("3. Causes"):] if "3. Causes" in report else report)
+    j = json.load(open(res))
+    p, v = j["parameters"], j["validation"]
+    fails = []
+
+    def near(name, got, want, tol):
+        ok = got is not None and abs(got / want - 1) <= tol
+        print("  %-13s %12.5g  true %12.5g  %s" % (name, got if got is not None else float("nan"), want,
+                                                   "ok" if ok else "OUT (tolerance %g %%)" % (100 * tol)))
+        if not ok:
+            fails.append(name)
+
+    if sorted(j["causes"]) != sorted(effects):
+        fails.append("causes %s, hidden %s" % (j["causes"], effects))
+    print("  causes named: %s (hidden: %s)" % (j["causes"] or "none", effects or "none"))
+    if "anisodamping" in effects:
+        t1, t2, th = device["tau1_s"], device["tau2_s"], device["theta_tau_deg"]
+        if t1 > t2:
+            t1, t2, th = t2, t1, th + 90
+        near("tau1_s", p.get("tau1_s"), t1, 0.05)
+        near("tau2_s", p.get("tau2_s"), t2, 0.05)
+        dth = angle_diff_mod_180(p.get("theta_tau_deg", 1e9), th)
+        print("  %-13s %12.3f  true %12.3f  %s" % ("theta_tau_deg", p.get("theta_tau_deg", float("nan")), th,
+                                                   "ok" if abs(dth) < 5 else "OUT (5 deg)"))
+        if abs(dth) >= 5:
+            fails.append("theta_tau")
+    for key, name, tol in (("k3_N_per_m3", "cubic_stiffness", 0.10), ("dkn_per_s", "stiffness_drift", 0.10),
+                           ("mu_per_m2", "nonlinear_damping", 0.15)):
+        if name in effects:
+            near(key, p.get(key), device[key], tol)
+    print("  gain %.2f (held-out rms %.3f nm -> %.3f nm), BIC %.1f -> %.1f, %.1f s" %
+          (v["gain"], v["rms_nominal_m"] * 1e9, v["rms_extended_m"] * 1e9, v["criterion"]["nominal"],
+           v["criterion"]["extended"], j["elapsed_s"]))
+    if effects and not v["gain"] >= 2.0:
+        fails.append("gain %.2f < 2" % v["gain"])
+    if not effects and v["gain"] != 1.0:
+        fails.append("gain %.3f without a cause" % v["gain"])
+    if a.case in SECONDS:
+        print("benchmark: %d samples (%.2f s at %.0f Hz) analysed in %.1f s on %d cores (the issue's limit: 30 s)" %
+              (j["record"]["samples"], j["record"]["duration_s"], j["record"]["fs_Hz"], j["elapsed_s"],
+               os.cpu_count()))
+    if fails:
+        raise SystemExit("FAIL: " + "; ".join(fails))
+    print("PASS")
+
+
+if __name__ == "__main__":
+    main()
