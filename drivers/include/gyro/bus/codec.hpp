@@ -124,7 +124,8 @@ struct AngleOutput {
 //  SetRotationProfile arg_u8 = kind (0 constant, 1 sine), arg0 = rate rad/s (constant) or
 //                    offset rad/s, arg1 = amplitude rad/s, arg2 = frequency Hz (sine)
 //  AddPerturbation   arg0 = delta h_rel, arg1 = delta alpha rad
-//  InjectFault       arg_u8 = kind (0 clear, 1 drop, 2 delay, 3 corrupt, 4 silence),
+//  InjectFault       arg_u8 = kind (0 clear, 1 drop, 2 delay, 3 corrupt, 4 silence,
+//                    5 drop the next arg0 sample transmissions),
 //                    arg0 = probability or count, arg1 = duration s, arg2 = delay s
 enum class CommandCode : std::uint8_t {
   StartCalibration = 1,
