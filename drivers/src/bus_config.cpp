@@ -35,10 +35,10 @@ std::vector<std::int64_t> int_array(const toml::table& t, const std::string& key
   if (!a) throw ConfigError(where(source, *n) + ": bus." + key + ": must be an array");
   std::vector<std::int64_t> out;
   for (const auto& e : *a) {
-    auto v = e.value<std::int64_t>();
-    if (!v || !e.is_integer())
+    // is_integer() first: value<int64_t>() of a float such as 65e35 converts it (UB).
+    if (!e.is_integer())
       throw ConfigError(where(source, e) + ": bus." + key + ": elements must be integers");
-    out.push_back(*v);
+    out.push_back(e.as_integer()->get());
   }
   return out;
 }
