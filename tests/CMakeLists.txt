@@ -63,6 +63,9 @@ set_tests_properties(latency_smoke PROPERTIES LABELS latency TIMEOUT 120
 add_test(NAME process_kill_emulator COMMAND /usr/bin/python3
          ${CMAKE_CURRENT_SOURCE_DIR}/process/test_kill_emulator.py ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(process_kill_emulator PROPERTIES LABELS process TIMEOUT 120)
+# Reliability (issue 5): libFuzzer targets, in their own nested clang tree (the nested
+# build does not add this test).
+add_subdirectory(fuzz)
 # Reliability (issue 5): the fault-injection matrix over the UDP bus, one test per case
 # (tests/process/fault_matrix.py --list; table in README "Reliability: fault matrix and
 # soak"), and a short soak (the 10^7-period one: gyro-hil soak --periods 10000000).

@@ -40,6 +40,10 @@ PACKAGES=(
     python3-can
     python3-canmatrix
     rt-tests
+    # --- reliability: libFuzzer targets (tests/fuzz; clang 14 and its runtime libraries,
+    #     libclang_rt.fuzzer-x86_64.a / asan / ubsan are in libclang-rt-14-dev) ---
+    clang
+    libclang-rt-14-dev
 )
 
 is_installed() {
