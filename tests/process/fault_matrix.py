@@ -38,20 +38,13 @@ V_LIMIT = 20.0               # [runner] voltage_limit_V (= the emulator's)
 TRUTH_H, TRUTH_ALPHA = 10.0, 10.0
 
 
-def crc16(data):
-    crc = 0xFFFF
-    for b in data:
-        crc ^= b << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
-            crc &= 0xFFFF
-    return crc
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools" / "diag"))
+from gyroframes import crc16_ccitt as crc16  # noqa: E402  (the diagnostics' frame codec)
+from gyroframes import seal as _seal  # noqa: E402
 
 
 def seal(p):
-    p = bytearray(p)
-    struct.pack_into("<H", p, len(p) - 2, crc16(bytes(p[:-2])))
-    return bytes(p)
+    return bytes(_seal(bytearray(p)))
 
 
 def command(code, seq=0, arg_u8=0, a=(0.0, 0.0, 0.0)):
