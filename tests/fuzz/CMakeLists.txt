@@ -21,5 +21,7 @@ elseif(NOT GYRO_SANITIZE)
   add_test(NAME fuzz
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/run-fuzz.sh --src ${PROJECT_SOURCE_DIR}
             --build ${CMAKE_BINARY_DIR}/fuzz-build --seconds ${GYRO_FUZZ_SECONDS})
-  set_tests_properties(fuzz PROPERTIES LABELS fuzz TIMEOUT 1500)
+  # RUN_SERIAL: its clang build takes both cores for minutes, which starved the vcan
+  # tier's emulated VM (the demo there timed out) when the two overlapped.
+  set_tests_properties(fuzz PROPERTIES LABELS fuzz TIMEOUT 1500 RUN_SERIAL TRUE)
 endif()

@@ -31,7 +31,9 @@ for _ in $(seq 100); do
   sleep 0.05
 done
 t=$(date +%s.%N)
-timeout -k 5 150 "$hil" demo --transport socketcan --interface "$iface" --out "$out" \
+# Generous: under TCG emulation, next to other CI work, the demo has taken from 60 s to
+# over 150 s (the VM and the CTest test have their own, longer limits).
+timeout -k 5 420 "$hil" demo --transport socketcan --interface "$iface" --out "$out" \
   --json "$out/report-copy.json" > "$out/demo.out" 2>&1
 rc=$?
 echo "demo: exit $rc in $(since "$t") s"
