@@ -520,7 +520,8 @@ def case_duplicate_reorder(check, rig):
     rig.pump(0.2)
     rc, rj, ej = rig.stop()
     c = counters(rj)
-    check(n_dup > 50, f"{n_dup} duplicate rounds injected during CALIBRATE")
+    # Rounds are paced by wall time while CALIBRATE lasts: a fast machine ends it sooner.
+    check(n_dup >= 20, f"{n_dup} duplicate rounds injected during CALIBRATE (>= 20)")
     check(c["stale_samples"] >= n_dup + n_old,
           f"duplicates and old samples counted stale, never used: {c['stale_samples']} >= {n_dup + n_old}")
     check(c["sequence_errors"] == n_ahead, f"samples numbered ahead refused: {c['sequence_errors']} == {n_ahead}")
