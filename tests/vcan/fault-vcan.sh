@@ -125,7 +125,7 @@ print(f"runner: states {' '.join(r['states'])}, fault at exit {r['fault']}, erro
 # drives: within 20 V always; Safe with 0 V between the bus-off error frame and the Rearm
 line = re.compile(r"^\((\d+\.\d+)\) \S+ ([0-9A-Fa-f]+)#(#?)(.*)$")
 n = vmax = 0
-after = notsafe = 0
+after = notsafe = inflight = 0
 t_busoff = None
 for l in open(drives):
     m = line.match(l.strip())
@@ -140,6 +140,11 @@ for l in open(drives):
     vmax = max(vmax, max(abs(x) for x in v))
     if t_busoff is not None and p[4] == 0 and not any(v):
         after += 1
+    elif t_busoff is not None and after == 0 and inflight == 0:
+        # The runner's cycle is read -> update -> write: a bus-off that arrives after this
+        # cycle's read is acted on in the next one, so one drive already under way may
+        # follow the error frame in the log.  Every later one must be Safe.
+        inflight += 1
     elif t_busoff is not None:
         notsafe += 1
 if n < 100: bad.append(f"only {n} drive frames recorded")
@@ -148,7 +153,8 @@ if t_busoff is None: bad.append("the bus-off error frame is not in candump's log
 # after the bus-off: Safe 0 V frames until the Rearm (the runner then stays IDLE: Safe too)
 if notsafe: bad.append(f"{notsafe} drive frames after the bus-off not Safe at 0 V")
 if after < 5: bad.append(f"only {after} Safe drive frames after the bus-off")
-print(f"candump: {n} drive frames, max |V| {vmax:.3f} V, {after} Safe 0 V frames after the bus-off, {notsafe} others")
+print(f"candump: {n} drive frames, max |V| {vmax:.3f} V, {after} Safe 0 V frames after the bus-off "
+      f"({inflight} already under way before it), {notsafe} others")
 if bad: print("; ".join(bad)); sys.exit(1)
 EOF
 rm -rf "$tmp"
