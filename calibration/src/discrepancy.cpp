@@ -1,8 +1,6 @@
 #include "gyro/discrepancy.hpp"
 
 #include <algorithm>
-#include <cstdio>
-#include <cstdlib>
 #include <cmath>
 #include <complex>
 #include <future>
@@ -418,10 +416,7 @@ FitResult fit_model(const MeasuredRecord& r, const NominalDevice& dev, Extension
     lm.parameters.maxfev = opt.max_iterations * static_cast<int>(z.size() + 1);
     lm.parameters.xtol = 1e-10;
     lm.parameters.ftol = 1e-12;
-    const auto status = lm.minimize(z);
-    if (std::getenv("GYRO_FIT_DEBUG"))
-      std::fprintf(stderr, "fit %s stage %.2f: status %d iter %ld nfev %ld fnorm %g\n", ext.str().c_str(), frac,
-                   static_cast<int>(status), static_cast<long>(lm.iter), static_cast<long>(lm.nfev), lm.fnorm);
+    lm.minimize(z);
     out.iterations += static_cast<int>(lm.iter);
     p = from_theta(res.full(z), res.s);
     if (ns == n) {
