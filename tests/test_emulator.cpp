@@ -719,6 +719,43 @@ TEST(EmulatorFaults, DelayHoldsTheAnswerBack) {
   EXPECT_EQ(h.emu.stats().commands_rejected, 1u);
 }
 
+// The outbox is a ring that grows only when a delay holds more frames than it has
+// slots: every held frame comes out, in order, none counted as overflow; past the
+// maximum the oldest is dropped and counted.
+TEST(EmulatorFaults, ALongDelayHoldsEveryFrameInOrderUpToTheOutboxLimit) {
+  auto c = config();
+  c.emulator.mode = Mode::Realtime;
+  c.emulator.control_rate_Hz = 20000;
+  c.emulator.deadline_s = 100;
+  Harness h(c);
+  h.command(bus::CommandCode::InjectFault, 2, 0, 0, 8.0);  // every sample 8 s late
+  h.emu.start(0);
+  const int n = 1000;  // far more than the ring's first 64 slots
+  for (int i = 1; i <= n; ++i) h.emu.tick(i * 5e-5);
+  EXPECT_EQ(h.emu.outbox_size(), static_cast<std::size_t>(n + 1));
+  h.wall = 7.9;
+  EXPECT_TRUE(h.take().empty());
+  h.wall = 9.0;
+  auto s = h.take();
+  ASSERT_EQ(s.size(), static_cast<std::size_t>(n + 1));
+  for (int i = 0; i <= n; ++i) ASSERT_EQ(s[i].seq, i) << i;
+  EXPECT_EQ(h.emu.stats().outbox_overflow, 0u);
+
+  Harness full(c);
+  full.command(bus::CommandCode::InjectFault, 2, 0, 0, 8.0);
+  full.emu.start(0);
+  const int extra = 10;
+  const int m = 65536 + extra - 1;  // m + 1 samples: `extra` more than the outbox holds
+  for (int i = 1; i <= m; ++i) full.emu.tick(i * 5e-5);
+  EXPECT_EQ(full.emu.outbox_size(), 65536u);
+  EXPECT_EQ(full.emu.stats().outbox_overflow, static_cast<std::uint64_t>(extra));
+  full.wall = 20.0;
+  auto t = full.take();
+  ASSERT_EQ(t.size(), 65536u);
+  EXPECT_EQ(t.front().seq, static_cast<std::uint16_t>(extra));  // the oldest went first
+  EXPECT_EQ(t.back().seq, static_cast<std::uint16_t>(m));
+}
+
 TEST(EmulatorFaults, SilenceSendsNothingThenResumes) {
   Harness h(config());
   h.emu.start(0);

@@ -257,9 +257,13 @@ void Emulator::emit(double wall_s, bool resend) {
     due += faults_.delay_s;
     ++stats_.faults.delayed;
   }
-  if (outbox_.size() >= kOutboxMax) {
-    outbox_.pop_front();
-    ++stats_.outbox_overflow;
+  if (outbox_.full()) {
+    if (outbox_.capacity() < kOutboxMax) {
+      outbox_.set_capacity(std::min(kOutboxMax, 2 * outbox_.capacity()));  // rare: keeps the frames
+    } else {
+      outbox_.pop_front();
+      ++stats_.outbox_overflow;
+    }
   }
   outbox_.push_back({f, due});
   ++stats_.samples_queued;

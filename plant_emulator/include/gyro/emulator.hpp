@@ -35,11 +35,12 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
-#include <deque>
 #include <functional>
 #include <optional>
 #include <random>
 #include <string>
+
+#include <boost/circular_buffer.hpp>
 
 #include "gyro/bus/bus_config.hpp"
 #include "gyro/bus/codec.hpp"
@@ -267,8 +268,13 @@ class Emulator {
   std::normal_distribution<double> normal_{0.0, 1.0};
   std::uniform_real_distribution<double> uniform_{0.0, 1.0};
 
-  std::deque<Pending> outbox_;
+  // Frames waiting for their due time (FIFO).  A ring, so the period loop does not
+  // allocate: it starts at kOutboxInitial slots and doubles only when full (a delay
+  // fault holding many frames), up to kOutboxMax, past which the oldest is dropped and
+  // counted.  (A std::deque here allocated and freed a block every few frames.)
+  static constexpr std::size_t kOutboxInitial = 64;
   static constexpr std::size_t kOutboxMax = 65536;
+  boost::circular_buffer<Pending> outbox_{kOutboxInitial};
   EmulatorStats stats_;
   std::function<void(const std::string&)> log_;
 };
