@@ -14,6 +14,7 @@ gyro_test(test_estimator gyro_studies)
 gyro_test(test_runner gyro_runner)
 gyro_test(test_emulator gyro_emulator)
 gyro_test(test_discrepancy gyro_calibration gyro_emulator)
+gyro_test(test_rt_alloc gyro_runner gyro_emulator)
 
 # Command-line behaviour of gyro-sim: bad configuration gets a clear error naming the field.
 set(BAD ${CMAKE_CURRENT_SOURCE_DIR}/data/bad)

@@ -3,9 +3,11 @@
 // it lets a test step the runner's cycle() against an in-process device with a fake clock.
 #pragma once
 
-#include <deque>
+#include <algorithm>
 #include <memory>
 #include <vector>
+
+#include <boost/circular_buffer.hpp>
 
 #include "gyro/bus/transport.hpp"
 
@@ -26,7 +28,7 @@ class MemoryBus {
       if (!f.valid()) return IoStatus::InvalidFrame;
       ++stats_.frames_sent;
       for (auto& n : bus_.nodes_)
-        if (n.get() != this) n->queue_.push_back(f);
+        if (n.get() != this) n->enqueue(f);
       return IoStatus::Ok;
     }
     IoStatus do_receive(CanFrame& out, std::chrono::nanoseconds, std::int64_t* rx_time_ns) override {
@@ -40,9 +42,15 @@ class MemoryBus {
 
    private:
     friend class MemoryBus;
+    // A ring that doubles when full and never shrinks: a test loop in steady state does
+    // not allocate (tests/test_rt_alloc.cpp counts the runner's allocations through it).
+    void enqueue(const CanFrame& f) {
+      if (queue_.full()) queue_.set_capacity(std::max<std::size_t>(16, 2 * queue_.capacity()));
+      queue_.push_back(f);
+    }
     MemoryBus& bus_;
     std::size_t index_;
-    std::deque<CanFrame> queue_;
+    boost::circular_buffer<CanFrame> queue_{64};
     TransportStats stats_;
   };
 

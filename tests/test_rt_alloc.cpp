@@ -1,0 +1,120 @@
+// The real-time paths do not allocate in steady state (ros2_control's rule; README
+// "Reliability"): the runner's cycle() in OPERATE and the emulator's lockstep period
+// (on_frame -> advance -> queue -> pop_output), stepped together over an in-process bus.
+// This binary replaces the global operator new to count every heap allocation made while
+// the count is on.  (The identification in CALIBRATE allocates by design, off the loop,
+// and is not counted.)
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cstdlib>
+#include <new>
+
+#include "gyro/bus/memory_bus.hpp"
+#include "gyro/emulator.hpp"
+#include "gyro/runner.hpp"
+
+namespace {
+std::atomic<bool> g_counting{false};
+std::atomic<std::uint64_t> g_allocations{0};
+
+void* counted_alloc(std::size_t n) {
+  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(n ? n : 1)) return p;
+  throw std::bad_alloc();
+}
+}  // namespace
+
+void* operator new(std::size_t n) { return counted_alloc(n); }
+void* operator new[](std::size_t n) { return counted_alloc(n); }
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+
+using namespace gyro;
+
+namespace {
+
+struct CountAllocations {
+  CountAllocations() {
+    g_allocations = 0;
+    g_counting = true;
+  }
+  ~CountAllocations() { g_counting = false; }
+  std::uint64_t count() const { return g_allocations.load(); }
+};
+
+// The runner on node 0, the emulator behind node 1, one period per step (lockstep).
+struct Loop {
+  bus::MemoryBus mb{2};
+  bus::FrameCodec codec;
+  emu::EmulatorConfig ecfg;
+  RunnerConfig rcfg;
+  std::unique_ptr<emu::Emulator> emu;
+  std::unique_ptr<Runner> run;
+  double wall = 0;
+  static constexpr double kWallStep = 1e-5;
+
+  Loop() {
+    ecfg.model.device = paper_device(0.10, 10);
+    ecfg.model.device.set_Q(1e4);
+    ecfg.model.rotation = RotationProfile::constant(300.0);
+    ecfg.emulator.noise_m = 1e-9;
+    rcfg.nominal = paper_device();
+    rcfg.noise_m = 1e-9;
+    rcfg.control_rate_Hz = ecfg.emulator.control_rate_Hz;
+    emu = std::make_unique<emu::Emulator>(ecfg);
+    run = std::make_unique<Runner>(rcfg, codec, mb.node(0));
+    emu->start(wall);
+    forward();
+  }
+  void forward() {
+    bus::CanFrame f;
+    while (emu->pop_output(wall, f)) mb.node(1).send(f);
+  }
+  void step(int n = 1) {
+    for (int i = 0; i < n; ++i) {
+      run->cycle(wall);
+      bus::CanFrame f;
+      while (mb.node(1).receive(f, std::chrono::nanoseconds(0)) == bus::IoStatus::Ok) emu->on_frame(f, wall);
+      emu->poll(wall);
+      forward();
+      wall += kWallStep;
+    }
+  }
+  bool run_until(bus::RunState s, int max_periods) {
+    for (int i = 0; i < max_periods && run->state() != s; ++i) step();
+    return run->state() == s;
+  }
+};
+
+}  // namespace
+
+TEST(RealTime, TheCountingHookSeesAnAllocation) {
+  // The check below must be able to fail: an allocation in the window is counted.
+  CountAllocations c;
+  auto* p = new std::vector<double>(100);
+  delete p;
+  EXPECT_GE(c.count(), 2u);
+}
+
+TEST(RealTime, OperateCycleAndEmulatorPeriodDoNotAllocate) {
+  Loop l;
+  l.step(10);
+  l.run->command(bus::CommandCode::StartCalibration);
+  ASSERT_TRUE(l.run_until(bus::RunState::Operate, 40000)) << to_string(l.run->fault());
+  l.step(2000);  // past the quiet phase and the pattern's excitation into steady OPERATE
+  const auto periods0 = l.run->counters().periods;
+  const auto samples0 = l.run->counters().samples;
+  std::uint64_t allocations = 0;
+  {
+    CountAllocations c;
+    l.step(20000);  // 0.1 s of device time: status and angle frames included
+    allocations = c.count();
+  }
+  EXPECT_EQ(l.run->state(), bus::RunState::Operate);
+  EXPECT_EQ(l.run->counters().periods - periods0, 20000u);
+  EXPECT_EQ(l.run->counters().samples - samples0, 20000u);
+  EXPECT_EQ(allocations, 0u) << "heap allocations in 20000 OPERATE periods (runner + emulator)";
+}
