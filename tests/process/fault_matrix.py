@@ -435,16 +435,31 @@ def case_drop_10pct(check, rig):
 
 def case_drop_burst_100(check, rig):
     full_run(check, rig, 0.2)
-    t_inject = time.time()
-    s0 = rig.samples[-1][1]
+    n_drives0, n_samples0 = len(rig.drives), len(rig.samples)
     rig.inject(5, 100)
-    # the burst is a stall of about 100 retries of 5 ms (longer on a loaded machine); it is
-    # over when the device's samples move on after it
+    # The burst is a stall: the runner re-sends one drive (same seq) every 5 ms until a
+    # sample comes, about 100 times.  Seen on the bus as a long run of one drive seq, then
+    # the samples moving on.  Counted in frames, not seconds: a loaded machine (or the
+    # monitor's own lag in reading its socket) stretches and squeezes the gaps in time, and
+    # the monitor may miss a few frames, so 50 of the 100 retries are enough here; the
+    # runner's own count is checked below.
+    st = {"i": n_drives0, "run": 0, "last": None, "best": 0, "t_end": None}
+    def longest_repeat():  # incremental: pump() calls burst_over() after every datagram
+        for i in range(st["i"], len(rig.drives)):
+            seq = struct.unpack_from("<H", rig.drives[i][2], 0)[0]
+            st["run"] = st["run"] + 1 if seq == st["last"] else 1
+            st["last"] = seq
+            if st["run"] > st["best"]:
+                st["best"], st["t_end"] = st["run"], rig.drives[i][0]
+        st["i"] = len(rig.drives)
+        return st["best"]
     def burst_over():
-        after = [t for t, _, _ in rig.samples if t > t_inject]
-        gaps = [i for i in range(1, len(after)) if after[i] - after[i - 1] > 0.25]
-        return bool(gaps) and len(after) - gaps[0] > 50
-    check(rig.pump(30, burst_over), "a stall of the burst, then the samples move on")
+        if longest_repeat() < 50:
+            return False
+        return sum(1 for t, _, _ in rig.samples[n_samples0:] if t >= st["t_end"]) > 50
+    over = rig.pump(30, burst_over)
+    check(over, f"one drive repeated {st['best']} times in a row (the stall of the burst), "
+                "then the samples move on")
     check(rig.state == "OPERATE", f"still OPERATE after a burst of 100 lost samples (state {rig.state})")
     rc, rj, ej = rig.stop()
     c = counters(rj)
