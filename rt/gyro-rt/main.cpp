@@ -41,6 +41,14 @@ double mono_s() {
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
+// One line gyro-hil soak reads (tools/gyro-hil/soak.cpp, read_progress).
+void print_progress(const RunnerCounters& c) {
+  std::fprintf(stderr, "gyro-rt: progress: samples %llu periods %llu lost %llu bad %llu stale %llu resends %llu\n",
+               static_cast<unsigned long long>(c.samples), static_cast<unsigned long long>(c.periods),
+               static_cast<unsigned long long>(c.samples_lost), static_cast<unsigned long long>(c.bad_frames),
+               static_cast<unsigned long long>(c.stale_samples), static_cast<unsigned long long>(c.drive_resends));
+}
+
 struct Loaded {
   RunnerConfig rc;
   bus::BusConfig bc;
@@ -167,11 +175,7 @@ int main(int argc, char** argv) {
 
       }
       if (progress_every > 0 && static_cast<long>(run.counters().samples) >= next_progress) {
-        const auto& c = run.counters();
-        std::fprintf(stderr, "gyro-rt: progress: samples %llu periods %llu lost %llu bad %llu stale %llu resends %llu\n",
-                     static_cast<unsigned long long>(c.samples), static_cast<unsigned long long>(c.periods),
-                     static_cast<unsigned long long>(c.samples_lost), static_cast<unsigned long long>(c.bad_frames),
-                     static_cast<unsigned long long>(c.stale_samples), static_cast<unsigned long long>(c.drive_resends));
+        print_progress(run.counters());
         next_progress += progress_every;
       }
       if (L.rc.lockstep) {
@@ -198,6 +202,9 @@ int main(int argc, char** argv) {
       }
     }
     const double t_end = mono_s();
+    // The last progress line marks the end of the loop: what follows (reports, JSON) is
+    // shutdown, which gyro-hil soak leaves out of its memory reading.
+    if (progress_every > 0) print_progress(run.counters());
     const double wall = t_end - t_start;
     const double loop_wall = t_first > 0 ? t_end - t_first : wall;
     (void)wall;

@@ -106,7 +106,9 @@ int cmd_soak(const std::string& cfg_tmpl, long periods, const std::string& out_d
                          out / "runner.out");
   auto seconds = [&] { return std::chrono::duration<double>(Clock::now() - t0).count(); };
   // Memory at the start: after a warm-up (the first progress line, or 1 s), when both
-  // have mapped and touched what they use; at the end: the last reading while both ran.
+  // have mapped and touched what they use; at the end: the last reading while the loop
+  // still ran (before gyro-rt's final progress line: its shutdown -- reports, JSON --
+  // allocates, and under ASan's quarantine that showed as growth).
   Mem rt_start, emu_start, rt_end, emu_end;
   double t_start_mem = -1, next_print = progress_s;
   int rt_rc = -1, emu_rc = -1;
@@ -126,8 +128,10 @@ int cmd_soak(const std::string& cfg_tmpl, long periods, const std::string& out_d
         emu_start = me;
         t_start_mem = t;
       }
-      rt_end = mr;
-      emu_end = me;
+      if (p.samples < periods) {
+        rt_end = mr;
+        emu_end = me;
+      }
     }
     if (t >= next_print) {
       const double rate = p.samples > 0 ? static_cast<double>(p.samples) / t : 0;
