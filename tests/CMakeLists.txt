@@ -15,6 +15,10 @@ gyro_test(test_runner gyro_runner)
 gyro_test(test_emulator gyro_emulator)
 gyro_test(test_discrepancy gyro_calibration gyro_emulator)
 gyro_test(test_rt_alloc gyro_runner gyro_emulator)
+gyro_test(test_sanitize_canary)
+if(GYRO_SANITIZE)
+  target_compile_definitions(test_sanitize_canary PRIVATE GYRO_SANITIZE=1)
+endif()
 
 # Command-line behaviour of gyro-sim: bad configuration gets a clear error naming the field.
 set(BAD ${CMAKE_CURRENT_SOURCE_DIR}/data/bad)
@@ -64,9 +68,10 @@ set_tests_properties(latency_smoke PROPERTIES LABELS latency TIMEOUT 120
 add_test(NAME process_kill_emulator COMMAND /usr/bin/python3
          ${CMAKE_CURRENT_SOURCE_DIR}/process/test_kill_emulator.py ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(process_kill_emulator PROPERTIES LABELS process TIMEOUT 120)
-# Reliability (issue 5): libFuzzer targets, in their own nested clang tree (the nested
-# build does not add this test).
+# Reliability (issue 5): libFuzzer targets and the sanitized re-run of the unit and process
+# tests, each in its own nested build tree (the nested builds do not add these two tests).
 add_subdirectory(fuzz)
+add_subdirectory(sanitize)
 # Reliability (issue 5): the fault-injection matrix over the UDP bus, one test per case
 # (tests/process/fault_matrix.py --list; table in README "Reliability: fault matrix and
 # soak"), and a short soak (the 10^7-period one: gyro-hil soak --periods 10000000).
