@@ -63,11 +63,6 @@ add_test(NAME latency_smoke COMMAND gyro-hil latency --period-us 200 --seconds 1
          --out ${CMAKE_CURRENT_BINARY_DIR}/latency)
 set_tests_properties(latency_smoke PROPERTIES LABELS latency TIMEOUT 120
   PASS_REGULAR_EXPRESSION "gyro-rt +[0-9.]+ +[0-9.]+ +[0-9.]+")
-# Process tier, bad input: emulator killed mid-CALIBRATE -> FAULT with safe output,
-# latched, re-armed, calibrates again; the runner never crashes.
-add_test(NAME process_kill_emulator COMMAND /usr/bin/python3
-         ${CMAKE_CURRENT_SOURCE_DIR}/process/test_kill_emulator.py ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
-set_tests_properties(process_kill_emulator PROPERTIES LABELS process TIMEOUT 120)
 # Reliability (issue 5): libFuzzer targets and the sanitized re-run of the unit and process
 # tests, each in its own nested build tree (the nested builds do not add these two tests).
 add_subdirectory(fuzz)
@@ -75,7 +70,7 @@ add_subdirectory(sanitize)
 # Reliability (issue 5): the fault-injection matrix over the UDP bus, one test per case
 # (tests/process/fault_matrix.py --list; table in README "Reliability: fault matrix and
 # soak"), and a short soak (the 10^7-period one: gyro-hil soak --periods 10000000).
-foreach(case emulator_killed_operate emulator_restarted runner_killed drop_1pct drop_10pct
+foreach(case emulator_killed_operate emulator_killed_calibrate emulator_restarted runner_killed drop_1pct drop_10pct
         drop_burst_100 silence_beyond_deadline delayed duplicate_reorder corrupted wrong_length
         unknown_ids nan_out_of_range voltage_limit trim_margin command_states
         error_frames_bus_off flood_third_node)

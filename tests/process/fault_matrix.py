@@ -332,6 +332,37 @@ def case_emulator_killed_operate(check, rig):
     safety(check, rig, rj, {}, fault_after=(t_fault, None))
 
 
+def case_emulator_killed_calibrate(check, rig):
+    rig.start_runner()
+    rig.start_emulator()
+    check.need(rig.wait_state("IDLE", 20), "runner reports IDLE")
+    rig.cmd("StartCalibration")
+    check.need(rig.wait_state("CALIBRATE", 10), f"CALIBRATE (state {rig.state})")
+    rig.kill(rig.emu)  # mid-identification: its record is cut short
+    check.need(rig.pump(RUNNER_DEADLINE_S + 5, lambda: rig.state == "FAULT"),
+               f"FAULT after the emulator died in CALIBRATE (state {rig.state})")
+    check(rig.fault == 1, f"fault code 1 = sample deadline (got {rig.fault})")
+    t_fault = time.time()
+    n0 = len(rig.drives)
+    rig.pump(0.5)
+    check(len(rig.drives) - n0 > 20, f"drive frames keep coming in FAULT ({len(rig.drives) - n0} in 0.5 s)")
+    check(rig.rt.poll() is None, "the runner did not crash")
+    rig.start_emulator()
+    rig.pump(1.0)
+    check(rig.state == "FAULT", f"FAULT stays latched when the emulator returns (state {rig.state})")
+    t_rearm = time.time()
+    rig.cmd("Rearm", to=(0,))
+    check.need(rig.wait_state("IDLE", 10), "Rearm -> IDLE, the restarted source accepted")
+    rig.cmd("StartCalibration")
+    check.need(rig.wait_state("OPERATE", 90), "calibrates and operates again after the re-arm")
+    rc, rj, ej = rig.stop()
+    check(rc["runner"] == 0 and rc["emulator"] == 0, f"both exit 0 on Stop: {rc}")
+    check(states_of(rj) == ["IDLE", "CALIBRATE", "FAULT", "IDLE", "CALIBRATE", "TRIM", "OPERATE", "IDLE"],
+          f"states {states_of(rj)}")
+    identified_ok(check, rj)
+    safety(check, rig, rj, ej, fault_after=(t_fault, t_rearm))
+
+
 def case_emulator_restarted(check, rig):
     full_run(check, rig)
     rig.kill(rig.emu)
@@ -803,6 +834,7 @@ def case_flood_third_node(check, rig):
 
 CASES = {
     "emulator_killed_operate": (case_emulator_killed_operate, {}),
+    "emulator_killed_calibrate": (case_emulator_killed_calibrate, {}),
     "emulator_restarted": (case_emulator_restarted, {}),
     "runner_killed": (case_runner_killed, {}),
     "drop_1pct": (case_drop_1pct, {}),
