@@ -24,38 +24,10 @@ out=${GYRO_VCAN_OUTDIR:-/tmp}/diag-live
 rm -rf "$out"
 mkdir -p "$out"
 export GYRO_DIAG_STATE=$out PYTHON=/usr/bin/python3
-t0=$(date +%s.%N)
-since() { awk -v a="$1" -v b="$(date +%s.%N)" 'BEGIN{printf "%.1f", b-a}'; }
-say() { echo "diag-live: [$(since "$t0") s] $*"; }
-pids=()
-cleanup() {
-  for p in "${pids[@]}"; do gone "$p" || kill -TERM "$p" 2>/dev/null; done
-  for p in "${pids[@]}"; do wait "$p" 2>/dev/null; done
-}
-trap cleanup EXIT
-fail() {
-  echo "diag-live: FAIL: $*"
-  for f in watch-state.txt read-params.txt read-angle.txt runner.out emulator.out record.err; do
-    [[ -s $out/$f ]] && { echo "--- $f (tail)"; tail -n 8 "$out/$f"; }
-  done
-  exit 1
-}
-# wait_for SECONDS COMMAND...: polls COMMAND every 0.1 s until it succeeds.
-wait_for() {
-  local deadline=$(( $(date +%s) + $1 )); shift
-  until "$@"; do
-    (( $(date +%s) < deadline )) || return 1
-    sleep 0.1
-  done
-}
-# The process has ended (gone, or a zombie not yet waited for: kill -0 still succeeds then).
-gone() {
-  local st
-  st=$(cut -d' ' -f3 "/proc/$1/stat" 2>/dev/null) || return 0
-  [[ -z $st || $st == Z ]]
-}
-# candump's socket is bound (its fd table holds a socket): what it sends from now on is seen.
-bound() { ls -l "/proc/$1/fd" 2>/dev/null | grep -q 'socket:'; }
+vcan_name=diag-live
+fail_logs=(watch-state.txt read-params.txt read-angle.txt runner.out emulator.out record.err)
+# shellcheck source=lib.sh
+. "$src/tests/vcan/lib.sh"
 # The candump inside a diag script (its child) has bound its socket.
 script_bound() {
   local c
@@ -67,9 +39,7 @@ script_bound() {
 
 # The demo's configuration on SocketCAN (IDs and scalings as the scripts read them).
 cfg=$out/diag-run.toml
-sed -E -e 's/^transport *=.*/transport = "socketcan"/' -e "s/^interface *=.*/interface = \"$iface\"/" \
-  "$src/config/demo.toml" > "$cfg"
-grep -q '^transport = "socketcan"' "$cfg" || fail "could not write $cfg"
+socketcan_config "$cfg"
 export GYRO_CONFIG=$cfg
 
 # Watchers (IdentifiedParams is sent once per identification, so read-params.sh must

@@ -22,37 +22,17 @@ out=${GYRO_VCAN_OUTDIR:-/tmp}/fault-vcan
 rm -rf "$out"
 mkdir -p "$out"
 mk="/usr/bin/python3 $src/tests/vcan/mkframe.py"
-t0=$(date +%s.%N)
-since() { awk -v a="$1" -v b="$(date +%s.%N)" 'BEGIN{printf "%.1f", b-a}'; }
-say() { echo "fault-vcan: [$(since "$t0") s] $*"; }
-pids=()
-cleanup() {
-  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null; done
-  for p in "${pids[@]}"; do wait "$p" 2>/dev/null; done
-}
-trap cleanup EXIT
-fail() {
-  echo "fault-vcan: FAIL: $*"
-  for f in runner.out emulator.out; do [[ -s $out/$f ]] && { echo "--- $f (tail)"; tail -n 8 "$out/$f"; }; done
-  exit 1
-}
-wait_for() {
-  local deadline=$(( $(date +%s) + $1 )); shift
-  until "$@"; do
-    (( $(date +%s) < deadline )) || return 1
-    sleep 0.1
-  done
-}
-bound() { ls -l "/proc/$1/fd" 2>/dev/null | grep -q 'socket:'; }
+vcan_name=fault-vcan
+fail_logs=(runner.out emulator.out)
+# shellcheck source=lib.sh
+. "$src/tests/vcan/lib.sh"
 # The runner's Status frames in candump -L: "200##F" then seq, state, fault (u16 LE).
 status_seen() {  # STATE_HEX [FAULT_HEX4]
   grep -qE "^\([0-9.]+\) $iface 200##[0-9A-F][0-9A-F]{2}$1${2:-}" "$out/status.log"
 }
 
 cfg=$out/fault-run.toml
-sed -E -e 's/^transport *=.*/transport = "socketcan"/' -e "s/^interface *=.*/interface = \"$iface\"/" \
-  "$src/config/demo.toml" > "$cfg"
-grep -q '^transport = "socketcan"' "$cfg" || fail "could not write $cfg"
+socketcan_config "$cfg"
 
 # Recorders: Status frames only (small, to poll), and drives + error frames for the end.
 # Both on /tmp (tmpfs in the VM): candump onto the 9p share falls behind the pair.
