@@ -307,6 +307,17 @@ def nominal_sequence(check, rj):
     check(rj.get("fault") == "none", f"no fault ({rj.get('fault')})")
 
 
+def rearm_and_operate(check, rig, idle_what="Rearm -> IDLE", operate_what="operates again"):
+    """FAULT latched: Rearm -> IDLE, then calibrate and operate again.  The Rearm's time
+    (the end of the window where only Safe drives are allowed)."""
+    t_rearm = time.time()
+    rig.cmd("Rearm", to=(0,))
+    check.need(rig.wait_state("IDLE", 10), idle_what)
+    rig.cmd("StartCalibration")
+    check.need(rig.wait_state("OPERATE", 90), operate_what)
+    return t_rearm
+
+
 # ---- cases --------------------------------------------------------------------------
 
 def case_emulator_killed_operate(check, rig):
@@ -350,11 +361,8 @@ def case_emulator_killed_calibrate(check, rig):
     rig.start_emulator()
     rig.pump(1.0)
     check(rig.state == "FAULT", f"FAULT stays latched when the emulator returns (state {rig.state})")
-    t_rearm = time.time()
-    rig.cmd("Rearm", to=(0,))
-    check.need(rig.wait_state("IDLE", 10), "Rearm -> IDLE, the restarted source accepted")
-    rig.cmd("StartCalibration")
-    check.need(rig.wait_state("OPERATE", 90), "calibrates and operates again after the re-arm")
+    t_rearm = rearm_and_operate(check, rig, "Rearm -> IDLE, the restarted source accepted",
+                                "calibrates and operates again after the re-arm")
     rc, rj, ej = rig.stop()
     check(rc["runner"] == 0 and rc["emulator"] == 0, f"both exit 0 on Stop: {rc}")
     check(states_of(rj) == ["IDLE", "CALIBRATE", "FAULT", "IDLE", "CALIBRATE", "TRIM", "OPERATE", "IDLE"],
@@ -377,11 +385,7 @@ def case_emulator_restarted(check, rig):
     rig.cmd("StartCalibration", to=(0,))
     rig.pump(0.3)
     check(rig.state == "FAULT", "Operate / StartCalibration in FAULT: refused, still FAULT")
-    t_rearm = time.time()
-    rig.cmd("Rearm", to=(0,))
-    check.need(rig.wait_state("IDLE", 10), "Rearm -> IDLE")
-    rig.cmd("StartCalibration")
-    check.need(rig.wait_state("OPERATE", 90), "calibrates and operates again on the new source")
+    t_rearm = rearm_and_operate(check, rig, operate_what="calibrates and operates again on the new source")
     rig.pump(0.2)
     rc, rj, ej = rig.stop()
     c = counters(rj)
@@ -509,11 +513,7 @@ def case_silence_beyond_deadline(check, rig):
     t_fault = time.time()
     rig.pump(2.0)
     check(rig.state == "FAULT", "FAULT stays latched when the samples come back")
-    t_rearm = time.time()
-    rig.cmd("Rearm", to=(0,))
-    check.need(rig.wait_state("IDLE", 10), "Rearm -> IDLE")
-    rig.cmd("StartCalibration")
-    check.need(rig.wait_state("OPERATE", 90), "operates again")
+    t_rearm = rearm_and_operate(check, rig)
     rc, rj, ej = rig.stop()
     check(ej["faults_injected"]["silenced"] > 0, f"emulator swallowed {ej['faults_injected']['silenced']} samples")
     check(states_of(rj)[3:6] == ["OPERATE", "FAULT", "IDLE"], f"states {states_of(rj)}")
