@@ -22,6 +22,10 @@ endif()
 # libFuzzer targets (tests/fuzz/run-fuzz.sh; clang only): the libraries get the fuzzer's
 # coverage instrumentation, ASan and UBSan; the fuzz executables link the libFuzzer main.
 option(GYRO_FUZZ "Build the libFuzzer targets in tests/fuzz (clang)" OFF)
+# The two reliability tiers (CTest sanitize and fuzz) build trees of their own and take
+# most of half an hour on 2 cores, so the README's test command leaves them out; .ci/run
+# runs them as its second step with -DGYRO_RELIABILITY_TIERS=ON.
+option(GYRO_RELIABILITY_TIERS "Add the CTest tests sanitize and fuzz" OFF)
 if(GYRO_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
     message(FATAL_ERROR "GYRO_FUZZ needs clang: -DCMAKE_CXX_COMPILER=clang++")
@@ -41,6 +45,9 @@ find_package(tomlplusplus REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(GTest REQUIRED)
 find_package(benchmark REQUIRED)
+
+# Every program lands in build/bin, so the processes find each other as siblings.
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bin)
 
 enable_testing()
 

@@ -9,16 +9,22 @@ endfunction()
 gyro_test(test_model gyro_model)
 gyro_test(test_identification gyro_studies)
 gyro_test(test_trim_control gyro_studies)
-gyro_test(test_drivers gyro_drivers)
+gyro_test(test_drivers gyro_bus)
 gyro_test(test_estimator gyro_studies)
 gyro_test(test_runner gyro_runner)
 gyro_test(test_emulator gyro_emulator)
-gyro_test(test_discrepancy gyro_calibration gyro_emulator)
+gyro_test(test_discrepancy gyro_discrepancy gyro_emulator)
 gyro_test(test_rt_alloc gyro_runner gyro_emulator)
 gyro_test(test_sanitize_canary)
 if(GYRO_SANITIZE)
   target_compile_definitions(test_sanitize_canary PRIVATE GYRO_SANITIZE=1)
 endif()
+
+# The library graph: includes and links follow README.md's library table (and the check
+# catches injected violations).
+add_test(NAME layering COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_layers.py
+         ${PROJECT_SOURCE_DIR} --self-test)
+set_tests_properties(layering PROPERTIES LABELS unit TIMEOUT 60)
 
 # Command-line behaviour of gyro-sim: bad configuration gets a clear error naming the field.
 set(BAD ${CMAKE_CURRENT_SOURCE_DIR}/data/bad)
@@ -39,7 +45,7 @@ add_test(NAME cli_paper_report
 set_tests_properties(cli_paper_report PROPERTIES LABELS cli TIMEOUT 600)
 add_subdirectory(bench)
 add_subdirectory(vcan)
-gyro_test(test_socketcan gyro_drivers)
+gyro_test(test_socketcan gyro_bus)
 
 # DBC and diagnostics tools against the C++ codec; the bare UDP ping-pong peer.
 add_test(NAME dbc COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/diag/test_dbc.py
@@ -63,11 +69,11 @@ add_test(NAME latency_smoke COMMAND gyro-hil latency --period-us 200 --seconds 1
          --out ${CMAKE_CURRENT_BINARY_DIR}/latency)
 set_tests_properties(latency_smoke PROPERTIES LABELS latency TIMEOUT 120
   PASS_REGULAR_EXPRESSION "gyro-rt +[0-9.]+ +[0-9.]+ +[0-9.]+")
-# Reliability (issue 5): libFuzzer targets and the sanitized re-run of the unit and process
+# Reliability: libFuzzer targets and the sanitized re-run of the unit and process
 # tests, each in its own nested build tree (the nested builds do not add these two tests).
 add_subdirectory(fuzz)
 add_subdirectory(sanitize)
-# Reliability (issue 5): the fault-injection matrix over the UDP bus, one test per case
+# Reliability: the fault-injection matrix over the UDP bus, one test per case
 # (tests/process/fault_matrix.py --list; table in README "Reliability: fault matrix and
 # soak"), and a short soak (the 10^7-period one: gyro-hil soak --periods 10000000).
 foreach(case emulator_killed_operate emulator_killed_calibrate emulator_restarted runner_killed drop_1pct drop_10pct
@@ -81,7 +87,7 @@ endforeach()
 add_test(NAME soak_udp_short COMMAND gyro-hil soak --periods 200000 --progress-s 2
          --out ${CMAKE_CURRENT_BINARY_DIR}/soak_short)
 set_tests_properties(soak_udp_short PROPERTIES LABELS process TIMEOUT 300)
-# Discrepancy analysis (issue 4): hidden effects in emulator records, as CSV
+# Discrepancy analysis: hidden effects in emulator records, as CSV
 # (gyro-emulator --record-csv) and as candump logs of a calibration over the UDP bus
 # (gyro-hil record), analysed by gyro-analyze and checked against the truth; bad input;
 # and the 0.2 s / 200 kHz benchmark record.

@@ -1,4 +1,4 @@
-// calibration/ discrepancy analysis (issue 4): the CSV record reader, the fit model
+// calibration/ discrepancy analysis: the CSV record reader, the fit model
 // against the emulator's plant, and hidden effects in records made by the emulator
 // (in process, through its codec and front end) with parameters drawn from seeded
 // random ranges: the analysis must name each effect, recover its parameters, say
@@ -9,9 +9,9 @@
 #include <random>
 #include <sstream>
 
-#include "gyro/discrepancy.hpp"
-#include "gyro/free_run.hpp"
-#include "gyro/integrator.hpp"
+#include "gyro/discrepancy/discrepancy.hpp"
+#include "gyro/emulator/free_run.hpp"
+#include "gyro/model/integrator.hpp"
 
 using namespace gyro;
 

@@ -20,7 +20,7 @@
 #include "gyro/bus/codec.hpp"
 #include "gyro/bus/sequence.hpp"
 #include "gyro/bus/udp_bus.hpp"
-#include "gyro/config.hpp"
+#include "gyro/params/config_file.hpp"
 
 using namespace gyro::bus;
 using namespace std::chrono_literals;

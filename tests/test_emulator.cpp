@@ -19,9 +19,9 @@
 #include <thread>
 
 #include "gyro/bus/udp_bus.hpp"
-#include "gyro/electrostatics.hpp"
-#include "gyro/emulator.hpp"
-#include "gyro/readout.hpp"
+#include "gyro/model/electrostatics.hpp"
+#include "gyro/emulator/emulator.hpp"
+#include "gyro/model/readout.hpp"
 
 using namespace gyro;
 using namespace gyro::emu;
@@ -903,8 +903,7 @@ bus::UdpBusOptions any_port() {
 }
 fs::path emulator_binary() {
   if (const char* p = std::getenv("GYRO_EMULATOR")) return p;
-  return fs::read_symlink("/proc/self/exe").parent_path().parent_path() / "plant_emulator" /
-         "gyro-emulator";
+  return fs::read_symlink("/proc/self/exe").parent_path() / "gyro-emulator";
 }
 std::uint16_t free_udp_port() {
   std::string err;

@@ -3,7 +3,7 @@
 
 #include <random>
 
-#include "gyro/estimator.hpp"
+#include "gyro/control/estimator.hpp"
 #include "studies.hpp"
 
 using namespace gyro;

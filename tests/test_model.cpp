@@ -1,10 +1,10 @@
 // Physics of the device model: tests that fail if the physics were wrong.
 #include <gtest/gtest.h>
 
-#include "gyro/config.hpp"
-#include "gyro/electrostatics.hpp"
-#include "gyro/integrator.hpp"
-#include "gyro/readout.hpp"
+#include "gyro/model/config.hpp"
+#include "gyro/model/electrostatics.hpp"
+#include "gyro/model/integrator.hpp"
+#include "gyro/model/readout.hpp"
 
 using namespace gyro;
 

@@ -11,8 +11,8 @@
 #include <new>
 
 #include "gyro/bus/memory_bus.hpp"
-#include "gyro/emulator.hpp"
-#include "gyro/runner.hpp"
+#include "gyro/emulator/emulator.hpp"
+#include "gyro/runner/runner.hpp"
 
 namespace {
 std::atomic<bool> g_counting{false};

@@ -6,8 +6,8 @@
 #include <random>
 
 #include "gyro/bus/memory_bus.hpp"
-#include "gyro/integrator.hpp"
-#include "gyro/runner.hpp"
+#include "gyro/model/integrator.hpp"
+#include "gyro/runner/runner.hpp"
 
 using namespace gyro;
 using bus::RunState;
@@ -274,7 +274,7 @@ TEST(Runner, CommandedVoltagesNeverExceedTheLimit) {
   EXPECT_FALSE(b.run->results().trimmed);
 }
 
-// ---- safety limits (issue 5): commands only from the command ID and in their states,
+// ---- safety limits: commands only from the command ID and in their states,
 // trim margin, bus-off, lockstep retries and sequence numbers -----------------------------
 
 namespace {

@@ -6,7 +6,8 @@
 # Checks every package in PACKAGES with dpkg-query; if any are missing, runs
 # `apt-get update` once and installs only the missing ones. Uses sudo only when
 # not running as root and sudo is available. Works on a fresh minimal Debian 12
-# (no sudo, no ca-certificates: apt talks to deb.debian.org over plain http).
+# (no sudo, no ca-certificates: apt uses the
+# machine's own sources).
 #
 # To add a dependency, append its Debian package name to PACKAGES below.
 set -euo pipefail

@@ -1,4 +1,4 @@
-// gyro-emulator: plays the MEMS device on the bus (DESIGN.md §2, §4; issue 3 item 2).
+// gyro-emulator: plays the MEMS device on the bus (docs/design.md §2, §4).
 //
 //   gyro-emulator --config FILE [--stats-json FILE] [--mode lockstep|realtime]
 //                 [--max-periods N] [--fifo PRIO]
@@ -28,9 +28,9 @@
 #include <string>
 
 #include "gyro/bus/udp_bus.hpp"
-#include "gyro/emulator.hpp"
-#include "gyro/free_run.hpp"
-#include "gyro/record_io.hpp"
+#include "gyro/emulator/emulator.hpp"
+#include "gyro/emulator/free_run.hpp"
+#include "gyro/records/record_io.hpp"
 #if __has_include("gyro/bus/socketcan.hpp")
 #include "gyro/bus/socketcan.hpp"
 #define GYRO_HAVE_SOCKETCAN 1

@@ -25,8 +25,8 @@
 #include "gyro/bus/socketcan.hpp"
 #include "gyro/bus/bitrate.hpp"
 #include "gyro/bus/udp_bus.hpp"
-#include "gyro/config.hpp"
-#include "gyro/runner.hpp"
+#include "gyro/model/config.hpp"
+#include "gyro/runner/runner.hpp"
 
 using namespace gyro;
 using json = nlohmann::json;

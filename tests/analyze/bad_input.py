@@ -9,11 +9,11 @@ import sys
 
 build, source, out = sys.argv[1:4]
 os.makedirs(out, exist_ok=True)
-analyze = os.path.join(build, "tools", "gyro-analyze")
+analyze = os.path.join(build, "bin", "gyro-analyze")
 
 # A good record to break: 60 ms of the emulator's ring-down.
 good = os.path.join(out, "good.csv")
-subprocess.run([os.path.join(build, "plant_emulator", "gyro-emulator"), "--config",
+subprocess.run([os.path.join(build, "bin", "gyro-emulator"), "--config",
                 os.path.join(source, "config", "emulator-demo.toml"), "--record-csv", good, "--record-s", "0.06"],
                check=True, capture_output=True)
 lines = open(good).read().splitlines()
@@ -58,7 +58,7 @@ cases = [
 
 # A bus log (a short calibration over the UDP bus), then truncated mid-line and garbled.
 rec = os.path.join(out, "rec")
-subprocess.run([os.path.join(build, "tools", "gyro-hil"), "record", "--seconds", "0.002", "--transport", "udp",
+subprocess.run([os.path.join(build, "bin", "gyro-hil"), "record", "--seconds", "0.002", "--transport", "udp",
                 "--out", rec], check=True, capture_output=True)
 log = open(os.path.join(rec, "bus.log")).read().splitlines()
 cases.append(("truncated log", write("trunc.log", "\n".join(log[:200]) + "\n" + log[200][:25]),

@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""End-to-end hidden-effect tests of `gyro-analyze discrepancy` (issue 4).
+"""End-to-end hidden-effect tests of `gyro-analyze discrepancy`.
 
 Each case draws a device from a seeded random range, hides the effect(s) in it, makes a
 record with the emulator -- as a CSV (gyro-emulator --record-csv) or as a candump -L log
@@ -115,14 +115,14 @@ def main():
           (a.case, transport, effects or "nothing", device, noise * 1e9))
     if transport == "csv":
         rec = os.path.join(out, "record.csv")
-        run([os.path.join(a.build, "plant_emulator", "gyro-emulator"), "--config", cfg, "--record-csv", rec,
+        run([os.path.join(a.build, "bin", "gyro-emulator"), "--config", cfg, "--record-csv", rec,
              "--record-s", str(SECONDS.get(a.case, 0.1))], os.path.join(out, "record.out"))
     else:
-        run([os.path.join(a.build, "tools", "gyro-hil"), "record", "--config", cfg, "--seconds", "0.1",
+        run([os.path.join(a.build, "bin", "gyro-hil"), "record", "--config", cfg, "--seconds", "0.1",
              "--transport", "udp", "--out", out], os.path.join(out, "record.out"))
         rec = os.path.join(out, "bus.log")
     res = os.path.join(out, "analysis.json")
-    run([os.path.join(a.build, "tools", "gyro-analyze"), "discrepancy", rec, "--config", cfg, "--json", res,
+    run([os.path.join(a.build, "bin", "gyro-analyze"), "discrepancy", rec, "--config", cfg, "--json", res,
          "--plots", os.path.join(out, "plots")], os.path.join(out, "analyze.out"))
     with open(os.path.join(out, "analyze.out")) as f:
         report = f.read()

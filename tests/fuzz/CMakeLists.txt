@@ -1,4 +1,4 @@
-# libFuzzer targets (issue 5 item 3).  Two roles:
+# libFuzzer targets.  Two roles:
 #  - in the nested clang tree (-DGYRO_FUZZ=ON, made by run-fuzz.sh): the fuzz executables;
 #  - in the normal build: the CTest test `fuzz` (label fuzz), which configures and builds
 #    that tree in ${CMAKE_BINARY_DIR}/fuzz-build, runs each target for a few seconds over
@@ -10,13 +10,13 @@ if(GYRO_FUZZ)
     add_executable(${t} ${t}.cpp)
     target_link_options(${t} PRIVATE -fsanitize=fuzzer)
   endforeach()
-  target_link_libraries(fuzz_codec PRIVATE gyro_drivers)
-  target_link_libraries(fuzz_cannelloni PRIVATE gyro_drivers)
-  target_link_libraries(fuzz_candump PRIVATE gyro_drivers)
-  target_link_libraries(fuzz_csv_record PRIVATE gyro_calibration)
+  target_link_libraries(fuzz_codec PRIVATE gyro_bus)
+  target_link_libraries(fuzz_cannelloni PRIVATE gyro_bus)
+  target_link_libraries(fuzz_candump PRIVATE gyro_bus)
+  target_link_libraries(fuzz_csv_record PRIVATE gyro_records)
   target_link_libraries(fuzz_config PRIVATE gyro_emulator)
   add_custom_target(fuzz_all DEPENDS ${GYRO_FUZZ_TARGETS})
-elseif(NOT GYRO_SANITIZE)
+elseif(GYRO_RELIABILITY_TIERS AND NOT GYRO_SANITIZE)
   set(GYRO_FUZZ_SECONDS 8 CACHE STRING "Seconds each libFuzzer target runs in the CTest test")
   add_test(NAME fuzz
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/run-fuzz.sh --src ${PROJECT_SOURCE_DIR}

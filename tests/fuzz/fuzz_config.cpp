@@ -16,8 +16,8 @@
 
 #include "fuzz_common.hpp"
 #include "gyro/bus/codec.hpp"
-#include "gyro/config.hpp"
-#include "gyro/emulator.hpp"
+#include "gyro/model/config.hpp"
+#include "gyro/emulator/emulator.hpp"
 
 using namespace gyro;
 

@@ -9,7 +9,7 @@
 #include <string>
 
 #include "fuzz_common.hpp"
-#include "gyro/record_io.hpp"
+#include "gyro/records/record_io.hpp"
 
 using gyro::MeasuredRecord;
 using gyro::RecordError;

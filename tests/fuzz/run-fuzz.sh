@@ -71,7 +71,7 @@ export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1${UBSAN_OPTIONS:+:$UBSAN
 
 failed=()
 for t in "${targets[@]}"; do
-  exe="$build/tests/fuzz/$t"
+  exe="$build/bin/$t"
   seeds="$fuzzdir/corpus/$t"
   work="$build/corpus/$t"
   art="$build/artifacts/$t"

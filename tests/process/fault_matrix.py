@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""Process tier: the fault-injection matrix (issue 5 items 1 and 2) over the UDP bus.
+"""Process tier: the fault-injection matrix over the UDP bus.
 
 gyro-emulator and gyro-rt run as two processes, lockstep, on the UDP bus (cannelloni v2
 framing on loopback); this script is a third node: it sends the commands, injects faults
@@ -140,7 +140,7 @@ class Rig:
         self.n_emu += 1
         self.emu_json = self.work / ("emulator%d.json" % self.n_emu)
         self.emu = subprocess.Popen(
-            [str(self.build / "plant_emulator" / "gyro-emulator"), "--config", str(self.cfg),
+            [str(self.build / "bin" / "gyro-emulator"), "--config", str(self.cfg),
              "--stats-json", str(self.emu_json)],
             stdout=subprocess.DEVNULL, stderr=open(self.work / ("emulator%d.err" % self.n_emu), "w"))
 
@@ -148,7 +148,7 @@ class Rig:
         self.n_rt += 1
         self.rt_json = self.work / ("runner%d.json" % self.n_rt)
         self.rt = subprocess.Popen(
-            [str(self.build / "rt" / "gyro-rt"), "--config", str(self.cfg), "--json", str(self.rt_json), *extra],
+            [str(self.build / "bin" / "gyro-rt"), "--config", str(self.cfg), "--json", str(self.rt_json), *extra],
             stdout=subprocess.DEVNULL, stderr=open(self.work / ("runner%d.err" % self.n_rt), "w"))
 
     def kill(self, p):
@@ -738,7 +738,7 @@ def case_trim_margin(check, rig):
     text = rig.cfg.read_text()
     bad = rig.work / "bad-margin.toml"
     bad.write_text(set_key(text, "runner", "trim_margin_N_per_m", "-0.1"))
-    r = subprocess.run([str(rig.build / "rt" / "gyro-rt"), "--config", str(bad)], capture_output=True, text=True,
+    r = subprocess.run([str(rig.build / "bin" / "gyro-rt"), "--config", str(bad)], capture_output=True, text=True,
                        timeout=30)
     check(r.returncode == 2 and "trim_margin_N_per_m" in r.stderr,
           f"trim_margin_N_per_m = -0.1 refused at start: exit {r.returncode}, {r.stderr.strip()!r}")

@@ -1,4 +1,4 @@
-# The real SocketCAN tier (label vcan, DESIGN.md §5): SocketCanBus, candump and cansend
+# The real SocketCAN tier (label vcan, docs/design.md §7): SocketCanBus, candump and cansend
 # on vcan0.  Natively where the host kernel can make vcan, else inside the QEMU VM of
 # tools/vcan/run-in-vm.sh (Debian's own kernel, plain emulation without KVM).  All
 # checks run in ONE VM boot (the test vcan_tier).  It must not skip in CI: when vcan can
@@ -6,7 +6,7 @@
 #
 #   ctest -L vcan --output-on-failure       # logs: build/tests/vcan/out/
 add_executable(test_socketcan_vcan test_socketcan_vcan.cpp)
-target_link_libraries(test_socketcan_vcan PRIVATE gyro_drivers GTest::gtest_main)
+target_link_libraries(test_socketcan_vcan PRIVATE gyro_bus GTest::gtest_main)
 
 set(GYRO_VCAN_OUT ${CMAKE_CURRENT_BINARY_DIR}/out)
 set(GYRO_RUN_IN_VM ${PROJECT_SOURCE_DIR}/tools/vcan/run-in-vm.sh)
@@ -25,7 +25,7 @@ set(GYRO_VCAN_CHECKS
   "demo_socketcan::bash ${CMAKE_CURRENT_SOURCE_DIR}/demo-socketcan.sh $<TARGET_FILE:gyro-hil> ${PROJECT_SOURCE_DIR} vcan0"
   # tools/diag scripts (cansend/candump) driving gyro-emulator + gyro-rt started by hand.
   "diag_scripts_live::bash ${CMAKE_CURRENT_SOURCE_DIR}/diag-live.sh $<TARGET_FILE:gyro-emulator> $<TARGET_FILE:gyro-rt> ${PROJECT_SOURCE_DIR} vcan0"
-  # Fault matrix, the SocketCAN part (issue 5): a cangen flood from a third node (foreign
+  # Fault matrix, the SocketCAN part: a cangen flood from a third node (foreign
   # ID filtered in the kernel, wrong-length frames on our IDs counted), cansend error
   # frames (counted) and bus-off (FAULT code 6, Safe 0 V drives, latched until Rearm).
   "fault_vcan_errors_busoff_flood::bash ${CMAKE_CURRENT_SOURCE_DIR}/fault-vcan.sh $<TARGET_FILE:gyro-emulator> $<TARGET_FILE:gyro-rt> ${PROJECT_SOURCE_DIR} vcan0"

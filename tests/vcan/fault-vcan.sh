@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# vcan tier check (issue 5): faults that are about SocketCAN itself, on a live gyro-emulator
+# vcan tier check: faults that are about SocketCAN itself, on a live gyro-emulator
 # and gyro-rt pair on IFACE (vcan0), with candump -L recording the bus and cansend /
 # cangen as the third node:
 #   - a flood from a third node: 20000 frames of a foreign ID (0x7FF; both sockets filter

@@ -32,7 +32,7 @@ def make_rhs(m, kn, h, alpha, g, d, t_el, N, eps0, Omega, V_DC, v_xx, v_yy, v_q)
     # Stiffness matrix (mechanical, eq. 10/11).
     c2, s2 = math.cos(2 * alpha), math.sin(2 * alpha)
     k11, k12, k22 = kn + h * c2, h * s2, kn - h * c2
-    # Electrode voltages (DESIGN.md section 3 table), feedforward only: v_x = v_y = 0.
+    # Electrode voltages (docs/design.md §3 table), feedforward only: v_x = v_y = 0.
     A, B = V_DC + v_xx, V_DC + v_yy
     Vx = (A + v_q, A - v_q, A - v_q, A + v_q)
     Vy = (B + v_q, B - v_q, B - v_q, B + v_q)

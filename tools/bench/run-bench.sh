@@ -30,7 +30,7 @@ BENCH_JSON="$OUT_DIR/gyro-bench.json"
 PEER_JSON="$OUT_DIR/peer.json"
 
 log "running gyro-bench (console below, JSON -> $BENCH_JSON)"
-"$BUILD_DIR/tests/bench/gyro-bench" --benchmark_format=console \
+"$BUILD_DIR/bin/gyro-bench" --benchmark_format=console \
   --benchmark_out="$BENCH_JSON" --benchmark_out_format=json "$@" >&2
 
 # The peer gets the exact case-(d) voltages gyro-bench used (from its JSON context).

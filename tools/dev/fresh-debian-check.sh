@@ -37,12 +37,22 @@
 #      the chroot are stopped, everything is unmounted and the scratch dir is
 #      deleted (unless --keep).
 #
-# Requirements: root, debootstrap, git, network access to deb.debian.org.
+# Requirements: root, debootstrap, git, network access to the Debian mirror that this
+# machine's apt sources name (read from /etc/apt/sources.list.d/*.sources or
+# /etc/apt/sources.list; override with MIRROR=...).
 # Exit status: 0 if all commands passed, 1 otherwise.
 set -euo pipefail
 
 BASE=/var/tmp/gyro-fresh-base
-MIRROR=http://deb.debian.org/debian
+# The mirror: the first Debian archive URI in this machine's own apt sources.
+apt_mirror() {
+    local uri
+    uri=$(sed -n 's/^URIs:[[:space:]]*\([^[:space:]]*\/debian\)\/\{0,1\}$/\1/p' /etc/apt/sources.list.d/*.sources 2>/dev/null | head -n1)
+    [[ -n $uri ]] || uri=$(awk '$1 == "deb" && $2 !~ /^\[/ && $2 ~ /\/debian\/?$/ {print $2; exit}' /etc/apt/sources.list 2>/dev/null)
+    [[ -n $uri ]] || { echo "fresh-debian-check: no Debian mirror in /etc/apt/sources*; set MIRROR=" >&2; exit 1; }
+    echo "${uri%/}"
+}
+MIRROR=${MIRROR:-$(apt_mirror)}
 SUITE=bookworm
 LOGDIR=/var/tmp/gyro-fresh-logs
 

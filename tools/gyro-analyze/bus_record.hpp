@@ -8,9 +8,9 @@
 #include <string>
 
 #include "gyro/bus/bus_config.hpp"
-#include "gyro/electrostatics.hpp"
-#include "gyro/record_io.hpp"
-#include "gyro/rotation.hpp"
+#include "gyro/model/electrostatics.hpp"
+#include "gyro/records/record_io.hpp"
+#include "gyro/model/rotation.hpp"
 
 namespace gyro::analyze {
 

@@ -1,4 +1,4 @@
-// gyro-analyze: what the device model gets wrong, given measured data (issue 4).
+// gyro-analyze: what the device model gets wrong, given measured data.
 //   gyro-analyze discrepancy FILE [--config TOML] [--json OUT] [--plots DIR]
 //                [--train-fraction F] [--quiet]
 // FILE is a CSV record (t,x,y[,omega][,vx1..vy4]) or a candump -L log of the project's
@@ -16,9 +16,9 @@
 #include <nlohmann/json.hpp>
 
 #include "bus_record.hpp"
-#include "gyro/config.hpp"
-#include "gyro/discrepancy.hpp"
-#include "gyro/emulator.hpp"
+#include "gyro/model/config.hpp"
+#include "gyro/discrepancy/discrepancy.hpp"
+#include "gyro/emulator/emulator.hpp"
 
 using namespace gyro;
 using json = nlohmann::json;

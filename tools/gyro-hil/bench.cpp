@@ -36,7 +36,7 @@ int cmd_bench(const std::string& cfg_tmpl, const std::string& transport, long pe
   auto pingpong = [&](const char* tag) {
     std::fprintf(stderr, "bench: UDP ping-pong (%s), %ld round trips ...\n", tag, n_ping);
     const fs::path log = out / (std::string("pingpong-") + tag + ".json");
-    const pid_t p = spawn({(exe_dir() / "pingpong" / "udp_pingpong").string(), std::to_string(n_ping)}, log);
+    const pid_t p = spawn({(exe_dir() / "udp_pingpong").string(), std::to_string(n_ping)}, log);
     const json j = wait_for(p, 300) == 0 ? last_json_line(log) : json(json::value_t::discarded);
     if (j.is_discarded()) throw std::runtime_error("udp_pingpong failed: see " + log.string());
     return j;

@@ -25,7 +25,7 @@
 #include "gyro/bus/codec.hpp"
 #include "gyro/bus/socketcan.hpp"
 #include "gyro/bus/udp_bus.hpp"
-#include "gyro/config.hpp"
+#include "gyro/model/config.hpp"
 #include "procs.hpp"
 
 namespace gyro::hil {

@@ -101,7 +101,7 @@ json last_json_line(const fs::path& log) {
   return json::parse(last, nullptr, false);
 }
 
-fs::path emulator_binary() { return exe_dir().parent_path() / "plant_emulator" / "gyro-emulator"; }
-fs::path runner_binary() { return exe_dir().parent_path() / "rt" / "gyro-rt"; }
+fs::path emulator_binary() { return exe_dir() / "gyro-emulator"; }
+fs::path runner_binary() { return exe_dir() / "gyro-rt"; }
 
 }  // namespace gyro::hil

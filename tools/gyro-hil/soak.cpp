@@ -1,5 +1,5 @@
-// gyro-hil soak: a long lockstep run of the emulator and runner processes over the UDP bus
-// (issue 5 item 5).  The same two-node set-up as `gyro-hil bench` (the runner in IDLE,
+// gyro-hil soak: a long lockstep run of the emulator and runner processes over the UDP bus.
+// The same two-node set-up as `gyro-hil bench` (the runner in IDLE,
 // safe drive frames, the device ringing from an initial deflection, so every period is a
 // full sample -> drive round trip with the integrator, the codec and cycle()), for N
 // periods, with:

@@ -13,8 +13,8 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 
-#include "gyro/config.hpp"
-#include "gyro/spectrum.hpp"
+#include "gyro/model/config.hpp"
+#include "gyro/identification/spectrum.hpp"
 #include "studies.hpp"
 
 using namespace gyro;

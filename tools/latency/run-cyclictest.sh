@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # run-cyclictest.sh: wake-up latency of this machine by Debian's cyclictest (rt-tests),
-# as JSON, to stand beside the runner's realtime-mode figures (issue 3).
+# as JSON, to stand beside the runner's realtime-mode figures.
 #
 # Usage: run-cyclictest.sh [-i PERIOD_US] [-d DURATION_S] [-H HIST_US] [-o FILE]
 #                          [-P PRIO] [--no-rt]

@@ -3,7 +3,7 @@
 // poll/epoll, connected sockets, no allocation in the loop.  64-byte payloads by
 // default: about one cannelloni v2 frame (5-byte header + 5-byte frame header + 48 bytes
 // of CAN FD data is 58).  `gyro-hil bench --transport udp` is compared against it
-// (issue 3: lockstep throughput at least 0.8 x this, measured in the same run).
+// (the lockstep throughput is reported as a ratio to it, measured in the same run).
 //
 // Usage:
 //   udp_pingpong [N] [--payload BYTES] [--warmup W] [--json FILE]

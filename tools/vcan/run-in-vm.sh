@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs COMMAND where SocketCAN vcan interfaces exist: natively when this kernel can make
-# them, else inside a QEMU VM booted from Debian's own kernel package (DESIGN.md §5).
+# them, else inside a QEMU VM booted from Debian's own kernel package (docs/design.md §7).
 #
 #   tools/vcan/run-in-vm.sh OUTDIR -- COMMAND [ARG...]
 #

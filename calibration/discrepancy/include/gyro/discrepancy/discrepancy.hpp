@@ -1,0 +1,176 @@
+// Model discrepancy analysis: given a measured record, fit the paper's model,
+// show what it gets wrong, name the cause from a library of model extensions, fit the
+// extended model and measure the gain on held-out data.  Pure computation: a record and
+// the nominal device in, a result out (a progress callback is the only side channel).
+// Not real-time.
+//
+// The model, with q = (x, y), r^2 = x^2 + y^2 (per unit mass m):
+//   q'' = -(K(t)/m) q - (k3/m) r^2 q - (1 + mu r^2) D q' + F_e(q, V)/m
+//         - 2 Omega J q' + Omega^2 q                       (rotating frame, J = [[0,-1],[1,0]])
+//   K(t) = [[kn + h cos2a, h sin2a], [h sin2a, kn - h cos2a]] + kn (dkn_per_s t) I
+//   D    = R(theta_tau) diag(2/tau1, 2/tau2) R(theta_tau)^T   (isotropic: tau1 = tau2 = 2Q/wn)
+// F_e is the energy-derived force of the 8 parallel-plate electrodes (gyro/electrostatics.hpp,
+// the function the emulator's plant uses) at the record's voltages, zero-order hold.
+// The paper's model is k3 = dkn = mu = 0 and tau1 = tau2.
+#pragma once
+
+#include <Eigen/Dense>
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "gyro/model/device.hpp"
+#include "gyro/model/plant.hpp"
+#include "gyro/records/record_io.hpp"
+
+namespace gyro {
+
+enum class Extension : std::uint8_t { Anisodamping = 0, CubicStiffness, StiffnessDrift, NonlinearDamping };
+inline constexpr int kExtensionCount = 4;
+inline constexpr std::array<Extension, kExtensionCount> kAllExtensions = {
+    Extension::Anisodamping, Extension::CubicStiffness, Extension::StiffnessDrift,
+    Extension::NonlinearDamping};
+const char* to_string(Extension e);  // "anisodamping", "cubic_stiffness", ...
+std::optional<Extension> extension_from_string(std::string_view s);
+
+// A set of extensions as a bit mask (bit i: Extension i).
+struct ExtensionSet {
+  std::uint8_t bits = 0;
+  bool has(Extension e) const { return bits & (1u << static_cast<int>(e)); }
+  ExtensionSet with(Extension e) const { return {static_cast<std::uint8_t>(bits | (1u << static_cast<int>(e)))}; }
+  ExtensionSet without(Extension e) const { return {static_cast<std::uint8_t>(bits & ~(1u << static_cast<int>(e)))}; }
+  bool empty() const { return bits == 0; }
+  int count() const { return __builtin_popcount(bits); }
+  std::vector<std::string> names() const;
+  std::string str() const;  // "none" or "anisodamping+cubic_stiffness"
+  bool operator==(const ExtensionSet&) const = default;
+};
+
+// Physical parameters of the model above, in the meanings.
+struct ModelParams {
+  double kn_N_per_m = 0, h_N_per_m = 0, alpha_rad = 0;
+  double tau1_s = kInf, tau2_s = kInf, theta_tau_rad = 0;  // canonical: tau1 <= tau2
+  double k3_N_per_m3 = 0, dkn_per_s = 0, mu_per_m2 = 0;
+  State u0 = State::Zero();  // state at the record's first sample
+  // Isotropic-equivalent Q from the mean decay rate 1/tau1 + 1/tau2 = wn/Q.
+  double Q(double m_kg) const;
+};
+
+// What the analysis knows about the device beforehand (configuration, file metadata).
+struct NominalDevice {
+  double m_kg = 4.10e-10;
+  double kn_N_per_m = 1.55;
+  ElectrodeGeometry el;
+  double voltage_limit_V = kInf;  // the emulator/front end clamps the drive to this
+};
+
+// Model output (x, y) at the record's sample times, for its first `n` samples, by
+// fixed-step Runge-Kutta-Fehlberg 7(8) sub-steps (at most 0.4 rad of the natural
+// frequency each: the integration error is far below 1e-6 of the amplitude over
+// 10^4 cycles).  Returns false if the state left the gap or went non-finite (then the
+// remaining outputs are NaN).
+bool simulate_model(const MeasuredRecord& r, const NominalDevice& dev, const ModelParams& p,
+                    std::size_t n, std::vector<double>& x_m, std::vector<double>& y_m);
+
+struct FitResult {
+  ExtensionSet ext;
+  ModelParams p;
+  std::size_t n_fit = 0;      // samples fitted (the first n_fit of the record)
+  double sse_m2 = 0;          // sum of squared residuals over x and y, fitted samples
+  double rms_m = 0;           // sqrt(sse / (2 n_fit))
+  int n_params = 0;           // free parameters (incl. the 4 initial-state ones)
+  double bic = 0;             // 2n ln(sse/2n) + k ln(2n)
+  int iterations = 0;
+  bool ok = false;            // the fit ran and the model stayed finite
+  // 1-sigma uncertainty of the reported parameters (Gauss-Newton covariance scaled by
+  // the residual variance); same fields as ModelParams, zero where not estimated.
+  ModelParams sigma;
+};
+
+struct FitOptions {
+  int max_iterations = 60;
+  // Continuation: fit on growing prefixes (fractions of n) so that a model whose phase
+  // drifts over thousands of cycles is never started far from its basin.  Empty: from
+  // ~40 cycles, growing 1.6-fold per stage.
+  std::vector<double> stages;
+};
+
+// Least-squares (output-error) fit of the model with extensions `ext` to the first `n`
+// samples, from the start `p0` (parameters of extensions not in `ext` are held at zero /
+// isotropic).  Levenberg-Marquardt (MINPACK via Eigen), forward-difference Jacobian.
+FitResult fit_model(const MeasuredRecord& r, const NominalDevice& dev, ExtensionSet ext,
+                    const ModelParams& p0, std::size_t n, const FitOptions& opt = {});
+
+// Start for the paper's model: the precise identification (identify_precise) on the
+// record's first free-vibration stretch, initial state by linear least squares.
+ModelParams initial_guess(const MeasuredRecord& r, const NominalDevice& dev);
+
+// Slowly varying quantities from quadrature demodulation at the reference frequency over
+// windows of about `cycles` periods: what tells the causes apart.
+struct Signatures {
+  std::vector<double> t_s;        // window centres
+  std::vector<double> amplitude_m;   // sqrt(a^2 + b^2)
+  std::vector<double> freq_Hz;       // instantaneous frequency of the major axis motion
+  std::vector<double> phi_rad;       // pattern angle (unwrapped)
+  std::vector<double> quadrature_m;  // signed semi-minor axis b
+};
+Signatures signatures(const std::vector<double>& t_s, const std::vector<double>& x_m,
+                      const std::vector<double>& y_m, double f_ref_Hz, double cycles = 8);
+
+struct AnalysisOptions {
+  double train_fraction = 0.5;   // fit on the first half, predict the rest
+  double min_delta_bic = 25;     // each extension must lower the BIC by this much ...
+  double min_holdout_gain = 1.05;  // ... and the chosen set the held-out rms by this factor
+  bool threads = true;           // fit candidate models in parallel (2 at a time)
+  FitOptions fit;
+};
+
+struct CandidateFit {
+  ExtensionSet ext;
+  FitResult train;               // on the training part
+  double rms_holdout_m = 0;      // prediction of the held-out part from the training fit
+};
+
+struct SignatureSummary {
+  // Envelope: rms deviation of ln(amplitude) from its best straight line (one exponential).
+  double envelope_curvature_data = 0, envelope_curvature_nominal = 0;
+  // Instantaneous frequency: slope against amplitude^2 (Hz per um^2) and against time (Hz/s).
+  double dfreq_dA2_data = 0, dfreq_dA2_nominal = 0;
+  double dfreq_dt_data = 0, dfreq_dt_nominal = 0;
+  // Pattern angle drift (deg/s) and quadrature growth (nm/s): linear trends.
+  double phi_rate_data_deg_per_s = 0, phi_rate_nominal_deg_per_s = 0;
+  double quad_rate_data_nm_per_s = 0, quad_rate_nominal_nm_per_s = 0;
+};
+
+struct Analysis {
+  NominalDevice dev;
+  std::size_t n = 0, n_train = 0;
+  double fs_Hz = 0;
+  double noise_estimate_m = 0;       // rms of the best model's full-record residual
+  FitResult nominal_full;            // paper's model on the whole record (residual plots)
+  FitResult extended_full;           // chosen model on the whole record (reported parameters)
+  CandidateFit nominal;              // paper's model, training fit + held-out prediction
+  CandidateFit chosen;               // chosen extended model, likewise
+  std::vector<CandidateFit> candidates;  // every model tried, in order
+  std::vector<std::string> log;      // the selection steps, readable
+  ExtensionSet causes;
+  double gain = 1;                   // rms_holdout nominal / chosen
+  // Curves for plots: model outputs on the whole record (from the full fits) and the
+  // signatures of the data and of both models.
+  std::vector<double> x_nominal_m, y_nominal_m, x_extended_m, y_extended_m;
+  Signatures sig_data, sig_nominal, sig_extended;
+  SignatureSummary summary;
+};
+
+// progress(fraction in [0,1], what) is called as the analysis proceeds.
+using Progress = std::function<void(double, const std::string&)>;
+
+// Throws RecordError for a record that cannot be analysed (too short, no motion, ...).
+Analysis analyze_discrepancy(const MeasuredRecord& r, const NominalDevice& dev,
+                             const AnalysisOptions& opt = {}, const Progress& progress = {});
+
+}  // namespace gyro

@@ -1,0 +1,16 @@
+# gyro_bus: CAN FD frames, the project's frame codec, sequence tracking, candump logs,
+# cannelloni datagrams, the [bus] configuration and the transports (in-memory, UDP,
+# SocketCAN).  Knows nothing of gyroscopes beyond the frame layout.
+find_package(Threads REQUIRED)
+add_library(gyro_bus
+  src/codec.cpp
+  src/bus_config.cpp
+  src/sequence.cpp
+  src/candump.cpp
+  src/cannelloni.cpp
+  src/udp_bus.cpp
+  src/socketcan.cpp)
+target_include_directories(gyro_bus PUBLIC include)
+target_link_libraries(gyro_bus
+  PUBLIC gyro_params Boost::headers
+  PRIVATE tomlplusplus::tomlplusplus Threads::Threads)

@@ -1,0 +1,248 @@
+// The device on the bus: the core of gyro-emulator (docs/design.md §2, §4, §6).
+//
+// An Emulator owns the plant state and device time.  It is fed CAN frames and wall-clock
+// readings by its caller and queues the frames it wants to send; it never reads a clock,
+// sleeps or touches a socket, so tests step it in process with fake time and the process
+// (plant_emulator/gyro-emulator/main.cpp) is a thin loop around it.
+//
+// Protocol (the runner, rt/, speaks the other side):
+//  - lockstep (default): start() queues CapacitanceSample seq 0 at device time 0.  Each
+//    valid DriveVoltages (decodes Ok and answers_seq == seq of the last sample produced)
+//    applies its 8 voltages (clamped to +-voltage_limit_V; DriveMode::Safe = all 0 V),
+//    advances the plant by dt = 1/control_rate_Hz and queues the next sample (seq + 1).
+//    A repeat of the drive that answered the previous sample (same seq; the runner's
+//    lockstep retry: the sample it answers never arrived) re-sends the last sample.
+//    Any other drive is stale: ignored and counted.  The last sample is re-sent every
+//    resend_s of wall time while no valid drive has arrived yet, or while the deadline
+//    is tripped (so that a lost sample cannot dead-lock the pair for good), and once at
+//    the end of a silence fault that swallowed it.
+//  - realtime: the caller paces tick() on absolute deadlines (period_wall_s()); each tick
+//    advances one period with the latest voltages received and queues a sample.  A drive
+//    is valid if it answers a sample already produced and its own seq moves forward;
+//    answering an older sample than the newest is allowed (counted as late).
+//  - deadline (both): no valid drive for deadline_s of wall time (lockstep; checked in
+//    poll()) or for deadline_periods() ticks (realtime; deadline_s of wall time at the
+//    nominal tick rate) puts all electrodes to 0 V and sets kSampleDriveDeadline in the
+//    samples until a valid drive arrives.  The watchdog is armed by the first valid
+//    drive: before it the electrodes are at 0 V anyway, and a runner started later than
+//    deadline_s after the emulator must not find the deadline bit in its first sample.
+//  - commands (Command frames): SetRotationProfile, AddPerturbation, InjectFault, Stop
+//    (see on_frame); StartCalibration/Operate/Rearm are the runner's and are ignored.
+//  - status, params and angle frames (other nodes' traffic) are ignored; frames that do
+//    not decode are counted by CodecStatus, never acted on.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <random>
+#include <string>
+
+#include <boost/circular_buffer.hpp>
+
+#include "gyro/bus/codec.hpp"
+#include "gyro/bus/sequence.hpp"
+#include "gyro/emulator/emulator_config.hpp"
+#include "gyro/model/integrator.hpp"
+#include "gyro/model/plant.hpp"
+
+namespace gyro::emu {
+
+// Emulator-specific CapacitanceSample::status bits (the codec defines 0x0001 overrange,
+// 0x0002 stale, 0x8000 fault injected; the emulator sets 0x0001 and 0x8000 too).
+inline constexpr std::uint16_t kSampleDriveDeadline = 0x0004;  // no valid drive: 0 V applied
+inline constexpr std::uint16_t kSamplePullIn = 0x0008;         // mass hit the electrode stop
+
+// Wake-up latency (or any non-negative duration in us): min/avg/max exact, percentiles
+// from a 1 us histogram up to 10 ms (beyond: the exact max).  Fixed size, no allocation.
+class LatencyStats {
+ public:
+  void add(double us);
+  std::uint64_t count() const { return n_; }
+  double min_us() const { return n_ ? min_ : 0.0; }
+  double max_us() const { return n_ ? max_ : 0.0; }
+  double avg_us() const { return n_ ? sum_ / static_cast<double>(n_) : 0.0; }
+  double percentile_us(double p) const;  // p in [0, 100]; upper edge of the bin
+  void reset() { *this = LatencyStats{}; }
+
+ private:
+  static constexpr std::size_t kBins = 10000;
+  std::array<std::uint32_t, kBins> bins_{};
+  std::uint64_t overflow_ = 0, n_ = 0;
+  double min_ = 0, max_ = 0, sum_ = 0;
+};
+
+struct FaultStats {
+  std::uint64_t dropped = 0;     // samples not sent (drop fault)
+  std::uint64_t corrupted = 0;   // samples sent with a flipped byte (bad CRC)
+  std::uint64_t delayed = 0;     // samples held back by the delay fault
+  std::uint64_t silenced = 0;    // samples swallowed by a silence fault
+  std::uint64_t commands = 0;    // InjectFault commands accepted
+};
+
+struct EmulatorStats {
+  std::uint64_t frames_received = 0;   // every frame given to on_frame()
+  std::uint64_t samples_produced = 0;  // new samples (one per period, plus seq 0)
+  std::uint64_t samples_queued = 0;    // handed to the outbox (incl. re-sends, corrupted)
+  std::uint64_t resends = 0;           // lockstep re-sends of the last sample
+  std::uint64_t drives_accepted = 0;
+  std::uint64_t stale_drives = 0;      // decoded fine but answering the wrong sample
+  std::uint64_t late_drives = 0;       // realtime: accepted, answering an older sample
+  std::uint64_t max_drive_lag = 0;     // realtime: largest (newest seq - answers_seq)
+  std::uint64_t drives_lost = 0;       // gaps in the accepted drives' own counter
+  std::array<std::uint64_t, 7> bad_frames{};  // by CodecStatus (index 0, Ok, stays 0)
+  std::uint64_t ignored_frames = 0;    // status/params/angle/sample traffic of other nodes
+  std::uint64_t commands_applied = 0;
+  std::uint64_t commands_rejected = 0; // bad arguments (e.g. |h| >= kn, probability > 1)
+  std::uint64_t commands_for_runner = 0;  // StartCalibration, Operate, Rearm
+  std::uint64_t deadline_trips = 0;
+  std::uint64_t deadline_recoveries = 0;
+  std::uint64_t safe_drives = 0;       // accepted drives in DriveMode::Safe
+  std::uint64_t voltages_clamped = 0;  // electrode values clamped to voltage_limit_V
+  std::uint64_t overrange_samples = 0; // a channel clipped to the wire range
+  std::uint64_t pull_ins = 0;          // the mass reached the gap (held at the stop)
+  std::uint64_t integrator_errors = 0; // non-finite state (reset to rest)
+  std::uint64_t outbox_overflow = 0;   // queued frames dropped because the outbox was full
+  FaultStats faults;
+
+  std::uint64_t bad_frames_total() const {
+    std::uint64_t s = 0;
+    for (auto v : bad_frames) s += v;
+    return s;
+  }
+};
+
+// Active test faults (InjectFault).
+struct Faults {
+  double drop_probability = 0;
+  double corrupt_probability = 0;
+  double delay_s = 0;
+  double silence_until_wall_s = -1;  // wall time the silence ends (< now: none)
+  std::uint64_t drop_burst = 0;      // the next this many sample transmissions are dropped
+  bool any(double wall_s) const {
+    return drop_probability > 0 || corrupt_probability > 0 || delay_s > 0 || drop_burst > 0 ||
+           wall_s < silence_until_wall_s;
+  }
+};
+
+class Emulator {
+ public:
+  // Throws std::invalid_argument for options that cannot run (rate <= 0 ...); configs
+  // from parse_emulator_config are always accepted.
+  explicit Emulator(const EmulatorConfig& cfg);
+
+  // Lockstep and realtime: produces and queues sample seq 0 at device time 0.
+  void start(double wall_s);
+  bool started() const { return started_; }
+
+  // One received frame at wall time `wall_s` (see the protocol above).  Never throws.
+  void on_frame(const bus::CanFrame& f, double wall_s);
+
+  // Timers: deadline (lockstep), lockstep re-sends, the end of a silence.  Cheap; call
+  // after every receive or receive timeout.
+  void poll(double wall_s);
+
+  // Realtime: one period with the latest voltages; queues the next sample.
+  void tick(double wall_s);
+
+  // The next queued frame whose send time has come (false: none due).
+  bool pop_output(double wall_s, bus::CanFrame& out);
+  // Wall time of the next thing poll()/pop_output() would do (+inf: nothing pending).
+  double next_event_wall_s() const;
+
+  bool stop_requested() const { return stop_; }
+
+  // Event log lines for the operator (commands, deadline trips); optional.
+  void set_event_sink(std::function<void(const std::string&)> sink) { log_ = std::move(sink); }
+
+  // --- inspection ------------------------------------------------------------------
+  const EmulatorConfig& config() const { return cfg_; }
+  const bus::FrameCodec& codec() const { return codec_; }
+  const Plant& plant() const { return *plant_; }
+  const State& state() const { return u_; }
+  std::uint64_t periods() const { return periods_; }
+  double device_time_s() const { return static_cast<double>(periods_) * dt_; }
+  std::uint64_t device_time_ns() const;
+  double dt_s() const { return dt_; }
+  std::uint16_t last_sample_seq() const { return last_seq_; }
+  const bus::CapacitanceSample& last_sample() const { return last_sample_; }
+  const ElectrodeVoltages& applied_voltages() const { return applied_; }
+  bool deadline_tripped() const { return tripped_; }
+  const Faults& faults() const { return faults_; }
+  const EmulatorStats& stats() const { return stats_; }
+  std::size_t outbox_size() const { return outbox_.size(); }
+  std::uint64_t deadline_periods() const { return deadline_periods_; }
+  // -integral of Omega dt over the run, across SetRotationProfile changes (eq. 8).
+  double ideal_angle_rad() const;
+
+  // Direct controls for tests and tools (the same paths as the bus commands).
+  bool set_rotation(const RotationProfile& rot);
+  bool add_perturbation(double delta_h_rel, double delta_alpha_rad);
+
+ private:
+  struct Pending {
+    bus::CanFrame frame;
+    double due_wall_s;
+  };
+
+  void handle_drive(const bus::CanFrame& f, double wall_s);
+  void handle_command(const bus::Command& c, double wall_s);
+  void set_voltages(const bus::DriveVoltages& d);
+  void advance_one_period();
+  void produce_sample();
+  void emit(double wall_s, bool resend);
+  void trip(double wall_s);
+  void rebuild_plant();
+  void event(const std::string& s);
+  std::uint16_t status_bits(double wall_s) const;
+
+  EmulatorConfig cfg_;
+  bus::FrameCodec codec_;
+  double dt_;
+  std::uint64_t deadline_periods_;
+  DeviceParams dev_;
+  RotationProfile rot_;
+  double angle_offset_rad_ = 0;  // integral of earlier profiles, minus the new one's
+  std::optional<Plant> plant_;
+  Integrator integ_;
+  State u_ = State::Zero();
+  std::uint64_t periods_ = 0;
+
+  ElectrodeVoltages commanded_{};  // last valid drive (clamped; zeros for Safe)
+  ElectrodeVoltages applied_{};    // what acts on the plant (zeros while tripped)
+  bool tripped_ = false;
+  bool at_stop_ = false;
+  bool started_ = false;
+  bool any_drive_ = false;
+  bool stop_ = false;
+  double last_drive_wall_s_ = 0;
+  double last_emit_wall_s_ = 0;
+  std::uint64_t ticks_since_drive_ = 0;
+  bool suppressed_ = false;  // the last sample was swallowed by a silence
+  std::uint16_t last_drive_seq_ = 0;
+  bus::SequenceTracker drive_seq_{16};
+
+  std::uint16_t last_seq_ = 0;
+  bus::CapacitanceSample last_sample_{};
+  std::uint16_t sample_bits_ = 0;  // overrange/pull-in bits of last_sample_
+
+  Faults faults_;
+  std::mt19937_64 noise_rng_;
+  std::mt19937_64 fault_rng_;
+  std::normal_distribution<double> normal_{0.0, 1.0};
+  std::uniform_real_distribution<double> uniform_{0.0, 1.0};
+
+  // Frames waiting for their due time (FIFO).  A ring, so the period loop does not
+  // allocate: it starts at kOutboxInitial slots and doubles only when full (a delay
+  // fault holding many frames), up to kOutboxMax, past which the oldest is dropped and
+  // counted.  (A std::deque here allocated and freed a block every few frames.)
+  static constexpr std::size_t kOutboxInitial = 64;
+  static constexpr std::size_t kOutboxMax = 65536;
+  boost::circular_buffer<Pending> outbox_{kOutboxInitial};
+  EmulatorStats stats_;
+  std::function<void(const std::string&)> log_;
+};
+
+}  // namespace gyro::emu

@@ -1,0 +1,47 @@
+// The emulator's parameters ([emulator] in the configuration file) and the reader of the
+// whole document it runs from.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <string>
+
+#include "gyro/bus/bus_config.hpp"
+#include "gyro/model/config.hpp"
+
+namespace gyro::emu {
+
+enum class Mode { Lockstep, Realtime };
+const char* to_string(Mode m);
+
+// The [emulator] table.
+struct EmulatorOptions {
+  Mode mode = Mode::Lockstep;
+  double control_rate_Hz = 200000;      // device periods per device second
+  double noise_m = 1e-9;                // rms position-equivalent read-out noise, x and y
+  double capacitance_quantum_fF = 1e-6; // read-out quantisation (0: none beyond the wire LSB)
+  double time_scale = 1.0;              // realtime: device seconds per wall second
+  double deadline_s = 0.5;              // wall seconds without a valid drive -> safe
+  double voltage_limit_V = 20;          // |V| applied to any electrode
+  std::uint64_t seed = 1;               // noise and fault draws
+  double x0_m = 0;                      // initial deflection along x (released at rest)
+  std::size_t node = 1;                 // this node's index in bus.udp_ports
+  double resend_s = 0.1;                // lockstep re-send interval (not a file key)
+
+  double dt_s() const { return 1.0 / control_rate_Hz; }
+  double period_wall_s() const { return dt_s() / time_scale; }
+};
+
+struct EmulatorConfig {
+  ModelConfig model;     // [device], [electrodes], [rotation]
+  bus::BusConfig bus;    // [bus]
+  EmulatorOptions emulator;
+};
+
+// One TOML document with [device], [electrodes], [rotation], [bus] and [emulator]
+// ([runner] and [demo] belong to others and are skipped).  Throws gyro::ConfigError
+// naming file, line and field.
+EmulatorConfig parse_emulator_config(const std::string& text, const std::string& source);
+EmulatorConfig load_emulator_config(const std::string& path);
+
+}  // namespace gyro::emu

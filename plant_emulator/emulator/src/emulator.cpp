@@ -1,0 +1,539 @@
+#include "gyro/emulator/emulator.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <sstream>
+#include <stdexcept>
+#include <toml++/toml.h>
+
+#include "gyro/model/electrostatics.hpp"
+
+namespace gyro::emu {
+
+// --- latency -------------------------------------------------------------------------
+
+void LatencyStats::add(double us) {
+  if (!(us >= 0)) us = 0;  // also NaN
+  if (n_ == 0 || us < min_) min_ = us;
+  if (n_ == 0 || us > max_) max_ = us;
+  sum_ += us;
+  ++n_;
+  const double b = std::floor(us);
+  if (b < static_cast<double>(kBins)) ++bins_[static_cast<std::size_t>(b)];
+  else ++overflow_;
+}
+
+double LatencyStats::percentile_us(double p) const {
+  if (n_ == 0) return 0;
+  p = std::clamp(p, 0.0, 100.0);
+  const auto want = std::max<std::uint64_t>(
+      1, static_cast<std::uint64_t>(std::ceil(p / 100.0 * static_cast<double>(n_))));
+  std::uint64_t cum = 0;
+  for (std::size_t i = 0; i < kBins; ++i) {
+    cum += bins_[i];
+    if (cum >= want) return std::clamp(static_cast<double>(i + 1), min_, max_);
+  }
+  return max_;
+}
+
+// --- the emulator --------------------------------------------------------------------
+
+namespace {
+
+ElectrodeVoltages zero_voltages() { return ElectrodeVoltages{}; }
+
+void require(bool ok, const char* what) {
+  if (!ok) throw std::invalid_argument(std::string("emulator: ") + what);
+}
+
+}  // namespace
+
+Emulator::Emulator(const EmulatorConfig& cfg)
+    : cfg_(cfg),
+      codec_(cfg.bus),
+      dt_(cfg.emulator.dt_s()),
+      deadline_periods_(1),
+      dev_(cfg.model.device),
+      rot_(cfg.model.rotation),
+      noise_rng_(cfg.emulator.seed),
+      fault_rng_(cfg.emulator.seed ^ 0x9E3779B97F4A7C15ULL) {
+  const EmulatorOptions& o = cfg_.emulator;
+  require(std::isfinite(o.control_rate_Hz) && o.control_rate_Hz > 0, "control_rate_Hz must be > 0");
+  require(std::isfinite(o.time_scale) && o.time_scale > 0, "time_scale must be > 0");
+  require(std::isfinite(o.deadline_s) && o.deadline_s > 0, "deadline_s must be > 0");
+  require(std::isfinite(o.voltage_limit_V) && o.voltage_limit_V > 0, "voltage_limit_V must be > 0");
+  require(std::isfinite(o.noise_m) && o.noise_m >= 0, "noise_m must be >= 0");
+  require(std::isfinite(o.capacitance_quantum_fF) && o.capacitance_quantum_fF >= 0,
+          "capacitance_quantum_fF must be >= 0");
+  require(std::isfinite(o.resend_s) && o.resend_s > 0, "resend_s must be > 0");
+  require(std::isfinite(o.x0_m) && std::abs(o.x0_m) < dev_.el.d_m, "x0_m must be inside the gap");
+  // Clamped below 2^64: a finite but huge deadline (1e300 s) is "never", not UB (fuzz_config).
+  deadline_periods_ = static_cast<std::uint64_t>(
+      std::min(1.8e19, std::max(1.0, std::ceil(o.deadline_s / o.period_wall_s() - 1e-9))));
+  plant_.emplace(dev_, rot_);
+  u_ << o.x0_m, 0, 0, 0;
+}
+
+std::uint64_t Emulator::device_time_ns() const {
+  return static_cast<std::uint64_t>(
+      std::llround(static_cast<double>(periods_) * 1e9 / cfg_.emulator.control_rate_Hz));
+}
+
+double Emulator::ideal_angle_rad() const {
+  return -(angle_offset_rad_ + rot_.integral(device_time_s()));
+}
+
+void Emulator::event(const std::string& s) {
+  if (log_) log_(s);
+}
+
+void Emulator::start(double wall_s) {
+  if (started_) return;
+  started_ = true;
+  last_drive_wall_s_ = wall_s;
+  last_emit_wall_s_ = wall_s;
+  last_seq_ = 0;
+  produce_sample();
+  emit(wall_s, false);
+}
+
+std::uint16_t Emulator::status_bits(double wall_s) const {
+  std::uint16_t s = sample_bits_;
+  if (tripped_) s |= kSampleDriveDeadline;
+  if (faults_.any(wall_s)) s |= bus::kSampleFaultInjected;
+  return s;
+}
+
+void Emulator::produce_sample() {
+  const ElectrodeGeometry& el = plant_->params().el;
+  const double sigma = cfg_.emulator.noise_m;
+  Eigen::Vector2d q = u_.head<2>();
+  if (sigma > 0) q += sigma * Eigen::Vector2d(normal_(noise_rng_), normal_(noise_rng_));
+  std::uint16_t bits = at_stop_ ? kSamplePullIn : 0;
+  const double lim = 0.999 * el.d_m;
+  for (int i = 0; i < 2; ++i) {
+    if (!(std::abs(q[i]) < lim)) {
+      q[i] = std::isfinite(q[i]) ? std::clamp(q[i], -lim, lim) : 0.0;
+      bits |= bus::kSampleOverrange;
+    }
+  }
+  const std::array<double, 8> C = capacitances(el, q);
+  const bus::BusConfig& b = cfg_.bus;
+  // The wire carries int32 counts of capacitance_lsb_fF about capacitance_offset_fF.
+  const double lo = b.capacitance_offset_fF + (std::numeric_limits<std::int32_t>::min() + 1.0) * b.capacitance_lsb_fF;
+  const double hi = b.capacitance_offset_fF + (std::numeric_limits<std::int32_t>::max() - 1.0) * b.capacitance_lsb_fF;
+  const double quantum = cfg_.emulator.capacitance_quantum_fF;
+  bus::CapacitanceSample s;
+  s.seq = last_seq_;
+  s.device_time_ns = device_time_ns();
+  for (std::size_t k = 0; k < 8; ++k) {
+    double c = C[k] * 1e15;
+    if (quantum > 0) c = std::nearbyint(c / quantum) * quantum;
+    if (!(c >= lo && c <= hi)) {
+      c = std::isfinite(c) ? std::clamp(c, lo, hi) : hi;
+      bits |= bus::kSampleOverrange;
+    }
+    s.C_fF[k] = c;
+  }
+  if (bits & bus::kSampleOverrange) ++stats_.overrange_samples;
+  sample_bits_ = bits;
+  last_sample_ = s;
+  ++stats_.samples_produced;
+}
+
+void Emulator::emit(double wall_s, bool resend) {
+  if (resend) ++stats_.resends;
+  last_emit_wall_s_ = wall_s;
+  if (wall_s < faults_.silence_until_wall_s) {
+    ++stats_.faults.silenced;
+    suppressed_ = true;
+    return;
+  }
+  suppressed_ = false;
+  if (faults_.drop_burst > 0) {
+    --faults_.drop_burst;
+    ++stats_.faults.dropped;
+    return;
+  }
+  if (faults_.drop_probability > 0 && uniform_(fault_rng_) < faults_.drop_probability) {
+    ++stats_.faults.dropped;
+    return;
+  }
+  bus::CapacitanceSample s = last_sample_;
+  s.status = status_bits(wall_s);
+  bus::CanFrame f;
+  if (codec_.encode(s, f) != bus::CodecStatus::Ok) {
+    // Not reachable: produce_sample() clamps to the wire range.  Count it as overrange.
+    ++stats_.overrange_samples;
+    return;
+  }
+  if (faults_.corrupt_probability > 0 && uniform_(fault_rng_) < faults_.corrupt_probability) {
+    // One payload byte flipped (never the CRC itself): the receiver sees BadCheck.
+    const auto idx = static_cast<std::size_t>(fault_rng_() % (f.len - 2u));
+    f.data[idx] ^= static_cast<std::uint8_t>(1u + fault_rng_() % 255u);
+    ++stats_.faults.corrupted;
+  }
+  double due = wall_s;
+  if (faults_.delay_s > 0) {
+    due += faults_.delay_s;
+    ++stats_.faults.delayed;
+  }
+  if (outbox_.full()) {
+    if (outbox_.capacity() < kOutboxMax) {
+      outbox_.set_capacity(std::min(kOutboxMax, 2 * outbox_.capacity()));  // rare: keeps the frames
+    } else {
+      outbox_.pop_front();
+      ++stats_.outbox_overflow;
+    }
+  }
+  outbox_.push_back({f, due});
+  ++stats_.samples_queued;
+}
+
+bool Emulator::pop_output(double wall_s, bus::CanFrame& out) {
+  if (outbox_.empty() || outbox_.front().due_wall_s > wall_s) return false;
+  out = outbox_.front().frame;
+  outbox_.pop_front();
+  return true;
+}
+
+double Emulator::next_event_wall_s() const {
+  double t = kInf;
+  if (!outbox_.empty()) t = outbox_.front().due_wall_s;
+  if (!started_ || cfg_.emulator.mode != Mode::Lockstep) return t;
+  const double silence_end = faults_.silence_until_wall_s;
+  if (any_drive_ && !tripped_) t = std::min(t, last_drive_wall_s_ + cfg_.emulator.deadline_s);
+  if (!any_drive_ || tripped_)
+    t = std::min(t, std::max(last_emit_wall_s_ + cfg_.emulator.resend_s, silence_end));
+  if (suppressed_) t = std::min(t, silence_end);
+  return t;
+}
+
+void Emulator::trip(double wall_s) {
+  tripped_ = true;
+  applied_ = zero_voltages();
+  ++stats_.deadline_trips;
+  std::ostringstream os;
+  os << "deadline: no valid drive for "
+     << (cfg_.emulator.mode == Mode::Lockstep ? std::to_string(cfg_.emulator.deadline_s) + " s"
+                                               : std::to_string(deadline_periods_) + " periods")
+     << " at device t = " << device_time_s() << " s: electrodes at 0 V";
+  event(os.str());
+  if (cfg_.emulator.mode == Mode::Lockstep) emit(wall_s, true);  // tell the runner now
+}
+
+void Emulator::poll(double wall_s) {
+  if (!started_ || cfg_.emulator.mode != Mode::Lockstep) return;
+  const EmulatorOptions& o = cfg_.emulator;
+  constexpr double eps = 1e-9;  // wall seconds: timers fire at their time, not an ulp after
+  if (any_drive_ && !tripped_ && wall_s - last_drive_wall_s_ >= o.deadline_s - eps) trip(wall_s);
+  const bool silent = wall_s < faults_.silence_until_wall_s;
+  if (silent) return;
+  if (suppressed_) {
+    emit(wall_s, true);  // the silence swallowed the sample the runner is waiting for
+    return;
+  }
+  if ((!any_drive_ || tripped_) && wall_s - last_emit_wall_s_ >= o.resend_s - eps)
+    emit(wall_s, true);
+}
+
+void Emulator::on_frame(const bus::CanFrame& f, double wall_s) {
+  ++stats_.frames_received;
+  if (f.error) {
+    ++stats_.bad_frames[static_cast<std::size_t>(bus::CodecStatus::ErrorFrame)];
+    return;
+  }
+  switch (codec_.kind(f)) {
+    case bus::FrameKind::Drive:
+      handle_drive(f, wall_s);
+      return;
+    case bus::FrameKind::Command: {
+      bus::Command c;
+      const bus::CodecStatus st = codec_.decode(f, c);
+      if (st != bus::CodecStatus::Ok) {
+        ++stats_.bad_frames[static_cast<std::size_t>(st)];
+        return;
+      }
+      handle_command(c, wall_s);
+      return;
+    }
+    case bus::FrameKind::Sample:
+    case bus::FrameKind::Status:
+    case bus::FrameKind::Params:
+    case bus::FrameKind::Angle:
+      ++stats_.ignored_frames;
+      return;
+    case bus::FrameKind::None:
+      ++stats_.bad_frames[static_cast<std::size_t>(bus::CodecStatus::UnknownId)];
+      return;
+  }
+}
+
+void Emulator::set_voltages(const bus::DriveVoltages& d) {
+  if (d.mode == bus::DriveMode::Safe) {
+    commanded_ = zero_voltages();
+    ++stats_.safe_drives;
+    return;
+  }
+  const double lim = cfg_.emulator.voltage_limit_V;
+  ElectrodeVoltages V;
+  for (std::size_t k = 0; k < 8; ++k) {
+    double v = d.V[k];
+    if (std::abs(v) > lim) {
+      v = std::clamp(v, -lim, lim);
+      ++stats_.voltages_clamped;
+    }
+    (k < 4 ? V.Vx[k] : V.Vy[k - 4]) = v;
+  }
+  commanded_ = V;
+}
+
+void Emulator::handle_drive(const bus::CanFrame& f, double wall_s) {
+  bus::DriveVoltages d;
+  const bus::CodecStatus st = codec_.decode(f, d);
+  if (st != bus::CodecStatus::Ok) {
+    ++stats_.bad_frames[static_cast<std::size_t>(st)];
+    return;
+  }
+  if (!started_) {
+    ++stats_.stale_drives;
+    return;
+  }
+  const bool lockstep = cfg_.emulator.mode == Mode::Lockstep;
+  std::uint64_t lag = 0;
+  if (lockstep) {
+    if (d.answers_seq != last_seq_) {
+      // The drive answering the previous sample again: the runner never got the sample
+      // it answered (lockstep retry).  Send it again; the watchdog is not fed by it.
+      if (any_drive_ && d.answers_seq == static_cast<std::uint16_t>(last_seq_ - 1) &&
+          d.seq == last_drive_seq_) {
+        emit(wall_s, true);
+        return;
+      }
+      ++stats_.stale_drives;
+      return;
+    }
+  } else {
+    lag = static_cast<std::uint16_t>(last_seq_ - d.answers_seq);
+    const std::uint64_t window = std::min<std::uint64_t>(32768, stats_.samples_produced);
+    const auto fwd = static_cast<std::uint16_t>(d.seq - last_drive_seq_);
+    if (lag >= window || (any_drive_ && (fwd == 0 || fwd >= 32768))) {
+      ++stats_.stale_drives;
+      return;
+    }
+    if (lag > 0) ++stats_.late_drives;
+    stats_.max_drive_lag = std::max(stats_.max_drive_lag, lag);
+  }
+  set_voltages(d);
+  any_drive_ = true;
+  last_drive_seq_ = d.seq;
+  drive_seq_.update(d.seq);
+  stats_.drives_lost = drive_seq_.stats().lost;
+  last_drive_wall_s_ = wall_s;
+  ticks_since_drive_ = 0;
+  ++stats_.drives_accepted;
+  if (tripped_) {
+    tripped_ = false;
+    ++stats_.deadline_recoveries;
+    event("deadline: valid drives resumed at device t = " + std::to_string(device_time_s()) +
+          " s");
+  }
+  applied_ = commanded_;
+  if (lockstep) {
+    advance_one_period();
+    produce_sample();
+    emit(wall_s, false);
+  }
+}
+
+void Emulator::tick(double wall_s) {
+  if (!started_) {
+    start(wall_s);
+    return;
+  }
+  ++ticks_since_drive_;
+  if (any_drive_ && !tripped_ && ticks_since_drive_ >= deadline_periods_) trip(wall_s);
+  applied_ = tripped_ ? zero_voltages() : commanded_;
+  advance_one_period();
+  produce_sample();
+  emit(wall_s, false);
+}
+
+void Emulator::advance_one_period() {
+  PlantInput in;
+  in.V = applied_;
+  const StepStatus st = integ_.advance(*plant_, u_, device_time_s(), dt_, in);
+  if (st == StepStatus::PullIn) {
+    // The mass hits the electrode stop: hold it just inside the gap, at rest.
+    if (!at_stop_) {
+      ++stats_.pull_ins;
+      event("pull-in at device t = " + std::to_string(device_time_s()) + " s");
+    }
+    at_stop_ = true;
+    const double lim = 0.99 * plant_->params().el.d_m;
+    for (int i = 0; i < 2; ++i) u_[i] = std::isfinite(u_[i]) ? std::clamp(u_[i], -lim, lim) : 0.0;
+    u_[2] = u_[3] = 0;
+    integ_.reset();
+  } else if (st == StepStatus::NonFinite) {
+    ++stats_.integrator_errors;
+    u_.setZero();
+    at_stop_ = false;
+    integ_.reset();
+  } else {
+    at_stop_ = false;
+  }
+  ++periods_;
+  ++last_seq_;
+}
+
+void Emulator::rebuild_plant() {
+  plant_.emplace(dev_, rot_, plant_->options());
+  integ_.reset();
+}
+
+bool Emulator::set_rotation(const RotationProfile& rot) {
+  const double t = device_time_s();
+  const double dW = rot.rate(t) - rot_.rate(t);
+  angle_offset_rad_ += rot_.integral(t) - rot.integral(t);
+  rot_ = rot;
+  rebuild_plant();
+  // A step in Omega keeps the inertial velocity: the rotating-frame velocity jumps by
+  // -dOmega J q (the integral of the Euler term over the step).
+  if (plant_->options().full_kinematics) {
+    u_[2] -= dW * -u_[1];
+    u_[3] -= dW * u_[0];
+  }
+  return true;
+}
+
+bool Emulator::add_perturbation(double dh_rel, double dalpha) {
+  if (!std::isfinite(dh_rel) || !std::isfinite(dalpha)) return false;
+  DeviceParams p = dev_;
+  const double dh = dh_rel * p.kn_N_per_m;
+  // Sum of two anisoelastic matrices is anisoelastic: add in the (xi2, xi3) plane.
+  const double c = p.perturb_h_N_per_m * std::cos(2 * p.perturb_alpha_rad) + dh * std::cos(2 * dalpha);
+  const double s = p.perturb_h_N_per_m * std::sin(2 * p.perturb_alpha_rad) + dh * std::sin(2 * dalpha);
+  p.perturb_h_N_per_m = std::hypot(c, s);
+  p.perturb_alpha_rad = 0.5 * std::atan2(s, c);
+  // Refuse what leaves a principal stiffness <= 0 (the device would not be a resonator).
+  const Eigen::Matrix2d K = p.K(0.0);
+  const Eigen::Matrix2d Ks = 0.5 * (K + K.transpose());
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(Ks);
+  if (!(es.eigenvalues().minCoeff() > 0)) return false;
+  try {
+    p.validate();
+  } catch (const std::invalid_argument&) {
+    return false;
+  }
+  dev_ = p;
+  rebuild_plant();
+  return true;
+}
+
+void Emulator::handle_command(const bus::Command& c, double wall_s) {
+  using bus::CommandCode;
+  auto reject = [&](const std::string& why) {
+    ++stats_.commands_rejected;
+    event(std::string("command ") + std::string(bus::to_string(c.code)) + " rejected: " + why);
+  };
+  std::ostringstream os;
+  switch (c.code) {
+    case CommandCode::StartCalibration:
+    case CommandCode::Operate:
+    case CommandCode::Rearm:
+      ++stats_.commands_for_runner;
+      return;
+    case CommandCode::Stop:
+      stop_ = true;
+      ++stats_.commands_applied;
+      event("stop command");
+      return;
+    case CommandCode::SetRotationProfile: {
+      const double t = device_time_s();
+      RotationProfile rot;
+      if (c.arg_u8 == 0) {
+        rot = RotationProfile::constant(c.arg[0]);
+        os << "rotation: constant " << c.arg[0] << " rad/s";
+      } else if (c.arg_u8 == 1) {
+        if (!(c.arg[2] >= 0)) return reject("sine frequency must be >= 0");
+        rot = RotationProfile::constant(c.arg[0]);
+        RotationTerm s;
+        s.kind = RotationTerm::Kind::Sine;
+        s.a = c.arg[1];
+        s.f = c.arg[2];
+        s.phase = -2 * kPi * s.f * t;  // starts (phase 0) now
+        try {
+          rot.add(s);
+        } catch (const std::invalid_argument& e) {
+          return reject(e.what());
+        }
+        os << "rotation: " << c.arg[0] << " + " << c.arg[1] << " sin(2 pi " << c.arg[2]
+           << " Hz (t - t0)) rad/s";
+      } else {
+        return reject("kind " + std::to_string(c.arg_u8) + " (0 constant, 1 sine)");
+      }
+      set_rotation(rot);
+      ++stats_.commands_applied;
+      os << " from device t = " << t << " s";
+      event(os.str());
+      return;
+    }
+    case CommandCode::AddPerturbation:
+      if (!add_perturbation(c.arg[0], c.arg[1]))
+        return reject("the stiffness would not stay positive definite");
+      ++stats_.commands_applied;
+      os << "perturbation: + " << 100 * c.arg[0] << " % of kn at " << rad2deg(c.arg[1])
+         << " deg at device t = " << device_time_s() << " s (now h2 = "
+         << 100 * dev_.perturb_h_N_per_m / dev_.kn_N_per_m << " % at "
+         << rad2deg(dev_.perturb_alpha_rad) << " deg)";
+      event(os.str());
+      return;
+    case CommandCode::InjectFault: {
+      auto probability = [&](double p) { return p >= 0 && p <= 1; };
+      switch (c.arg_u8) {
+        case 0:
+          faults_ = Faults{};
+          os << "faults cleared";
+          break;
+        case 1:
+          if (!probability(c.arg[0])) return reject("drop probability must be in [0, 1]");
+          faults_.drop_probability = c.arg[0];
+          os << "fault: drop samples with probability " << c.arg[0];
+          break;
+        case 2:
+          if (!(c.arg[2] >= 0 && c.arg[2] <= 10)) return reject("delay must be in [0, 10] s");
+          faults_.delay_s = c.arg[2];
+          os << "fault: delay samples by " << c.arg[2] << " s";
+          break;
+        case 3:
+          if (!probability(c.arg[0])) return reject("corrupt probability must be in [0, 1]");
+          faults_.corrupt_probability = c.arg[0];
+          os << "fault: corrupt samples with probability " << c.arg[0];
+          break;
+        case 4:
+          if (!(c.arg[1] >= 0 && c.arg[1] <= 3600)) return reject("silence must be in [0, 3600] s");
+          faults_.silence_until_wall_s = wall_s + c.arg[1];
+          os << "fault: silent for " << c.arg[1] << " s";
+          break;
+        case 5:
+          if (!(c.arg[0] >= 1 && c.arg[0] <= 1e6 && std::floor(c.arg[0]) == c.arg[0]))
+            return reject("burst count must be an integer in [1, 1e6]");
+          faults_.drop_burst = static_cast<std::uint64_t>(c.arg[0]);
+          os << "fault: drop the next " << faults_.drop_burst << " sample transmissions";
+          break;
+        default:
+          return reject("kind " + std::to_string(c.arg_u8) +
+                        " (0 clear, 1 drop, 2 delay, 3 corrupt, 4 silence, 5 drop burst)");
+      }
+      ++stats_.faults.commands;
+      ++stats_.commands_applied;
+      event(os.str());
+      return;
+    }
+  }
+  reject("unknown code");
+}
+
+}  // namespace gyro::emu

@@ -1,0 +1,23 @@
+# gyro-emulator: the process, a thin loop over a Transport.
+add_executable(gyro-emulator main.cpp)
+target_link_libraries(gyro-emulator PRIVATE gyro_emulator gyro_records CLI11::CLI11 nlohmann_json::nlohmann_json)
+
+# Command-line behaviour of gyro-emulator (ctest -R Emulator): bad configuration gets an
+# error naming file, line and field; the realtime loop runs N periods and reports them.
+set(EMU_CLI ${CMAKE_CURRENT_BINARY_DIR}/emulator_cli)
+file(WRITE ${EMU_CLI}/bad_mode.toml "[emulator]\nmode = \"fast\"\n")
+file(WRITE ${EMU_CLI}/unknown_key.toml "[emulator]\ncontrol_rate_Hz = 200000\ncontrol_rate = 1\n")
+file(WRITE ${EMU_CLI}/realtime.toml
+  "[bus]\nudp_ports = [47190, 47191]\n[emulator]\nmode = \"realtime\"\ntime_scale = 0.05\n")
+foreach(case "bad_mode|2: emulator.mode: must be" "unknown_key|3: emulator.control_rate: unknown key")
+  string(REPLACE "|" ";" parts "${case}")
+  list(GET parts 0 file)
+  list(GET parts 1 what)
+  add_test(NAME EmulatorCli.${file} COMMAND gyro-emulator --config ${EMU_CLI}/${file}.toml)
+  set_tests_properties(EmulatorCli.${file} PROPERTIES LABELS cli
+    PASS_REGULAR_EXPRESSION "gyro-emulator: error: .*${file}.toml:${what}")
+endforeach()
+add_test(NAME EmulatorCli.realtime_max_periods
+  COMMAND gyro-emulator --config ${EMU_CLI}/realtime.toml --max-periods 500)
+set_tests_properties(EmulatorCli.realtime_max_periods PROPERTIES LABELS cli TIMEOUT 30
+  PASS_REGULAR_EXPRESSION "\"periods\": 500,.*\"stop_reason\": \"max periods\"")

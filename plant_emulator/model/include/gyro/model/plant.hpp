@@ -1,0 +1,59 @@
+// The plant: 2-DOF lumped mass of eq. (9) in the rotating frame, with anisoelasticity,
+// damping, the model extensions of docs/design.md §3, and the nonlinear electrodes.
+// Drake-style: the plant is a const, pure function of (parameters, state, input, time);
+// the caller owns state and time, so the emulator, the offline simulator and the tests all
+// call the same code.
+#pragma once
+
+#include <Eigen/Dense>
+
+#include "gyro/model/device.hpp"
+#include "gyro/model/electrostatics.hpp"
+#include "gyro/model/rotation.hpp"
+
+namespace gyro {
+
+// u = (x, y, xdot, ydot) in m and m/s, in the rotating (device) frame.
+using State = Eigen::Vector4d;
+
+// What acts on the plant during one hold interval (zero-order hold).
+struct PlantInput {
+  ElectrodeVoltages V{};                              // electrode voltages (nonlinear force)
+  Eigen::Vector2d F_ext_N = Eigen::Vector2d::Zero();  // ideal force actuator (studies)
+};
+
+struct PlantOptions {
+  // Full rigid-frame kinematics (centrifugal Omega^2 q and Euler dOmega/dt x q terms) in
+  // addition to the Coriolis term of eq. (9).  With them an isotropic oscillator precesses
+  // with gain exactly 1; the paper's eq. (9) keeps Coriolis only.
+  bool full_kinematics = true;
+  bool electrostatics = true;  // false: ignore V (mechanical model only)
+};
+
+class Plant {
+ public:
+  Plant(DeviceParams p, RotationProfile rot, PlantOptions opt = {});
+
+  const DeviceParams& params() const { return p_; }
+  const RotationProfile& rotation() const { return rot_; }
+  const PlantOptions& options() const { return opt_; }
+
+  // du/dt.  Pure, real-time safe.  Near pull-in (|x| or |y| >= d) the force is undefined;
+  // callers check `in_gap()` first (the integrator does).
+  State derivatives(double t_s, const State& u, const PlantInput& in) const;
+
+  bool in_gap(const State& u) const;
+
+  // Total mechanical energy per unit mass about the rest point, for the undamped unforced
+  // linear model: 1/2 (v^2 + q^T K q / m).
+  double energy_per_mass(double t_s, const State& u) const;
+
+ private:
+  DeviceParams p_;
+  RotationProfile rot_;
+  PlantOptions opt_;
+  Eigen::Matrix2d K0_;   // K(0), cached: the RHS is the hot path
+  Eigen::Matrix2d D_;    // damping matrix, cached
+};
+
+}  // namespace gyro

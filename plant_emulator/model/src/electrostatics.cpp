@@ -1,0 +1,70 @@
+#include "gyro/model/electrostatics.hpp"
+
+namespace gyro {
+
+ElectrodeVoltages electrode_voltages(const DriveVoltages& v) {
+  const double A = v.V_DC + v.v_xx, B = v.V_DC + v.v_yy;
+  ElectrodeVoltages V;
+  V.Vx = {A + v.v_q + v.v_x, A - v.v_q + v.v_x, A - v.v_q - v.v_x, A + v.v_q - v.v_x};
+  V.Vy = {B + v.v_q + v.v_y, B - v.v_q + v.v_y, B - v.v_q - v.v_y, B + v.v_q - v.v_y};
+  return V;
+}
+
+std::array<double, 8> capacitances(const ElectrodeGeometry& el, const Eigen::Vector2d& q) {
+  const double e = el.eps0_F_per_m * el.t_m, g = el.g_m, d = el.d_m, N = el.N;
+  const double x = q.x(), y = q.y();
+  return {e * (g - N * y) / (d - x), e * (g + N * y) / (d - x),
+          e * (g - N * y) / (d + x), e * (g + N * y) / (d + x),
+          e * (g - N * x) / (d - y), e * (g + N * x) / (d - y),
+          e * (g - N * x) / (d + y), e * (g + N * x) / (d + y)};
+}
+
+Eigen::Vector2d deflection_from_capacitances(const ElectrodeGeometry& el,
+                                             const std::array<double, 8>& C) {
+  // (C1 + C2) = 2 e g / (d - x), (C3 + C4) = 2 e g / (d + x):
+  // x = d (S12 - S34) / (S12 + S34), independent of y (the N j terms cancel in the sums).
+  const double d = el.d_m;
+  const double sx1 = C[0] + C[1], sx2 = C[2] + C[3];
+  const double sy1 = C[4] + C[5], sy2 = C[6] + C[7];
+  return {d * (sx1 - sx2) / (sx1 + sx2), d * (sy1 - sy2) / (sy1 + sy2)};
+}
+
+Eigen::Vector2d electrostatic_force(const ElectrodeGeometry& el, const Eigen::Vector2d& q,
+                                    const ElectrodeVoltages& V) {
+  // F_i = 1/2 sum_k V_k^2 dC_k/dq_i.  Each axis' electrodes pull along their own axis
+  // (1/(d -/+ i)^2 terms) and, through the overlap g -/+ N j, along the other axis.
+  const double e = el.eps0_F_per_m * el.t_m, g = el.g_m, d = el.d_m, N = el.N;
+  const double x = q.x(), y = q.y();
+  const auto& a = V.Vx;
+  const auto& b = V.Vy;
+  const double a1 = a[0] * a[0], a2 = a[1] * a[1], a3 = a[2] * a[2], a4 = a[3] * a[3];
+  const double b1 = b[0] * b[0], b2 = b[1] * b[1], b3 = b[2] * b[2], b4 = b[3] * b[3];
+  const double imx = 1.0 / (d - x), ipx = 1.0 / (d + x);
+  const double imy = 1.0 / (d - y), ipy = 1.0 / (d + y);
+  const double Fx = (g - N * y) * imx * imx * a1 + (g + N * y) * imx * imx * a2 -
+                    (g - N * y) * ipx * ipx * a3 - (g + N * y) * ipx * ipx * a4 +
+                    N * (-imy * b1 + imy * b2 - ipy * b3 + ipy * b4);
+  const double Fy = (g - N * x) * imy * imy * b1 + (g + N * x) * imy * imy * b2 -
+                    (g - N * x) * ipy * ipy * b3 - (g + N * x) * ipy * ipy * b4 +
+                    N * (-imx * a1 + imx * a2 - ipx * a3 + ipx * a4);
+  return {0.5 * e * Fx, 0.5 * e * Fy};
+}
+
+Eigen::Matrix2d electrostatic_stiffness(const ElectrodeGeometry& el, const DriveVoltages& v) {
+  const double A = v.V_DC + v.v_xx, B = v.V_DC + v.v_yy, g = el.g_m, d = el.d_m;
+  const double Phi1 = -(g / d) * (A * A + v.v_q * v.v_q);
+  const double Phi2 = el.N * v.v_q * (A + B);
+  const double Phi3 = -(g / d) * (B * B + v.v_q * v.v_q);
+  Eigen::Matrix2d Ke;
+  Ke << Phi1, Phi2, Phi2, Phi3;
+  return 4.0 * el.eps0_F_per_m * el.t_m / (d * d) * Ke;
+}
+
+Eigen::Matrix2d feedback_force_map(const ElectrodeGeometry& el, const DriveVoltages& v) {
+  const double A = v.V_DC + v.v_xx, B = v.V_DC + v.v_yy, g = el.g_m, d = el.d_m;
+  Eigen::Matrix2d G;
+  G << g * A, -el.N * d * v.v_q, -el.N * d * v.v_q, g * B;
+  return 4.0 * el.eps0_F_per_m * el.t_m / (d * d) * G;
+}
+
+}  // namespace gyro

@@ -1,0 +1,65 @@
+#include "gyro/model/integrator.hpp"
+
+#include <array>
+#include <boost/numeric/odeint.hpp>
+
+namespace gyro {
+
+const char* to_string(StepStatus s) {
+  switch (s) {
+    case StepStatus::Ok: return "ok";
+    case StepStatus::PullIn: return "pull-in";
+    case StepStatus::NonFinite: return "non-finite";
+  }
+  return "?";
+}
+
+namespace odeint = boost::numeric::odeint;
+using Scaled = std::array<double, 4>;
+
+StepStatus Integrator::advance(const Plant& plant, State& u, double t0, double dt,
+                               const PlantInput& in) {
+  if (!u.allFinite()) return StepStatus::NonFinite;
+  if (!plant.in_gap(u)) return StepStatus::PullIn;
+  const double L = plant.params().el.d_m;
+  const double V = L * plant.params().omega_n();
+  Scaled s{u[0] / L, u[1] / L, u[2] / V, u[3] / V};
+  bool left_gap = false;
+  auto rhs = [&](const Scaled& z, Scaled& dz, double t) {
+    State w(z[0] * L, z[1] * L, z[2] * V, z[3] * V);
+    if (!plant.in_gap(w)) {  // keep the stepper finite; the step is flagged below
+      left_gap = true;
+      dz = {0, 0, 0, 0};
+      return;
+    }
+    const State d = plant.derivatives(t, w, in);
+    dz = {d[0] / L, d[1] / L, d[2] / V, d[3] / V};
+  };
+  auto stepper = odeint::make_controlled(opt_.abs_tol, opt_.rel_tol,
+                                         odeint::runge_kutta_fehlberg78<Scaled>());
+  // First step: a small fraction of a cycle; the controller grows it.
+  double h = (h_ > 0) ? h_ : std::min(dt, 0.05 / plant.params().omega_n());
+  double t = t0;
+  const double t_end = t0 + dt;
+  for (int guard = 0; t < t_end && guard < 10000000; ++guard) {
+    const bool clipped = t + h >= t_end;
+    double h_step = clipped ? t_end - t : h;
+    left_gap = false;  // only an accepted step that left the gap counts
+    if (stepper.try_step(rhs, s, t, h_step) == odeint::success) {
+      ++steps_;
+      if (left_gap) break;
+      // A step clipped to the interval end says nothing about the natural step size.
+      h = clipped ? std::max(h, h_step) : h_step;
+      if (clipped) t = t_end;
+    } else {
+      h = h_step;  // rejected: try_step shrank it
+    }
+  }
+  h_ = h;
+  u << s[0] * L, s[1] * L, s[2] * V, s[3] * V;
+  if (left_gap || !plant.in_gap(u)) return StepStatus::PullIn;
+  if (!u.allFinite()) return StepStatus::NonFinite;
+  return StepStatus::Ok;
+}
+
+}  // namespace gyro

@@ -1,0 +1,50 @@
+// The runner's parameters ([runner] in the configuration file) and their validation.
+#pragma once
+
+#include "gyro/model/device.hpp"
+
+namespace gyro {
+
+struct RunnerConfig {
+  DeviceParams nominal;              // m, nominal kn and the electrode geometry
+  double control_rate_Hz = 200e3;    // one sample and one drive frame per period
+  double noise_m = 1e-9;             // expected sensor noise (estimator)
+  double voltage_limit_V = 20.0;     // no electrode is ever commanded beyond this
+  double trim_margin_N_per_m = 0.05; // refuse trims leaving less tuned stiffness (must be > 0)
+  double sample_deadline_s = 0.05;   // no valid sample for this long -> FAULT
+  // Lockstep: no new sample this long after our last drive -> send that drive again.  The
+  // emulator answers a repeated drive by re-sending its last sample (a lost sample) or
+  // takes it as the drive it never got (a lost drive), so a lost frame costs one retry,
+  // not the deadline.  0: never.
+  double lockstep_retry_s = 5e-3;
+  // calibration
+  double settle_s = 0.5e-3;          // at 0 V before anything (front-end offset)
+  double deflect_x_m = 0.1e-6;       // deflect-and-release amplitude
+  double ramp_s = 3e-3;              // quasi-static ramp of the deflecting force
+  double record_s = 20e-3;           // identification record (alpha std ~ T^-1/2, f ~ T^-3/2)
+  double verify_deflect_m = 0.01e-6; // verification record after the trim
+  double verify_record_s = 10e-3;
+  double max_residual_h_rel = 0.005; // verification: worse -> FAULT
+  // operate
+  double operate_amplitude_m = 0.1e-6;
+  double quiet_s = 3e-3;             // damp residual motion before exciting the pattern
+  double quiet_rate_per_s = 3e3;     // ... at this velocity-feedback decay rate
+  double energy_rate_per_s = 200.0;  // amplitude loop (eq. 28, sign corrected); 0: off
+  // Estimator process noise.  Its model has no Coriolis term (the rate is what we measure),
+  // so too low a value biases P and the feedback drags the pattern; too high passes the
+  // sensor noise into the feedback.  150 balances both at 1 nm and 300 rad/s (README).
+  double estimator_accel_noise_m_per_s2 = 150.0;
+  double feedback_rate_per_s = 1e4;  // quadrature loop: ellipticity decay rate
+  double v_feedback_max_V = 5.0;
+  bool auto_operate = true;          // TRIM done -> OPERATE without a command
+  // Lockstep: device time stops while the runner does not answer, so the runner waits
+  // for its identification (deterministic).  Realtime: it keeps the loop running.
+  bool lockstep = true;
+  int status_every = 2000;           // periods between Status frames (and on change)
+  int angle_every = 200;             // periods between AngleOutput frames
+};
+
+// Throws std::invalid_argument naming the field when a value is outside its range.
+void validate(const RunnerConfig& cfg);
+
+}  // namespace gyro
