@@ -3,7 +3,7 @@
 # (-DGYRO_SANITIZE=ON: -fsanitize=address,undefined -fno-omit-frame-pointer
 # -fno-sanitize-recover=undefined) in its own tree and runs every unit and process test
 # there.  Fails on any test failure, sanitizer report or leak.  (The CTest test
-# `sanitize` runs this; README "Reliability: fuzzing and sanitizers".)
+# `sanitize` runs this; docs/results.md "Reliability: fuzzing and sanitizers".)
 #
 #   bash tests/sanitize/run-sanitized.sh [--src DIR] [--build DIR] [--jobs N] [-- CTEST_ARGS...]
 #
