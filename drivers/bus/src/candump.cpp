@@ -83,13 +83,10 @@ std::string format_candump_line(const LogRecord& r) {
   return ts + r.interface + " " + format_candump_frame(r.frame);
 }
 
-bool parse_candump_frame(std::string_view s, CanFrame& out, std::string& why) {
-  const std::size_t hash = s.find('#');
-  if (hash == std::string_view::npos) {
-    why = "no '#' in frame '" + std::string(s) + "'";
-    return false;
-  }
-  const std::string_view idtxt = s.substr(0, hash);
+namespace {
+
+// The text before '#': 3 hex digits (11-bit), or 8 (29-bit, or an error frame's class).
+bool parse_candump_id(std::string_view idtxt, CanFrame& f, std::string& why) {
   if (idtxt.size() != 3 && idtxt.size() != 8) {
     why = "CAN ID must have 3 (11-bit) or 8 (29-bit) hex digits, got '" + std::string(idtxt) +
           "'";
@@ -104,7 +101,6 @@ bool parse_candump_frame(std::string_view s, CanFrame& out, std::string& why) {
     }
     id = id << 4 | static_cast<std::uint32_t>(v);
   }
-  CanFrame f;
   if (idtxt.size() == 3) {
     if (id > kCanSffMask) {
       why = "11-bit CAN ID above 7FF: '" + std::string(idtxt) + "'";
@@ -126,54 +122,86 @@ bool parse_candump_frame(std::string_view s, CanFrame& out, std::string& why) {
     f.extended = true;
     f.id = id;
   }
-  std::string_view rest = s.substr(hash + 1);
-  if (!rest.empty() && rest[0] == '#') {  // CAN FD
-    if (f.error) {
-      why = "error frames are not CAN FD";
-      return false;
-    }
-    if (rest.size() < 2 || hexval(rest[1]) < 0) {
-      why = "CAN FD frame needs one flags hex digit after '##'";
-      return false;
-    }
-    const int flags = hexval(rest[1]);
-    f.fd = true;
-    f.brs = flags & kCanFdBrs;
-    f.esi = flags & kCanFdEsi;
-    if (!parse_data(rest.substr(2), kCanFdMaxLen, f, why)) return false;
-    if (!is_valid_fd_length(f.len)) {
-      why = "CAN FD length " + std::to_string(f.len) +
-            " is not one of 0-8, 12, 16, 20, 24, 32, 48, 64";
-      return false;
-    }
-  } else if (!rest.empty() && (rest[0] == 'R' || rest[0] == 'r')) {
-    if (f.error) {
-      why = "error frames are not remote requests";
-      return false;
-    }
-    f.rtr = true;
-    if (rest.size() > 2 || (rest.size() == 2 && (hexval(rest[1]) < 0 || hexval(rest[1]) > 8))) {
-      why = "remote request length must be one digit 0..8";
-      return false;
-    }
-    f.len = rest.size() == 2 ? static_cast<std::uint8_t>(hexval(rest[1])) : 0;
-  } else {
-    std::string_view data = rest;
-    const std::size_t us = rest.find('_');
-    if (us != std::string_view::npos) {  // len8_dlc suffix of classic 8-byte frames
-      const std::string_view dlc = rest.substr(us + 1);
-      if (dlc.size() != 1 || hexval(dlc[0]) < 9) {
-        why = "bad DLC suffix '_" + std::string(dlc) + "' (9..F)";
-        return false;
-      }
-      data = rest.substr(0, us);
-    }
-    if (!parse_data(data, kCanMaxLen, f, why)) return false;
-    if (us != std::string_view::npos && f.len != 8) {
-      why = "DLC suffix only follows 8 data bytes";
-      return false;
-    }
+  return true;
+}
+
+// After "##": one flags digit (BRS, ESI), then the data, of a valid CAN FD length.
+bool parse_candump_fd(std::string_view rest, CanFrame& f, std::string& why) {
+  if (f.error) {
+    why = "error frames are not CAN FD";
+    return false;
   }
+  if (rest.size() < 2 || hexval(rest[1]) < 0) {
+    why = "CAN FD frame needs one flags hex digit after '##'";
+    return false;
+  }
+  const int flags = hexval(rest[1]);
+  f.fd = true;
+  f.brs = flags & kCanFdBrs;
+  f.esi = flags & kCanFdEsi;
+  if (!parse_data(rest.substr(2), kCanFdMaxLen, f, why)) return false;
+  if (!is_valid_fd_length(f.len)) {
+    why = "CAN FD length " + std::to_string(f.len) +
+          " is not one of 0-8, 12, 16, 20, 24, 32, 48, 64";
+    return false;
+  }
+  return true;
+}
+
+// After "#R": an optional length digit 0..8.
+bool parse_candump_rtr(std::string_view rest, CanFrame& f, std::string& why) {
+  if (f.error) {
+    why = "error frames are not remote requests";
+    return false;
+  }
+  f.rtr = true;
+  if (rest.size() > 2 || (rest.size() == 2 && (hexval(rest[1]) < 0 || hexval(rest[1]) > 8))) {
+    why = "remote request length must be one digit 0..8";
+    return false;
+  }
+  f.len = rest.size() == 2 ? static_cast<std::uint8_t>(hexval(rest[1])) : 0;
+  return true;
+}
+
+// After "#": up to 8 data bytes, and the len8_dlc suffix "_9".."_F" of 8-byte frames.
+bool parse_candump_classic(std::string_view rest, CanFrame& f, std::string& why) {
+  std::string_view data = rest;
+  const std::size_t us = rest.find('_');
+  if (us != std::string_view::npos) {
+    const std::string_view dlc = rest.substr(us + 1);
+    if (dlc.size() != 1 || hexval(dlc[0]) < 9) {
+      why = "bad DLC suffix '_" + std::string(dlc) + "' (9..F)";
+      return false;
+    }
+    data = rest.substr(0, us);
+  }
+  if (!parse_data(data, kCanMaxLen, f, why)) return false;
+  if (us != std::string_view::npos && f.len != 8) {
+    why = "DLC suffix only follows 8 data bytes";
+    return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+bool parse_candump_frame(std::string_view s, CanFrame& out, std::string& why) {
+  const std::size_t hash = s.find('#');
+  if (hash == std::string_view::npos) {
+    why = "no '#' in frame '" + std::string(s) + "'";
+    return false;
+  }
+  CanFrame f;
+  if (!parse_candump_id(s.substr(0, hash), f, why)) return false;
+  const std::string_view rest = s.substr(hash + 1);
+  bool ok;
+  if (!rest.empty() && rest[0] == '#')
+    ok = parse_candump_fd(rest, f, why);
+  else if (!rest.empty() && (rest[0] == 'R' || rest[0] == 'r'))
+    ok = parse_candump_rtr(rest, f, why);
+  else
+    ok = parse_candump_classic(rest, f, why);
+  if (!ok) return false;
   out = f;
   return true;
 }

@@ -98,6 +98,87 @@ struct SocketCanBus::Impl {
   void fail(const std::string& what, int e) { err = what + ": " + errno_text(e); }
 };
 
+namespace {
+
+// The interface's index and MTU; refuses a name that is missing or not a CAN interface.
+bool lookup_interface(int fd, const std::string& name, unsigned& ifindex, int& mtu,
+                      std::string& error) {
+  ifreq ifr{};
+  std::memcpy(ifr.ifr_name, name.data(), name.size());
+  if (::ioctl(fd, SIOCGIFINDEX, &ifr) < 0) {
+    const int e = errno;
+    if (e == ENODEV)
+      error = "socketcan: no such interface " + name + " (create a virtual one with: ip link "
+              "add dev " + name + " type vcan && ip link set " + name + " up)";
+    else
+      error = "socketcan: cannot look up interface " + name + ": " + errno_text(e);
+    return false;
+  }
+  ifindex = static_cast<unsigned>(ifr.ifr_ifindex);
+  if (::ioctl(fd, SIOCGIFHWADDR, &ifr) == 0 && ifr.ifr_hwaddr.sa_family != ARPHRD_CAN) {
+    error = "socketcan: interface " + name + " is not a CAN interface";
+    return false;
+  }
+  if (::ioctl(fd, SIOCGIFMTU, &ifr) == 0) mtu = ifr.ifr_mtu;
+  return true;
+}
+
+// The CAN filter for exactly these IDs at this width (no remote requests), or a message.
+bool id_filters(const SocketCanOptions& opt, std::vector<can_filter>& filters, std::string& error) {
+  filters.reserve(opt.ids.size());
+  for (std::uint32_t id : opt.ids) {
+    const std::uint32_t max = opt.extended_ids ? CAN_EFF_MASK : CAN_SFF_MASK;
+    if (id > max) {
+      char b[16];
+      std::snprintf(b, sizeof b, "%X", id);
+      error = std::string("socketcan: filter ID 0x") + b + " does not fit " +
+              (opt.extended_ids ? "29" : "11") + " bits";
+      return false;
+    }
+    can_filter cf{};
+    cf.can_id = id | (opt.extended_ids ? CAN_EFF_FLAG : 0U);
+    cf.can_mask = max | CAN_EFF_FLAG | CAN_RTR_FLAG;
+    filters.push_back(cf);
+  }
+  return true;
+}
+
+// FD frames, filters, error frames, own messages, timestamps, the drop counter, buffer.
+bool set_socket_options(int fd, const SocketCanOptions& opt, std::string& error) {
+  const std::string& name = opt.interface;
+  auto set = [&](int level, int optname, const void* val, socklen_t len,
+                 const char* what) -> bool {
+    if (::setsockopt(fd, level, optname, val, len) == 0) return true;
+    error = std::string("socketcan: ") + name + ": cannot set " + what + ": " + errno_text(errno);
+    return false;
+  };
+  const int one = 1;
+  if (opt.fd && !set(SOL_CAN_RAW, CAN_RAW_FD_FRAMES, &one, sizeof one, "CAN_RAW_FD_FRAMES"))
+    return false;
+  if (!opt.ids.empty()) {
+    std::vector<can_filter> filters;
+    if (!id_filters(opt, filters, error)) return false;
+    if (!set(SOL_CAN_RAW, CAN_RAW_FILTER, filters.data(),
+             static_cast<socklen_t>(filters.size() * sizeof(can_filter)), "CAN_RAW_FILTER"))
+      return false;
+  }
+  const can_err_mask_t err_mask = opt.error_frames ? CAN_ERR_MASK : 0;
+  if (!set(SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &err_mask, sizeof err_mask, "CAN_RAW_ERR_FILTER"))
+    return false;
+  if (opt.receive_own &&
+      !set(SOL_CAN_RAW, CAN_RAW_RECV_OWN_MSGS, &one, sizeof one, "CAN_RAW_RECV_OWN_MSGS"))
+    return false;
+  if (opt.timestamps && !set(SOL_SOCKET, SO_TIMESTAMPNS, &one, sizeof one, "SO_TIMESTAMPNS"))
+    return false;
+  if (!set(SOL_SOCKET, SO_RXQ_OVFL, &one, sizeof one, "SO_RXQ_OVFL")) return false;
+  if (opt.receive_buffer_bytes > 0)  // a smaller buffer is not fatal
+    (void)::setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &opt.receive_buffer_bytes,
+                       sizeof opt.receive_buffer_bytes);
+  return true;
+}
+
+}  // namespace
+
 SocketCanBus::SocketCanBus(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 SocketCanBus::~SocketCanBus() = default;
 
@@ -123,68 +204,8 @@ std::unique_ptr<SocketCanBus> SocketCanBus::open(const SocketCanOptions& opt, st
   }
   const int fd = impl->sock.native_handle();
 
-  ifreq ifr{};
-  std::memcpy(ifr.ifr_name, name.data(), name.size());
-  if (::ioctl(fd, SIOCGIFINDEX, &ifr) < 0) {
-    const int e = errno;
-    if (e == ENODEV)
-      error = "socketcan: no such interface " + name + " (create a virtual one with: ip link "
-              "add dev " + name + " type vcan && ip link set " + name + " up)";
-    else
-      error = "socketcan: cannot look up interface " + name + ": " + errno_text(e);
-    return nullptr;
-  }
-  impl->ifindex = static_cast<unsigned>(ifr.ifr_ifindex);
-  if (::ioctl(fd, SIOCGIFHWADDR, &ifr) == 0 && ifr.ifr_hwaddr.sa_family != ARPHRD_CAN) {
-    error = "socketcan: interface " + name + " is not a CAN interface";
-    return nullptr;
-  }
-  if (::ioctl(fd, SIOCGIFMTU, &ifr) == 0) impl->mtu = ifr.ifr_mtu;
-
-  auto set = [&](int level, int optname, const void* val, socklen_t len,
-                 const char* what) -> bool {
-    if (::setsockopt(fd, level, optname, val, len) == 0) return true;
-    error = std::string("socketcan: ") + name + ": cannot set " + what + ": " + errno_text(errno);
-    return false;
-  };
-  const int one = 1;
-  if (opt.fd && !set(SOL_CAN_RAW, CAN_RAW_FD_FRAMES, &one, sizeof one, "CAN_RAW_FD_FRAMES"))
-    return nullptr;
-  if (!opt.ids.empty()) {
-    std::vector<can_filter> filters;
-    filters.reserve(opt.ids.size());
-    for (std::uint32_t id : opt.ids) {
-      const std::uint32_t max = opt.extended_ids ? CAN_EFF_MASK : CAN_SFF_MASK;
-      if (id > max) {
-        error = "socketcan: filter ID 0x" + [&] {
-          char b[16];
-          std::snprintf(b, sizeof b, "%X", id);
-          return std::string(b);
-        }() + " does not fit " + (opt.extended_ids ? "29" : "11") + " bits";
-        return nullptr;
-      }
-      // Exact ID, exact width, no remote requests.
-      can_filter cf{};
-      cf.can_id = id | (opt.extended_ids ? CAN_EFF_FLAG : 0U);
-      cf.can_mask = max | CAN_EFF_FLAG | CAN_RTR_FLAG;
-      filters.push_back(cf);
-    }
-    if (!set(SOL_CAN_RAW, CAN_RAW_FILTER, filters.data(),
-             static_cast<socklen_t>(filters.size() * sizeof(can_filter)), "CAN_RAW_FILTER"))
-      return nullptr;
-  }
-  const can_err_mask_t err_mask = opt.error_frames ? CAN_ERR_MASK : 0;
-  if (!set(SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &err_mask, sizeof err_mask, "CAN_RAW_ERR_FILTER"))
-    return nullptr;
-  if (opt.receive_own &&
-      !set(SOL_CAN_RAW, CAN_RAW_RECV_OWN_MSGS, &one, sizeof one, "CAN_RAW_RECV_OWN_MSGS"))
-    return nullptr;
-  if (opt.timestamps && !set(SOL_SOCKET, SO_TIMESTAMPNS, &one, sizeof one, "SO_TIMESTAMPNS"))
-    return nullptr;
-  if (!set(SOL_SOCKET, SO_RXQ_OVFL, &one, sizeof one, "SO_RXQ_OVFL")) return nullptr;
-  if (opt.receive_buffer_bytes > 0)  // a smaller buffer is not fatal
-    (void)::setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &opt.receive_buffer_bytes,
-                       sizeof opt.receive_buffer_bytes);
+  if (!lookup_interface(fd, name, impl->ifindex, impl->mtu, error)) return nullptr;
+  if (!set_socket_options(fd, opt, error)) return nullptr;
 
   sockaddr_can addr{};
   addr.can_family = AF_CAN;
