@@ -6,6 +6,7 @@ add_library(gyro_bus
   src/codec.cpp
   src/bus_config.cpp
   src/sequence.cpp
+  src/lockstep.cpp
   src/candump.cpp
   src/cannelloni.cpp
   src/udp_bus.cpp

@@ -2,15 +2,16 @@
 
 #include <algorithm>
 #include <cmath>
-#include <fstream>
 #include <limits>
 #include <sstream>
 #include <stdexcept>
-#include <toml++/toml.h>
 
+#include "gyro/bus/lockstep.hpp"
 #include "gyro/model/electrostatics.hpp"
 
 namespace gyro::emu {
+
+namespace lockstep = bus::lockstep;
 
 // --- latency -------------------------------------------------------------------------
 
@@ -205,7 +206,7 @@ double Emulator::next_event_wall_s() const {
   if (!started_ || cfg_.emulator.mode != Mode::Lockstep) return t;
   const double silence_end = faults_.silence_until_wall_s;
   if (any_drive_ && !tripped_) t = std::min(t, last_drive_wall_s_ + cfg_.emulator.deadline_s);
-  if (!any_drive_ || tripped_)
+  if (lockstep::device_resends_unprompted(any_drive_, tripped_))
     t = std::min(t, std::max(last_emit_wall_s_ + cfg_.emulator.resend_s, silence_end));
   if (suppressed_) t = std::min(t, silence_end);
   return t;
@@ -227,15 +228,15 @@ void Emulator::trip(double wall_s) {
 void Emulator::poll(double wall_s) {
   if (!started_ || cfg_.emulator.mode != Mode::Lockstep) return;
   const EmulatorOptions& o = cfg_.emulator;
-  constexpr double eps = 1e-9;  // wall seconds: timers fire at their time, not an ulp after
-  if (any_drive_ && !tripped_ && wall_s - last_drive_wall_s_ >= o.deadline_s - eps) trip(wall_s);
+  if (any_drive_ && !tripped_ && lockstep::timer_due(wall_s, last_drive_wall_s_, o.deadline_s)) trip(wall_s);
   const bool silent = wall_s < faults_.silence_until_wall_s;
   if (silent) return;
   if (suppressed_) {
     emit(wall_s, true);  // the silence swallowed the sample the runner is waiting for
     return;
   }
-  if ((!any_drive_ || tripped_) && wall_s - last_emit_wall_s_ >= o.resend_s - eps)
+  if (lockstep::device_resends_unprompted(any_drive_, tripped_) &&
+      lockstep::timer_due(wall_s, last_emit_wall_s_, o.resend_s))
     emit(wall_s, true);
 }
 
@@ -290,6 +291,8 @@ void Emulator::set_voltages(const bus::DriveVoltages& d) {
   commanded_ = V;
 }
 
+// Which drives count is bus::lockstep's rule (shared with the runner and the test
+// devices); this applies the verdict.  Real-time safe.
 void Emulator::handle_drive(const bus::CanFrame& f, double wall_s) {
   bus::DriveVoltages d;
   const bus::CodecStatus st = codec_.decode(f, d);
@@ -297,35 +300,36 @@ void Emulator::handle_drive(const bus::CanFrame& f, double wall_s) {
     ++stats_.bad_frames[static_cast<std::size_t>(st)];
     return;
   }
-  if (!started_) {
-    ++stats_.stale_drives;
-    return;
-  }
+  const lockstep::DeviceSeqState seq{started_, any_drive_, last_seq_, last_drive_seq_};
   const bool lockstep = cfg_.emulator.mode == Mode::Lockstep;
-  std::uint64_t lag = 0;
   if (lockstep) {
-    if (d.answers_seq != last_seq_) {
-      // The drive answering the previous sample again: the runner never got the sample
-      // it answered (lockstep retry).  Send it again; the watchdog is not fed by it.
-      if (any_drive_ && d.answers_seq == static_cast<std::uint16_t>(last_seq_ - 1) &&
-          d.seq == last_drive_seq_) {
-        emit(wall_s, true);
+    switch (lockstep::classify_lockstep_drive(seq, d.seq, d.answers_seq)) {
+      case lockstep::DriveVerdict::Answer: break;
+      case lockstep::DriveVerdict::Repeat:
+        emit(wall_s, true);  // the sample it answers never arrived; the watchdog is not fed
         return;
-      }
-      ++stats_.stale_drives;
-      return;
+      case lockstep::DriveVerdict::Stale:
+        ++stats_.stale_drives;
+        return;
     }
   } else {
-    lag = static_cast<std::uint16_t>(last_seq_ - d.answers_seq);
-    const std::uint64_t window = std::min<std::uint64_t>(32768, stats_.samples_produced);
-    const auto fwd = static_cast<std::uint16_t>(d.seq - last_drive_seq_);
-    if (lag >= window || (any_drive_ && (fwd == 0 || fwd >= 32768))) {
+    const auto v = lockstep::classify_realtime_drive(seq, stats_.samples_produced, d.seq, d.answers_seq);
+    if (!v.accept) {
       ++stats_.stale_drives;
       return;
     }
-    if (lag > 0) ++stats_.late_drives;
-    stats_.max_drive_lag = std::max(stats_.max_drive_lag, lag);
+    if (v.lag > 0) ++stats_.late_drives;
+    stats_.max_drive_lag = std::max<std::uint64_t>(stats_.max_drive_lag, v.lag);
   }
+  accept_drive(d, wall_s);
+  if (lockstep) {
+    advance_one_period();
+    produce_sample();
+    emit(wall_s, false);
+  }
+}
+
+void Emulator::accept_drive(const bus::DriveVoltages& d, double wall_s) {
   set_voltages(d);
   any_drive_ = true;
   last_drive_seq_ = d.seq;
@@ -341,11 +345,6 @@ void Emulator::handle_drive(const bus::CanFrame& f, double wall_s) {
           " s");
   }
   applied_ = commanded_;
-  if (lockstep) {
-    advance_one_period();
-    produce_sample();
-    emit(wall_s, false);
-  }
 }
 
 void Emulator::tick(double wall_s) {
@@ -432,12 +431,9 @@ bool Emulator::add_perturbation(double dh_rel, double dalpha) {
   return true;
 }
 
+// Commands are rare and not on the period's path: they may log (allocate).
 void Emulator::handle_command(const bus::Command& c, double wall_s) {
   using bus::CommandCode;
-  auto reject = [&](const std::string& why) {
-    ++stats_.commands_rejected;
-    event(std::string("command ") + std::string(bus::to_string(c.code)) + " rejected: " + why);
-  };
   std::ostringstream os;
   switch (c.code) {
     case CommandCode::StartCalibration:
@@ -450,39 +446,11 @@ void Emulator::handle_command(const bus::Command& c, double wall_s) {
       ++stats_.commands_applied;
       event("stop command");
       return;
-    case CommandCode::SetRotationProfile: {
-      const double t = device_time_s();
-      RotationProfile rot;
-      if (c.arg_u8 == 0) {
-        rot = RotationProfile::constant(c.arg[0]);
-        os << "rotation: constant " << c.arg[0] << " rad/s";
-      } else if (c.arg_u8 == 1) {
-        if (!(c.arg[2] >= 0)) return reject("sine frequency must be >= 0");
-        rot = RotationProfile::constant(c.arg[0]);
-        RotationTerm s;
-        s.kind = RotationTerm::Kind::Sine;
-        s.a = c.arg[1];
-        s.f = c.arg[2];
-        s.phase = -2 * kPi * s.f * t;  // starts (phase 0) now
-        try {
-          rot.add(s);
-        } catch (const std::invalid_argument& e) {
-          return reject(e.what());
-        }
-        os << "rotation: " << c.arg[0] << " + " << c.arg[1] << " sin(2 pi " << c.arg[2]
-           << " Hz (t - t0)) rad/s";
-      } else {
-        return reject("kind " + std::to_string(c.arg_u8) + " (0 constant, 1 sine)");
-      }
-      set_rotation(rot);
-      ++stats_.commands_applied;
-      os << " from device t = " << t << " s";
-      event(os.str());
-      return;
-    }
+    case CommandCode::SetRotationProfile:
+      return command_rotation(c);
     case CommandCode::AddPerturbation:
       if (!add_perturbation(c.arg[0], c.arg[1]))
-        return reject("the stiffness would not stay positive definite");
+        return reject(c, "the stiffness would not stay positive definite");
       ++stats_.commands_applied;
       os << "perturbation: + " << 100 * c.arg[0] << " % of kn at " << rad2deg(c.arg[1])
          << " deg at device t = " << device_time_s() << " s (now h2 = "
@@ -490,50 +458,92 @@ void Emulator::handle_command(const bus::Command& c, double wall_s) {
          << rad2deg(dev_.perturb_alpha_rad) << " deg)";
       event(os.str());
       return;
-    case CommandCode::InjectFault: {
-      auto probability = [&](double p) { return p >= 0 && p <= 1; };
-      switch (c.arg_u8) {
-        case 0:
-          faults_ = Faults{};
-          os << "faults cleared";
-          break;
-        case 1:
-          if (!probability(c.arg[0])) return reject("drop probability must be in [0, 1]");
-          faults_.drop_probability = c.arg[0];
-          os << "fault: drop samples with probability " << c.arg[0];
-          break;
-        case 2:
-          if (!(c.arg[2] >= 0 && c.arg[2] <= 10)) return reject("delay must be in [0, 10] s");
-          faults_.delay_s = c.arg[2];
-          os << "fault: delay samples by " << c.arg[2] << " s";
-          break;
-        case 3:
-          if (!probability(c.arg[0])) return reject("corrupt probability must be in [0, 1]");
-          faults_.corrupt_probability = c.arg[0];
-          os << "fault: corrupt samples with probability " << c.arg[0];
-          break;
-        case 4:
-          if (!(c.arg[1] >= 0 && c.arg[1] <= 3600)) return reject("silence must be in [0, 3600] s");
-          faults_.silence_until_wall_s = wall_s + c.arg[1];
-          os << "fault: silent for " << c.arg[1] << " s";
-          break;
-        case 5:
-          if (!(c.arg[0] >= 1 && c.arg[0] <= 1e6 && std::floor(c.arg[0]) == c.arg[0]))
-            return reject("burst count must be an integer in [1, 1e6]");
-          faults_.drop_burst = static_cast<std::uint64_t>(c.arg[0]);
-          os << "fault: drop the next " << faults_.drop_burst << " sample transmissions";
-          break;
-        default:
-          return reject("kind " + std::to_string(c.arg_u8) +
-                        " (0 clear, 1 drop, 2 delay, 3 corrupt, 4 silence, 5 drop burst)");
-      }
-      ++stats_.faults.commands;
-      ++stats_.commands_applied;
-      event(os.str());
-      return;
-    }
+    case CommandCode::InjectFault:
+      return command_inject_fault(c, wall_s);
   }
-  reject("unknown code");
+  reject(c, "unknown code");
+}
+
+void Emulator::reject(const bus::Command& c, const std::string& why) {
+  ++stats_.commands_rejected;
+  event(std::string("command ") + std::string(bus::to_string(c.code)) + " rejected: " + why);
+}
+
+// SetRotationProfile: arg_u8 0 constant arg0; 1 arg0 + arg1 sin(2 pi arg2 (t - now)).
+void Emulator::command_rotation(const bus::Command& c) {
+  std::ostringstream os;
+  const double t = device_time_s();
+  RotationProfile rot;
+  if (c.arg_u8 == 0) {
+    rot = RotationProfile::constant(c.arg[0]);
+    os << "rotation: constant " << c.arg[0] << " rad/s";
+  } else if (c.arg_u8 == 1) {
+    if (!(c.arg[2] >= 0)) return reject(c, "sine frequency must be >= 0");
+    rot = RotationProfile::constant(c.arg[0]);
+    RotationTerm s;
+    s.kind = RotationTerm::Kind::Sine;
+    s.a = c.arg[1];
+    s.f = c.arg[2];
+    s.phase = -2 * kPi * s.f * t;  // starts (phase 0) now
+    try {
+      rot.add(s);
+    } catch (const std::invalid_argument& e) {
+      return reject(c, e.what());
+    }
+    os << "rotation: " << c.arg[0] << " + " << c.arg[1] << " sin(2 pi " << c.arg[2]
+       << " Hz (t - t0)) rad/s";
+  } else {
+    return reject(c, "kind " + std::to_string(c.arg_u8) + " (0 constant, 1 sine)");
+  }
+  set_rotation(rot);
+  ++stats_.commands_applied;
+  os << " from device t = " << t << " s";
+  event(os.str());
+}
+
+// InjectFault: arg_u8 0 clear, 1 drop (p = arg0), 2 delay (arg2 s), 3 corrupt (p = arg0),
+// 4 silence (arg1 s), 5 drop burst (arg0 transmissions).
+void Emulator::command_inject_fault(const bus::Command& c, double wall_s) {
+  std::ostringstream os;
+  auto probability = [&](double p) { return p >= 0 && p <= 1; };
+  switch (c.arg_u8) {
+    case 0:
+      faults_ = Faults{};
+      os << "faults cleared";
+      break;
+    case 1:
+      if (!probability(c.arg[0])) return reject(c, "drop probability must be in [0, 1]");
+      faults_.drop_probability = c.arg[0];
+      os << "fault: drop samples with probability " << c.arg[0];
+      break;
+    case 2:
+      if (!(c.arg[2] >= 0 && c.arg[2] <= 10)) return reject(c, "delay must be in [0, 10] s");
+      faults_.delay_s = c.arg[2];
+      os << "fault: delay samples by " << c.arg[2] << " s";
+      break;
+    case 3:
+      if (!probability(c.arg[0])) return reject(c, "corrupt probability must be in [0, 1]");
+      faults_.corrupt_probability = c.arg[0];
+      os << "fault: corrupt samples with probability " << c.arg[0];
+      break;
+    case 4:
+      if (!(c.arg[1] >= 0 && c.arg[1] <= 3600)) return reject(c, "silence must be in [0, 3600] s");
+      faults_.silence_until_wall_s = wall_s + c.arg[1];
+      os << "fault: silent for " << c.arg[1] << " s";
+      break;
+    case 5:
+      if (!(c.arg[0] >= 1 && c.arg[0] <= 1e6 && std::floor(c.arg[0]) == c.arg[0]))
+        return reject(c, "burst count must be an integer in [1, 1e6]");
+      faults_.drop_burst = static_cast<std::uint64_t>(c.arg[0]);
+      os << "fault: drop the next " << faults_.drop_burst << " sample transmissions";
+      break;
+    default:
+      return reject(c, "kind " + std::to_string(c.arg_u8) +
+                           " (0 clear, 1 drop, 2 delay, 3 corrupt, 4 silence, 5 drop burst)");
+  }
+  ++stats_.faults.commands;
+  ++stats_.commands_applied;
+  event(os.str());
 }
 
 }  // namespace gyro::emu

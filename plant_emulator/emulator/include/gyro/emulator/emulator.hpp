@@ -5,7 +5,8 @@
 // sleeps or touches a socket, so tests step it in process with fake time and the process
 // (plant_emulator/gyro-emulator/main.cpp) is a thin loop around it.
 //
-// Protocol (the runner, rt/, speaks the other side):
+// Protocol (the runner, rt/, speaks the other side; which drive answers which sample,
+// re-sends and stale/ahead are bus::lockstep's rules, gyro/bus/lockstep.hpp, shared by both):
 //  - lockstep (default): start() queues CapacitanceSample seq 0 at device time 0.  Each
 //    valid DriveVoltages (decodes Ok and answers_seq == seq of the last sample produced)
 //    applies its 8 voltages (clamped to +-voltage_limit_V; DriveMode::Safe = all 0 V),
@@ -188,7 +189,11 @@ class Emulator {
   };
 
   void handle_drive(const bus::CanFrame& f, double wall_s);
+  void accept_drive(const bus::DriveVoltages& d, double wall_s);
   void handle_command(const bus::Command& c, double wall_s);
+  void command_rotation(const bus::Command& c);
+  void command_inject_fault(const bus::Command& c, double wall_s);
+  void reject(const bus::Command& c, const std::string& why);
   void set_voltages(const bus::DriveVoltages& d);
   void advance_one_period();
   void produce_sample();
