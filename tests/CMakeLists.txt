@@ -11,10 +11,11 @@ gyro_test(test_identification gyro_studies)
 gyro_test(test_trim_control gyro_studies)
 gyro_test(test_drivers gyro_bus)
 gyro_test(test_estimator gyro_studies)
-gyro_test(test_runner gyro_runner)
-gyro_test(test_emulator gyro_emulator)
 gyro_test(test_discrepancy gyro_discrepancy gyro_emulator)
 gyro_test(test_rt_alloc gyro_runner gyro_emulator)
+add_subdirectory(bus)       # tests/bus/test_lockstep.cpp
+add_subdirectory(runner)    # one test program per rt/runner source
+add_subdirectory(emulator)  # ... per plant_emulator/emulator source
 gyro_test(test_sanitize_canary)
 if(GYRO_SANITIZE)
   target_compile_definitions(test_sanitize_canary PRIVATE GYRO_SANITIZE=1)
