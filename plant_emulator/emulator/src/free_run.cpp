@@ -3,6 +3,7 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "gyro/bus/lockstep.hpp"
 #include "gyro/model/electrostatics.hpp"
 
 namespace gyro::emu {
@@ -38,7 +39,7 @@ FreeRun run_free_vibration(const EmulatorConfig& cfg, double seconds) {
     if (emu.periods() >= periods || (s.status & kSamplePullIn)) break;
     bus::DriveVoltages d;
     d.seq = drive_seq++;
-    d.answers_seq = s.seq;
+    d.answers_seq = bus::lockstep::answers(s.seq);
     d.mode = bus::DriveMode::Free;
     bus::CanFrame out;
     codec.encode(d, out);
