@@ -808,17 +808,20 @@ def case_flood_third_node(check, rig):
     status = seal(status)
     junk = [(0x7FF, bytes(64)), (0x200, status), (0x300, bytes(16))]
     n = 0
-    end = time.time() + 2.0
+    # At least 2 s and at least 30 000 frames: on a loaded machine this script sends slower,
+    # and the case is about the runner under a flood, not about how fast we can send one.
+    t0 = time.time()
     addr = [("127.0.0.1", rig.ports[0]), ("127.0.0.1", rig.ports[1])]
     dgrams = [datagram(i, cid, data) for i, (cid, data) in enumerate(junk)]
-    while time.time() < end:
+    while time.time() < t0 + 2.0 or (n < 30000 and time.time() < t0 + 20.0):
         for d in dgrams:
             for a in addr:
                 rig.me.sendto(d, a)
             n += 1
         if n % 300 == 0:
             rig.pump(0.0)
-    print(f"flooded {n} frames to each node in 2 s ({n / 2:.0f} frames/s)")
+    dt = time.time() - t0
+    print(f"flooded {n} frames to each node in {dt:.1f} s ({n / dt:.0f} frames/s)")
     check.need(rig.wait_state("OPERATE", 120), "reaches OPERATE through the flood")
     rig.pump(0.2)
     rc, rj, ej = rig.stop()
