@@ -803,12 +803,13 @@ Q = 5000
 rate_rad_per_s = 42
 [bus]
 udp_ports = [40000, 40001, 40002]
-[emulator]
+[loop]
 mode = "realtime"
 control_rate_Hz = 100000
+time_scale = 0.1
+[emulator]
 noise_m = 2e-9
 capacitance_quantum_fF = 1e-5
-time_scale = 0.1
 deadline_s = 0.25
 voltage_limit_V = 12
 seed = 7
@@ -841,16 +842,16 @@ also = "fine"
 }
 
 TEST(EmulatorConfig, ErrorsNameTheFileLineAndField) {
-  EXPECT_EQ(config_error("[emulator]\nmode = \"fast\"\n").rfind("emu.toml:2: emulator.mode:", 0), 0u)
-      << config_error("[emulator]\nmode = \"fast\"\n");
+  EXPECT_EQ(config_error("[loop]\nmode = \"fast\"\n").rfind("emu.toml:2: loop.mode:", 0), 0u)
+      << config_error("[loop]\nmode = \"fast\"\n");
   EXPECT_NE(config_error("[emulator]\nbogus = 1\n").find("emu.toml:2: emulator.bogus: unknown key"),
             std::string::npos);
-  EXPECT_NE(config_error("[emulator]\ncontrol_rate_Hz = -5\n").find("emulator.control_rate_Hz"),
+  EXPECT_NE(config_error("[loop]\ncontrol_rate_Hz = -5\n").find("loop.control_rate_Hz"),
             std::string::npos);
-  EXPECT_NE(config_error("[emulator]\ncontrol_rate_Hz = \"fast\"\n").find("must be a number"),
+  EXPECT_NE(config_error("[loop]\ncontrol_rate_Hz = \"fast\"\n").find("must be a number"),
             std::string::npos);
   EXPECT_NE(config_error("[emulator]\nnoise_m = nan\n").find("emulator.noise_m"), std::string::npos);
-  EXPECT_NE(config_error("[emulator]\ntime_scale = 0\n").find("emulator.time_scale"),
+  EXPECT_NE(config_error("[loop]\ntime_scale = 0\n").find("loop.time_scale"),
             std::string::npos);
   EXPECT_NE(config_error("[emulator]\ndeadline_s = inf\n").find("emulator.deadline_s"),
             std::string::npos);
@@ -876,7 +877,7 @@ TEST(EmulatorConfig, ErrorsNameTheFileLineAndField) {
 }
 
 TEST(EmulatorConfig, TheDemoConfigurationIsThePapersDevice) {
-  const fs::path p = fs::path(__FILE__).parent_path().parent_path() / "config/emulator-demo.toml";
+  const fs::path p = fs::path(__FILE__).parent_path().parent_path() / "config/gyro-hil.toml";
   const auto c = load_emulator_config(p.string());
   const DeviceParams& d = c.model.device;
   EXPECT_NEAR(d.h_N_per_m / d.kn_N_per_m, 0.10, 1e-12);

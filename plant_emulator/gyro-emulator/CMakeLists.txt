@@ -5,11 +5,11 @@ target_link_libraries(gyro-emulator PRIVATE gyro_emulator gyro_records CLI11::CL
 # Command-line behaviour of gyro-emulator (ctest -R Emulator): bad configuration gets an
 # error naming file, line and field; the realtime loop runs N periods and reports them.
 set(EMU_CLI ${CMAKE_CURRENT_BINARY_DIR}/emulator_cli)
-file(WRITE ${EMU_CLI}/bad_mode.toml "[emulator]\nmode = \"fast\"\n")
-file(WRITE ${EMU_CLI}/unknown_key.toml "[emulator]\ncontrol_rate_Hz = 200000\ncontrol_rate = 1\n")
+file(WRITE ${EMU_CLI}/bad_mode.toml "[loop]\nmode = \"fast\"\n")
+file(WRITE ${EMU_CLI}/unknown_key.toml "[emulator]\nnoise_m = 1e-9\nnoise = 1\n")
 file(WRITE ${EMU_CLI}/realtime.toml
-  "[bus]\nudp_ports = [47190, 47191]\n[emulator]\nmode = \"realtime\"\ntime_scale = 0.05\n")
-foreach(case "bad_mode|2: emulator.mode: must be" "unknown_key|3: emulator.control_rate: unknown key")
+  "[bus]\nudp_ports = [47190, 47191]\n[loop]\nmode = \"realtime\"\ntime_scale = 0.05\n")
+foreach(case "bad_mode|2: loop.mode: must be" "unknown_key|3: emulator.noise: unknown key")
   string(REPLACE "|" ";" parts "${case}")
   list(GET parts 0 file)
   list(GET parts 1 what)

@@ -240,9 +240,10 @@ json stats_json(const emu::Emulator& emu, const bus::Transport& tr, const Loop& 
 }
 
 // --record-csv: the emulator in process, as a bench records a ring-down (gyro/free_run.hpp).
-int record_free_vibration(const std::string& config_path, const std::string& csv_path, double seconds) {
+int record_free_vibration(const std::string& config_path, const std::vector<params::Override>& sets,
+                          const std::string& csv_path, double seconds) {
   try {
-    const emu::EmulatorConfig cfg = emu::load_emulator_config(config_path);
+    const emu::EmulatorConfig cfg = emu::load_emulator_config(config_path, sets);
     const emu::FreeRun run = emu::run_free_vibration(cfg, seconds);
     MeasuredRecord r;
     r.t_s = run.t_s;
@@ -280,10 +281,14 @@ int main(int argc, char** argv) {
   std::string config_path, stats_path, mode;
   std::uint64_t max_periods = 0;
   int fifo = 0;
-  app.add_option("--config", config_path, "TOML file: [device] [electrodes] [rotation] [bus] [emulator]")
-      ->required();
+  std::vector<std::string> set_args;
+  bool print_config = false, markdown = false;
+  app.add_option("--config", config_path, "TOML file: [device] [electrodes] [rotation] [bus] [loop] [emulator]");
+  app.add_option("--set", set_args, "table.key=value: override one configuration key (repeatable)");
+  app.add_flag("--print-config", print_config, "print every key of the configuration with its default, unit, range and meaning");
+  app.add_flag("--markdown", markdown, "with --print-config: as a markdown table");
   app.add_option("--stats-json", stats_path, "write the exit statistics to this file");
-  app.add_option("--mode", mode, "override emulator.mode")->check(CLI::IsMember({"lockstep", "realtime"}));
+  app.add_option("--mode", mode, "override loop.mode")->check(CLI::IsMember({"lockstep", "realtime"}));
   app.add_option("--max-periods", max_periods, "stop after N device periods (0: no limit)");
   app.add_option("--fifo", fifo, "realtime: SCHED_FIFO priority 1..99 and mlockall, if permitted")
       ->check(CLI::Range(0, 99));
@@ -294,11 +299,27 @@ int main(int argc, char** argv) {
                  "(t,x,y,omega through the codec and front end) and exit");
   app.add_option("--record-s", record_s, "device seconds for --record-csv")->check(CLI::Range(1e-4, 100.0));
   CLI11_PARSE(app, argc, argv);
-  if (!record_csv.empty()) return record_free_vibration(config_path, record_csv, record_s);
+  if (print_config) {
+    if (markdown) params::print_markdown(std::cout, emu::emulator_tables());
+    else params::print_toml(std::cout, emu::emulator_tables(), "gyro-emulator configuration (gyro-emulator --print-config)");
+    return 0;
+  }
+  if (config_path.empty()) {
+    std::fprintf(stderr, "gyro-emulator: error: --config FILE is required\n");
+    return 2;
+  }
+  std::vector<params::Override> sets;
+  try {
+    sets = params::parse_overrides(set_args);
+  } catch (const ConfigError& e) {
+    std::fprintf(stderr, "gyro-emulator: error: %s\n", e.what());
+    return 2;
+  }
+  if (!record_csv.empty()) return record_free_vibration(config_path, sets, record_csv, record_s);
 
   emu::EmulatorConfig cfg;
   try {
-    cfg = emu::load_emulator_config(config_path);
+    cfg = emu::load_emulator_config(config_path, sets);
   } catch (const ConfigError& e) {
     std::fprintf(stderr, "gyro-emulator: error: %s\n", e.what());
     return 2;

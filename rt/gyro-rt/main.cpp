@@ -3,7 +3,8 @@
 //   lockstep (default): wait for the next frame (bounded by the sample deadline), cycle.
 //   realtime: absolute deadlines on CLOCK_MONOTONIC (clock_nanosleep TIMER_ABSTIME,
 //             next += period), wake-up latency and overruns measured.
-//   gyro-rt --config FILE [--mode lockstep|realtime] [--start] [--json FILE]
+//   gyro-rt --config FILE [--set table.key=value]... [--mode lockstep|realtime] [--start] [--json FILE]
+//   gyro-rt --print-config [--markdown]
 #include <CLI/CLI.hpp>
 #include <sched.h>
 #include <sys/mman.h>
@@ -19,14 +20,14 @@
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
-#include <toml++/toml.h>
+#include <iostream>
 #include <vector>
 
 #include "gyro/bus/socketcan.hpp"
 #include "gyro/bus/bitrate.hpp"
 #include "gyro/bus/udp_bus.hpp"
-#include "gyro/model/config.hpp"
 #include "gyro/runner/runner.hpp"
+#include "gyro/runner/runner_config.hpp"
 
 using namespace gyro;
 using json = nlohmann::json;
@@ -57,45 +58,14 @@ struct Loaded {
   double time_scale = 1.0;
 };
 
-Loaded load(const std::string& path) {
+Loaded load(const std::string& path, const std::vector<std::string>& sets) {
+  const RunnerSetup s = load_runner_setup(path, params::parse_overrides(sets));
   Loaded L;
-  // One read of the file; each component's reader takes its own tables from the text.
-  const std::string text = read_config_file(path);
-  const ModelConfig mc = parse_model_config(text, path, {"bus", "emulator", "runner", "demo"});
-  L.rc.nominal = mc.device;
-  // The runner knows the nominal device only: its anisoelasticity is what it measures.
-  L.rc.nominal.h_N_per_m = 0;
-  L.rc.nominal.alpha_rad = 0;
-  L.rc.nominal.perturb_h_N_per_m = 0;
-  L.bc = bus::parse_bus_config(text, path);
-  toml::table root;
-  parse_toml(text, path, root);
-  if (const toml::table* t = config_table(root, "runner", path)) {
-    TableReader r(*t, "runner.", path);
-    auto& c = L.rc;
-    L.mode = r.text("mode", L.mode);
-    if (L.mode != "lockstep" && L.mode != "realtime") throw ConfigError(path + ": runner.mode: lockstep or realtime");
-    const double node = r.number("node", 0);  // a negative or huge double -> size_t is UB
-    if (!(node >= 0 && node < 1e6 && std::floor(node) == node))
-      throw ConfigError(path + ": runner.node: must be a non-negative integer");
-    L.node = static_cast<std::size_t>(node);
-    L.time_scale = r.positive("time_scale", 1.0);
-    c.control_rate_Hz = r.positive("control_rate_Hz", c.control_rate_Hz);
-    c.noise_m = r.positive("noise_m", c.noise_m);
-    c.voltage_limit_V = r.positive("voltage_limit_V", c.voltage_limit_V);
-    c.trim_margin_N_per_m = r.number("trim_margin_N_per_m", c.trim_margin_N_per_m);
-    c.sample_deadline_s = r.positive("sample_deadline_s", c.sample_deadline_s);
-    c.deflect_x_m = r.positive("deflect_x_m", c.deflect_x_m);
-    c.record_s = r.positive("record_s", c.record_s);
-    c.verify_record_s = r.positive("verify_record_s", c.verify_record_s);
-    c.max_residual_h_rel = r.positive("max_residual_h_rel", c.max_residual_h_rel);
-    c.operate_amplitude_m = r.positive("operate_amplitude_m", c.operate_amplitude_m);
-    c.feedback_rate_per_s = r.positive("feedback_rate_per_s", c.feedback_rate_per_s);
-    c.energy_rate_per_s = r.number("energy_rate_per_s", c.energy_rate_per_s);
-    c.auto_operate = r.flag("auto_operate", c.auto_operate);
-    r.finish();
-  }
-  L.rc.lockstep = L.mode == "lockstep";
+  L.rc = s.runner;
+  L.bc = s.bus;
+  L.mode = s.loop.mode;
+  L.node = s.runner.node;
+  L.time_scale = s.loop.time_scale;
   return L;
 }
 
@@ -112,8 +82,13 @@ int main(int argc, char** argv) {
   bool start = false;
   long max_periods = 0, progress_every = 0;
   int fifo = 0;
-  app.add_option("--config", cfg_path, "TOML configuration")->required();
-  app.add_option("--mode", mode, "lockstep | realtime (overrides [runner].mode)");
+  std::vector<std::string> sets;
+  bool print_config = false, markdown = false;
+  app.add_option("--config", cfg_path, "TOML configuration");
+  app.add_option("--set", sets, "table.key=value: override one configuration key (repeatable)");
+  app.add_flag("--print-config", print_config, "print every key of the configuration with its default, unit, range and meaning");
+  app.add_flag("--markdown", markdown, "with --print-config: as a markdown table");
+  app.add_option("--mode", mode, "lockstep | realtime (overrides [loop].mode)");
   app.add_flag("--start", start, "start a calibration at once (else wait for the command)");
   app.add_option("--json", json_path, "write the statistics and results as JSON at exit");
   app.add_option("--max-periods", max_periods, "stop after N periods with a sample (0: no limit)");
@@ -121,10 +96,19 @@ int main(int argc, char** argv) {
   app.add_option("--fifo", fifo, "realtime: SCHED_FIFO priority 1..99 and mlockall, when permitted")
       ->check(CLI::Range(0, 99));
   CLI11_PARSE(app, argc, argv);
+  if (print_config) {
+    if (markdown) params::print_markdown(std::cout, runner_tables());
+    else params::print_toml(std::cout, runner_tables(), "gyro-rt configuration (gyro-rt --print-config)");
+    return 0;
+  }
+  if (cfg_path.empty()) {
+    std::fprintf(stderr, "gyro-rt: error: --config FILE is required\n");
+    return 2;
+  }
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
   try {
-    Loaded L = load(cfg_path);
+    Loaded L = load(cfg_path, sets);
     if (!mode.empty()) L.mode = mode;
     L.rc.lockstep = L.mode == "lockstep";
     std::string err;

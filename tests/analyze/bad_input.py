@@ -14,7 +14,7 @@ analyze = os.path.join(build, "bin", "gyro-analyze")
 # A good record to break: 60 ms of the emulator's ring-down.
 good = os.path.join(out, "good.csv")
 subprocess.run([os.path.join(build, "bin", "gyro-emulator"), "--config",
-                os.path.join(source, "config", "emulator-demo.toml"), "--record-csv", good, "--record-s", "0.06"],
+                os.path.join(source, "config", "gyro-hil.toml"), "--record-csv", good, "--record-s", "0.06"],
                check=True, capture_output=True)
 lines = open(good).read().splitlines()
 hdr = next(i for i, l in enumerate(lines) if not l.startswith("#"))

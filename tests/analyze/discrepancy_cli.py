@@ -66,8 +66,8 @@ def draw(effects, qr, seed):
 
 
 def config_text(source, device, noise, seed, transport):
-    """config/demo.toml with the drawn [device], no rotation, and the runner recording long."""
-    with open(os.path.join(source, "config", "demo.toml")) as f:
+    """config/gyro-hil.toml with the drawn [device], no rotation, and the runner recording long."""
+    with open(os.path.join(source, "config", "gyro-hil.toml")) as f:
         text = f.read()
     dev = "[device]\nm_kg = %r\nkn_N_per_m = %r\n" % (M, KN) + "".join("%s = %r\n" % kv for kv in device.items())
     text = re.sub(r"\[device\].*?(?=\n\[electrodes\])", dev.rstrip("\n"), text, flags=re.S)

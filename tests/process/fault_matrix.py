@@ -16,7 +16,6 @@ usage: fault_matrix.py BUILD_DIR SOURCE_DIR --case NAME [--out DIR]
 import argparse
 import json
 import math
-import re
 import signal
 import socket
 import struct
@@ -82,19 +81,6 @@ def free_port():
     return p
 
 
-def set_key(text, table, key, value):
-    """Sets `key = value` in [table] of a one-key-a-line TOML text."""
-    m = re.search(r"(?ms)^\[%s\]\s*$(.*?)(?=^\[|\Z)" % re.escape(table), text)
-    assert m, table
-    body = m.group(1)
-    line = "%s = %s" % (key, value)
-    if re.search(r"(?m)^%s\s*=" % re.escape(key), body):
-        body = re.sub(r"(?m)^%s\s*=.*$" % re.escape(key), line, body)
-    else:
-        body = "\n" + line + body
-    return text[:m.start(1)] + body + text[m.end(1):]
-
-
 class Fail(Exception):
     pass
 
@@ -112,18 +98,16 @@ class Rig:
         self.me.bind(("127.0.0.1", 0))
         self.me.settimeout(0.02)
         self.ports = [free_port(), free_port(), self.me.getsockname()[1]]
-        text = (Path(src) / "config" / "demo.toml").read_text()
-        text = re.sub(r"udp_ports\s*=\s*\[[^\]]*\]", "udp_ports = [%d, %d, %d]" % tuple(self.ports), text)
+        # The one configuration file, changed for this run by --set (each process takes the
+        # keys of its own tables and skips the others').
+        self.cfg = Path(src) / "config" / "gyro-hil.toml"
         r = {"sample_deadline_s": RUNNER_DEADLINE_S, "voltage_limit_V": V_LIMIT}
         r.update(runner or {})
         e = {"deadline_s": EMU_DEADLINE_S}
         e.update(emulator or {})
-        for k, v in r.items():
-            text = set_key(text, "runner", k, v)
-        for k, v in e.items():
-            text = set_key(text, "emulator", k, v)
-        self.cfg = self.work / "run.toml"
-        self.cfg.write_text(text)
+        self.sets = ["bus.udp_ports=[%d, %d, %d]" % tuple(self.ports), "bus.transport=udp"]
+        self.sets += ["runner.%s=%r" % kv for kv in r.items()] + ["emulator.%s=%r" % kv for kv in e.items()]
+        (self.work / "run-args.txt").write_text(" ".join(self.config_args()) + "\n")
         self.seq = 0
         self.state = None
         self.fault = 0
@@ -136,11 +120,17 @@ class Rig:
         self.n_emu = self.n_rt = 0
 
     # -- processes -----------------------------------------------------------------
+    def config_args(self, *extra_sets):
+        args = ["--config", str(self.cfg)]
+        for kv in list(self.sets) + list(extra_sets):
+            args += ["--set", kv]
+        return args
+
     def start_emulator(self):
         self.n_emu += 1
         self.emu_json = self.work / ("emulator%d.json" % self.n_emu)
         self.emu = subprocess.Popen(
-            [str(self.build / "bin" / "gyro-emulator"), "--config", str(self.cfg),
+            [str(self.build / "bin" / "gyro-emulator"), *self.config_args(),
              "--stats-json", str(self.emu_json)],
             stdout=subprocess.DEVNULL, stderr=open(self.work / ("emulator%d.err" % self.n_emu), "w"))
 
@@ -148,7 +138,7 @@ class Rig:
         self.n_rt += 1
         self.rt_json = self.work / ("runner%d.json" % self.n_rt)
         self.rt = subprocess.Popen(
-            [str(self.build / "bin" / "gyro-rt"), "--config", str(self.cfg), "--json", str(self.rt_json), *extra],
+            [str(self.build / "bin" / "gyro-rt"), *self.config_args(), "--json", str(self.rt_json), *extra],
             stdout=subprocess.DEVNULL, stderr=open(self.work / ("runner%d.err" % self.n_rt), "w"))
 
     def kill(self, p):
@@ -735,11 +725,8 @@ def case_trim_margin(check, rig):
     check(not any(decode_drive(p)[0] == 3 for _, _, p in rig.drives), "never an Operate drive frame")
     safety(check, rig, rj, ej)
     # a margin <= 0 is refused at start, naming the key
-    text = rig.cfg.read_text()
-    bad = rig.work / "bad-margin.toml"
-    bad.write_text(set_key(text, "runner", "trim_margin_N_per_m", "-0.1"))
-    r = subprocess.run([str(rig.build / "bin" / "gyro-rt"), "--config", str(bad)], capture_output=True, text=True,
-                       timeout=30)
+    r = subprocess.run([str(rig.build / "bin" / "gyro-rt"), *rig.config_args("runner.trim_margin_N_per_m=-0.1")],
+                       capture_output=True, text=True, timeout=30)
     check(r.returncode == 2 and "trim_margin_N_per_m" in r.stderr,
           f"trim_margin_N_per_m = -0.1 refused at start: exit {r.returncode}, {r.stderr.strip()!r}")
 

@@ -38,6 +38,6 @@ bound() { ls -l "/proc/$1/fd" 2>/dev/null | grep -q 'socket:'; }
 # socketcan_config OUT: the demo's configuration on SocketCAN $iface.
 socketcan_config() {
   sed -E -e 's/^transport *=.*/transport = "socketcan"/' -e "s/^interface *=.*/interface = \"$iface\"/" \
-    "$src/config/demo.toml" > "$1"
+    "$src/config/gyro-hil.toml" > "$1"
   grep -q '^transport = "socketcan"' "$1" || fail "could not write $1"
 }

@@ -81,7 +81,8 @@ void write_plot_data(const fs::path& dir, const MeasuredRecord& r, const Analysi
         << "," << s->quadrature_m[k] << "\n";
 }
 
-int cmd_discrepancy(const std::string& file, const std::string& cfg_path, const std::string& json_path,
+int cmd_discrepancy(const std::string& file, const std::string& cfg_path, const std::vector<std::string>& sets,
+                    const std::string& json_path,
                     const std::string& plots_dir, double train_fraction, bool quiet, const std::string& dump_csv) {
   const auto t_start = std::chrono::steady_clock::now();
   // Nominal device, bus layout and rotation from the configuration ([runner] and [demo]
@@ -89,7 +90,7 @@ int cmd_discrepancy(const std::string& file, const std::string& cfg_path, const 
   // so only m, kn and the electrodes are taken from it).
   emu::EmulatorConfig cfg;
   cfg.model.device = paper_device(0, 0);
-  if (!cfg_path.empty()) cfg = emu::load_emulator_config(cfg_path);
+  if (!cfg_path.empty() || !sets.empty()) cfg = emu::load_emulator_config(cfg_path, params::parse_overrides(sets));
   NominalDevice dev{cfg.model.device.m_kg, cfg.model.device.kn_N_per_m, cfg.model.device.el,
                     cfg.emulator.voltage_limit_V};
 
@@ -237,8 +238,13 @@ int main(int argc, char** argv) {
   double train_fraction = 0.5;
   bool quiet = false;
   auto* d = app.add_subcommand("discrepancy", "fit the paper's model, name the cause, fit the extended model, validate");
-  d->add_option("file", file, "CSV record or candump -L log")->required();
-  d->add_option("--config", cfg, "TOML configuration ([device], [electrodes], [rotation], [bus], [emulator])");
+  std::vector<std::string> sets;
+  bool print_config = false, markdown = false;
+  d->add_option("file", file, "CSV record or candump -L log");
+  d->add_option("--config", cfg, "TOML configuration ([device], [electrodes], [rotation], [bus], [loop], [emulator])");
+  d->add_option("--set", sets, "table.key=value: override one configuration key (repeatable)");
+  d->add_flag("--print-config", print_config, "print every key of the configuration with its default, unit, range and meaning");
+  d->add_flag("--markdown", markdown, "with --print-config: as a markdown table");
   d->add_option("--json", json_path, "write the result as JSON");
   d->add_option("--plots", plots, "write CSV data and PNG plots into this folder");
   d->add_option("--train-fraction", train_fraction, "fit on this first part, predict the rest")
@@ -248,7 +254,13 @@ int main(int argc, char** argv) {
   d->add_option("--record-csv", dump_csv, "also write the record as read (e.g. a bus log converted) as CSV");
   CLI11_PARSE(app, argc, argv);
   try {
-    if (*d) return cmd_discrepancy(file, cfg, json_path, plots, train_fraction, quiet, dump_csv);
+    if (*d && print_config) {
+      if (markdown) params::print_markdown(std::cout, emu::emulator_tables());
+      else params::print_toml(std::cout, emu::emulator_tables(), "gyro-analyze configuration (gyro-analyze discrepancy --print-config)");
+      return 0;
+    }
+    if (*d && file.empty()) throw std::invalid_argument("discrepancy: a record or log file is required");
+    if (*d) return cmd_discrepancy(file, cfg, sets, json_path, plots, train_fraction, quiet, dump_csv);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "gyro-analyze: error: %s\n", e.what());
     return 2;

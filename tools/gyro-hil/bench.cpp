@@ -21,11 +21,10 @@ namespace gyro::hil {
 using json = nlohmann::json;
 namespace fs = std::filesystem;
 
-int cmd_bench(const std::string& cfg_tmpl, const std::string& transport, long periods,
+int cmd_bench(const std::string& cfg_path, const std::vector<std::string>& sets, const std::string& transport, long periods,
               const std::string& out_dir, const std::string& json_path) {
   const fs::path out(out_dir);
   fs::create_directories(out);
-  const std::string tmpl = two_node_template(cfg_tmpl);
   if (transport != "udp")
     throw std::runtime_error("bench: transport '" + transport +
                              "' needs the runner and emulator on SocketCAN, which this build cannot open here "
@@ -44,14 +43,14 @@ int cmd_bench(const std::string& cfg_tmpl, const std::string& transport, long pe
   const json ping_before = pingpong("before");
   // 2. Emulator and runner, lockstep, two nodes on free ports.
   const std::vector<std::uint16_t> ports = free_udp_ports(2);
-  const fs::path cfg = out / "bench-run.toml";
-  write_run_config(tmpl, cfg, ports);
+  const std::vector<std::string> run = config_args(cfg_path, two_node_sets(sets, ports));
+  load_hil_config(cfg_path, two_node_sets(sets, ports));  // a bad file or --set fails here, before any process
   std::fprintf(stderr, "bench: emulator + runner, %ld lockstep periods over udp ...\n", periods);
-  const pid_t emu = spawn({emulator_binary().string(), "--config", cfg.string(), "--stats-json",
-                           (out / "emulator.json").string(), "--max-periods", std::to_string(periods + 1000)},
+  const pid_t emu = spawn(command(emulator_binary(), run, {"--stats-json",
+                           (out / "emulator.json").string(), "--max-periods", std::to_string(periods + 1000)}),
                           out / "emulator.out");
-  const pid_t rt = spawn({runner_binary().string(), "--config", cfg.string(), "--json", (out / "runner.json").string(),
-                          "--max-periods", std::to_string(periods)},
+  const pid_t rt = spawn(command(runner_binary(), run, {"--json", (out / "runner.json").string(),
+                          "--max-periods", std::to_string(periods)}),
                          out / "runner.out");
   const int rt_rc = wait_for(rt, 600);
   kill(emu, SIGTERM);

@@ -36,66 +36,6 @@ using Clock = std::chrono::steady_clock;
 
 namespace {
 
-// Sets string keys of the [bus] table in a TOML file, in place: an existing `key = ...`
-// line of that table is replaced (its comment goes), a missing key is added right after
-// the [bus] header, a missing table is appended.  Enough for config/demo.toml-like
-// templates (one key a line); the result is read back by load_bus_config, which rejects
-// anything this got wrong.
-void set_bus_strings(const fs::path& file, const std::vector<std::pair<std::string, std::string>>& kv) {
-  for (const auto& [k, v] : kv)
-    if (v.find_first_of("\"\\\n") != std::string::npos)
-      throw std::runtime_error("demo: bad value for bus." + k + ": \"" + v + "\"");
-  std::ifstream in(file);
-  if (!in) throw std::runtime_error(file.string() + ": cannot open");
-  std::vector<std::string> lines;
-  for (std::string l; std::getline(in, l);) lines.push_back(l);
-  in.close();
-  auto trim = [](const std::string& l) {
-    const auto a = l.find_first_not_of(" \t");
-    return a == std::string::npos ? std::string() : l.substr(a);
-  };
-  auto header = [&](const std::string& l) {  // "[name]" (not [[...]]), else ""
-    const std::string t = trim(l);
-    if (t.size() < 3 || t[0] != '[' || t[1] == '[') return std::string();
-    const auto e = t.find(']');
-    return e == std::string::npos ? std::string() : trim(t.substr(1, e - 1));
-  };
-  std::vector<bool> done(kv.size(), false);
-  long bus_line = -1;
-  bool in_bus = false;
-  for (std::size_t i = 0; i < lines.size(); ++i) {
-    const std::string h = header(lines[i]);
-    if (!h.empty()) {
-      in_bus = h == "bus";
-      if (in_bus) bus_line = static_cast<long>(i);
-      continue;
-    }
-    if (!in_bus) continue;
-    const std::string t = trim(lines[i]);
-    for (std::size_t k = 0; k < kv.size(); ++k) {
-      const std::string& key = kv[k].first;
-      if (t.compare(0, key.size(), key) != 0) continue;
-      const std::string rest = trim(t.substr(key.size()));
-      if (rest.empty() || rest[0] != '=') continue;
-      lines[i] = key + " = \"" + kv[k].second + "\"";
-      done[k] = true;
-    }
-  }
-  std::vector<std::string> add;
-  for (std::size_t k = 0; k < kv.size(); ++k)
-    if (!done[k]) add.push_back(kv[k].first + " = \"" + kv[k].second + "\"");
-  if (bus_line < 0) {
-    lines.push_back("");
-    lines.push_back("[bus]");
-    lines.insert(lines.end(), add.begin(), add.end());
-  } else {
-    lines.insert(lines.begin() + bus_line + 1, add.begin(), add.end());
-  }
-  std::ofstream o(file);
-  for (const auto& l : lines) o << l << "\n";
-  if (!o) throw std::runtime_error(file.string() + ": cannot write");
-}
-
 // This node on the SocketCAN interface: no ID filter, error frames on, its own frames
 // back (so its commands are logged with the kernel's time and in the bus's order), a
 // large receive buffer (it reads everything the two others exchange).
@@ -164,13 +104,17 @@ int peek_kernel_fdf(int fd, int timeout_ms) {
 
 // record_s > 0: `gyro-hil record`: the same run, stopped once the device time reaches
 // record_s (the calibration's settle, deflection and ring-down), leaving bus.log.
-int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std::string& json_path,
-             double operate_s, const std::string& transport, const std::string& interface, double record_s) {
-  if (transport != "auto" && transport != "udp" && transport != "socketcan")
-    throw std::runtime_error("demo: --transport auto | udp | socketcan, not \"" + transport + "\"");
+int cmd_demo(const std::string& cfg_path, const std::vector<std::string>& sets, const std::string& out_dir,
+             const std::string& json_path, double record_s) {
+  // [demo] and [bus] as given (file and --set); the children get the same plus ours.
+  const HilConfig given = load_hil_config(cfg_path, sets);
+  const DemoOptions& demo = given.demo;
+  const std::string& transport = demo.transport;
+  const std::string& interface = given.bus.interface;
+  const double operate_s = demo.operate_s;
+  std::vector<std::string> run_sets = sets;
   const fs::path out(out_dir);
   fs::create_directories(out);
-  const fs::path run_cfg = out / "demo-run.toml";
   std::string err;
   std::unique_ptr<bus::Transport> me;
   std::string use = "udp", where;
@@ -188,9 +132,7 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
       std::printf("gyro-hil demo: emulator and runner on SocketCAN %s; monitor: %s\n", interface.c_str(),
                   sc->describe().c_str());
       me = std::move(sc);
-      if (std::ifstream(cfg_tmpl)) fs::copy_file(cfg_tmpl, run_cfg, fs::copy_options::overwrite_existing);
-      else throw std::runtime_error(cfg_tmpl + ": cannot open");
-      set_bus_strings(run_cfg, {{"transport", "socketcan"}, {"interface", interface}});
+      run_sets.push_back("bus.transport=socketcan");
     } else if (transport == "socketcan") {
       throw std::runtime_error("demo: --transport socketcan: " + why);
     } else {
@@ -205,16 +147,16 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
     ports = {group[0]->local_port(), group[1]->local_port(), group[2]->local_port()};
     me = std::move(group[2]);
     group.clear();  // free ports 0 and 1 for the children
-    write_run_config(cfg_tmpl, run_cfg, ports);
-    set_bus_strings(run_cfg, {{"transport", "udp"}});
+    run_sets.push_back(ports_set(ports));
+    run_sets.push_back("bus.transport=udp");
     where = "127.0.0.1:" + std::to_string(ports[0]) + "," + std::to_string(ports[1]);
     std::printf("gyro-hil demo: emulator and runner on the UDP bus (cannelloni v2 framing) at %s; "
                 "monitor at :%u\n", where.c_str(), ports[2]);
   }
-  const ModelConfig mc = load_model_config(run_cfg.string(), {"bus", "emulator", "runner", "demo"});
-  const bus::BusConfig bc = bus::load_bus_config(run_cfg.string());
-  if (bc.transport != use || (use == "socketcan" && bc.interface != interface))
-    throw std::runtime_error(run_cfg.string() + ": [bus] transport/interface not as written");
+  const HilConfig run = load_hil_config(cfg_path, run_sets);  // what the children will read
+  const ModelConfig& mc = run.model;
+  const bus::BusConfig& bc = run.bus;
+  const std::vector<std::string> run_args = config_args(cfg_path, run_sets);
   // The log names the interface as candump does; on UDP the configured name.
   const std::string log_iface = use == "socketcan" ? interface : bc.interface;
   const bus::FrameCodec codec(bc);
@@ -224,10 +166,9 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
   std::printf("device: h/kn = %.1f %%, alpha = %.1f deg, Q = %.0f; rotation %.0f rad/s; log %s\n",
               100 * mc.device.h_N_per_m / mc.device.kn_N_per_m, rad2deg(mc.device.alpha_rad), mc.device.Q(),
               mc.rotation.rate(0), (out / "bus.log").c_str());
-  const pid_t emu = spawn({emu_bin.string(), "--config", run_cfg.string(), "--stats-json", (out / "emulator.json").string()},
+  const pid_t emu = spawn(command(emu_bin, run_args, {"--stats-json", (out / "emulator.json").string()}),
                           out / "emulator.out");
-  const pid_t rt = spawn({rt_bin.string(), "--config", run_cfg.string(), "--json", (out / "runner.json").string()},
-                         out / "runner.out");
+  const pid_t rt = spawn(command(rt_bin, run_args, {"--json", (out / "runner.json").string()}), out / "runner.out");
 
   std::ofstream logf(out / "bus.log");
   BusLog log(logf);
@@ -254,7 +195,7 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
   json params_first, params_verified;
   std::uint64_t frames = 0;
   const auto t_begin = Clock::now();
-  const double limit_s = 600;
+  const double limit_s = demo.limit_s;
   auto last_progress = Clock::now();
   auto last_start = Clock::now();
   while (true) {
@@ -306,8 +247,8 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
       started = true;
       last_start = Clock::now();
     }
-    if (t_op0 >= 0 && !perturbed && t_dev >= t_op0 + 0.5 * operate_s) {
-      send_cmd(bus::CommandCode::AddPerturbation, 0.01, deg2rad(30));  // the paper's further 1 %
+    if (t_op0 >= 0 && !perturbed && t_dev >= t_op0 + demo.perturb_at * operate_s) {
+      send_cmd(bus::CommandCode::AddPerturbation, demo.perturb_h_rel, deg2rad(demo.perturb_alpha_deg));
       t_perturb = t_dev;
       perturbed = true;
     }
@@ -390,14 +331,14 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
   if (use == "socketcan")
     std::printf("monitor: %llu frames dropped by the kernel (receive queue full)\n",
                 static_cast<unsigned long long>(me->stats().rx_overflow));
-  // The pass criteria of the issue: h within 0.05 % (of k_n) and alpha within 0.05 deg of
-  // the truth, the angle within 1 % of -int Omega dt, the runner exiting cleanly.
+  // The pass criteria ([demo] pass_*; by default h within 0.05 % (of k_n) and alpha within
+  // 0.05 deg of the truth, the angle within 1 % of -int Omega dt), the runner exiting cleanly.
   const json& idj = report["identified"];
   const double dh = idj.value("h_rel_pct", NAN) - report["truth"]["h_rel_pct"].get<double>();
   const double da = idj.value("alpha_deg", NAN) - report["truth"]["alpha_deg"].get<double>();
   const double rel = report["operate"]["angle_error_rel"].get<double>();
-  const bool id_ok = std::abs(dh) <= 0.05 && std::abs(da) <= 0.05;
-  const bool angle_ok = t0 > 0 && std::abs(rel) < 0.01;
+  const bool id_ok = std::abs(dh) <= demo.pass_h_rel_pct && std::abs(da) <= demo.pass_alpha_deg;
+  const bool angle_ok = t0 > 0 && std::abs(rel) < demo.pass_angle_rel;
   report["pass"] = {{"identified", id_ok}, {"angle", angle_ok}, {"runner_exit", rt_rc == 0}};
   std::ofstream(out / "report.json") << report.dump(2) << "\n";
   angle_csv.close();  // complete before the plots read it
@@ -411,9 +352,9 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
   }
   if (!json_path.empty()) std::ofstream(json_path) << report.dump(2) << "\n";
   const bool ok = rt_rc == 0 && id_ok && angle_ok;
-  std::printf("%s: identification %s (h %+.4f %%, alpha %+.4f deg; limits 0.05), angle %s (%.3f %%; limit 1 %%), "
-              "runner exit %d\n", ok ? "PASS" : "FAIL", id_ok ? "ok" : "OUT", dh, da, angle_ok ? "ok" : "OUT",
-              100 * rel, rt_rc);
+  std::printf("%s: identification %s (h %+.4f %%, alpha %+.4f deg; limits %g, %g), angle %s (%.3f %%; limit %g %%), "
+              "runner exit %d\n", ok ? "PASS" : "FAIL", id_ok ? "ok" : "OUT", dh, da, demo.pass_h_rel_pct,
+              demo.pass_alpha_deg, angle_ok ? "ok" : "OUT", 100 * rel, 100 * demo.pass_angle_rel, rt_rc);
   return ok ? 0 : 1;
 }
 

@@ -10,7 +10,6 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
-#include <regex>
 #include <sstream>
 #include <thread>
 
@@ -22,39 +21,26 @@ namespace gyro::hil {
 using json = nlohmann::json;
 namespace fs = std::filesystem;
 
-namespace {
-// Sets key = value in a [table] of the run configuration (the key must be there).
-void set_key(const fs::path& file, const std::string& key, const std::string& value) {
-  std::ifstream in(file);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  const std::regex re("(^|\\n)" + key + "\\s*=[^\\n#]*");
-  std::string text = ss.str();
-  const std::string out = std::regex_replace(text, re, "$1" + key + " = " + value);
-  std::ofstream(file) << out;
-}
-}  // namespace
-
-int cmd_latency(const std::string& cfg_tmpl, double period_us, double seconds, const std::string& out_dir,
+int cmd_latency(const std::string& cfg_path, const std::vector<std::string>& sets, double period_us, double seconds, const std::string& out_dir,
                 const std::string& json_path) {
   const fs::path out(out_dir);
   fs::create_directories(out);
-  const std::string tmpl = two_node_template(cfg_tmpl);
   const std::vector<std::uint16_t> ports = free_udp_ports(2);
-  const fs::path cfg = out / "latency-run.toml";
-  write_run_config(tmpl, cfg, ports);
-  // device seconds per wall second: one 5 us control period per wall period
-  const double rate_Hz = 200000.0;
+  // device seconds per wall second: one control period (5 us at 200 kHz) per wall period
+  const double rate_Hz = load_hil_config(cfg_path, sets).loop.control_rate_Hz;
   const double scale = 1.0 / (rate_Hz * period_us * 1e-6);
-  set_key(cfg, "mode", "\"realtime\"");  // both [emulator] and [runner]
-  set_key(cfg, "time_scale", std::to_string(scale));
+  std::vector<std::string> run_sets = two_node_sets(sets, ports);
+  run_sets.push_back("loop.mode=realtime");  // [loop]: read by both processes
+  run_sets.push_back("loop.time_scale=" + std::to_string(scale));
+  load_hil_config(cfg_path, run_sets);  // a bad file or --set fails here, before any process
+  const std::vector<std::string> run = config_args(cfg_path, run_sets);
   std::fprintf(stderr, "latency: emulator + runner in realtime at %.0f us (time scale %.3g) for %.1f s ...\n",
                period_us, scale, seconds);
-  const pid_t emu = spawn({emulator_binary().string(), "--config", cfg.string(), "--stats-json",
-                           (out / "emulator.json").string(), "--fifo", "80"},
+  const pid_t emu = spawn(command(emulator_binary(), run, {"--stats-json",
+                           (out / "emulator.json").string(), "--fifo", "80"}),
                           out / "emulator.out");
-  const pid_t rt = spawn({runner_binary().string(), "--config", cfg.string(), "--json", (out / "runner.json").string(),
-                          "--start", "--fifo", "80"},
+  const pid_t rt = spawn(command(runner_binary(), run, {"--json", (out / "runner.json").string(),
+                          "--start", "--fifo", "80"}),
                          out / "runner.out");
   std::this_thread::sleep_for(std::chrono::duration<double>(seconds));
   kill(rt, SIGTERM);

@@ -1,5 +1,7 @@
 // gyro-hil: hardware-in-the-loop runs of the gyro emulator and runner.
-//   gyro-hil demo [--config config/demo.toml] [--out DIR] [--json FILE]
+// Every subcommand: [--config FILE (config/gyro-hil.toml)] [--set table.key=value]...
+// (passed on to the processes it starts) [--print-config [--markdown]].
+//   gyro-hil demo [--out DIR] [--json FILE]
 //   gyro-hil bench --transport udp|socketcan --periods N [--json FILE]
 //   gyro-hil latency [--period-us P] [--seconds S] [--json FILE]
 //   gyro-hil soak --periods N [--out DIR] [--json FILE]
@@ -8,33 +10,40 @@
 #include <signal.h>
 
 #include <cstdio>
+#include <iostream>
 #include <string>
+#include <vector>
+
+#include "procs.hpp"
 
 namespace gyro::hil {
-int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std::string& json_path,
-             double operate_s, const std::string& transport, const std::string& interface, double record_s = 0);
-int cmd_latency(const std::string& cfg_tmpl, double period_us, double seconds, const std::string& out_dir,
-                const std::string& json_path);
-int cmd_bench(const std::string& cfg_tmpl, const std::string& transport, long periods,
+using Sets = std::vector<std::string>;
+int cmd_demo(const std::string& cfg_path, const Sets& sets, const std::string& out_dir, const std::string& json_path,
+             double record_s = 0);
+int cmd_latency(const std::string& cfg_path, const Sets& sets, double period_us, double seconds,
+                const std::string& out_dir, const std::string& json_path);
+int cmd_bench(const std::string& cfg_path, const Sets& sets, const std::string& transport, long periods,
               const std::string& out_dir, const std::string& json_path);
-int cmd_soak(const std::string& cfg_tmpl, long periods, const std::string& out_dir, const std::string& json_path,
-             double progress_s, long max_rss_growth_kib);
+int cmd_soak(const std::string& cfg_path, const Sets& sets, long periods, const std::string& out_dir,
+             const std::string& json_path, double progress_s, long max_rss_growth_kib);
 }  // namespace gyro::hil
 
 int main(int argc, char** argv) {
   CLI::App app{"gyro-hil: hardware-in-the-loop runs of the gyro emulator and runner"};
   app.require_subcommand(1);
-  std::string cfg = std::string(GYRO_HIL_SOURCE_DIR) + "/config/demo.toml", out = "out/demo", json_path;
-  double operate_s = 0.1;
+  std::string cfg = gyro::hil::default_config(), out = "out/demo", json_path;
+  std::vector<std::string> sets;
+  bool print_config = false, markdown = false;
+  std::string operate_s;
   auto* demo = app.add_subcommand("demo", "calibrate, trim and operate the emulated device over the bus");
   demo->add_option("--config", cfg, "template configuration (ports are replaced)");
   demo->add_option("--out", out, "output folder: bus.log (candump -L), report.json, process logs");
   demo->add_option("--json", json_path, "write the report here too");
-  demo->add_option("--operate-s", operate_s, "device seconds of OPERATE");
-  std::string demo_transport = "auto", iface = "vcan0";
-  demo->add_option("--transport", demo_transport, "auto (vcan0 when it exists, else udp) | udp | socketcan")
+  demo->add_option("--operate-s", operate_s, "device seconds of OPERATE (--set demo.operate_s=S)");
+  std::string demo_transport, iface;
+  demo->add_option("--transport", demo_transport, "auto (vcan0 when it exists, else udp) | udp | socketcan (--set demo.transport=T)")
       ->check(CLI::IsMember({"auto", "udp", "socketcan"}));
-  demo->add_option("--interface", iface, "SocketCAN interface");
+  demo->add_option("--interface", iface, "SocketCAN interface (--set bus.interface=I)");
   double period_us = 100, seconds = 5;
   std::string lat_out = "out/latency";
   auto* lat = app.add_subcommand("latency", "realtime mode: wake-up latency of both processes beside cyclictest");
@@ -70,14 +79,30 @@ int main(int argc, char** argv) {
   rec->add_option("--out", rec_out, "output folder: bus.log, process logs");
   rec->add_option("--transport", demo_transport, "auto | udp | socketcan")->check(CLI::IsMember({"auto", "udp", "socketcan"}));
   rec->add_option("--interface", iface, "SocketCAN interface");
+  for (CLI::App* sub : {demo, lat, bench, soak, rec}) {
+    sub->add_option("--set", sets, "table.key=value: override one configuration key, here and in the processes started (repeatable)");
+    sub->add_flag("--print-config", print_config, "print every key of the configuration with its default, unit, range and meaning");
+    sub->add_flag("--markdown", markdown, "with --print-config: as a markdown table (README.md's)");
+  }
   CLI11_PARSE(app, argc, argv);
   signal(SIGPIPE, SIG_IGN);
+  if (print_config) {
+    if (markdown) gyro::params::print_markdown(std::cout, gyro::hil::hil_tables());
+    else gyro::params::print_toml(std::cout, gyro::hil::hil_tables(), "gyro-hil configuration (gyro-hil demo --print-config)");
+    return 0;
+  }
+  // The demo's own options are [demo] and [bus] keys: as overrides, before --set's.
+  std::vector<std::string> demo_sets;
+  if (!operate_s.empty()) demo_sets.push_back("demo.operate_s=" + operate_s);
+  if (!demo_transport.empty()) demo_sets.push_back("demo.transport=" + demo_transport);
+  if (!iface.empty()) demo_sets.push_back("bus.interface=" + iface);
+  demo_sets.insert(demo_sets.end(), sets.begin(), sets.end());
   try {
-    if (*demo) return gyro::hil::cmd_demo(cfg, out, json_path, operate_s, demo_transport, iface);
-    if (*lat) return gyro::hil::cmd_latency(cfg, period_us, seconds, lat_out, json_path);
-    if (*bench) return gyro::hil::cmd_bench(cfg, transport, periods, bench_out, json_path);
-    if (*rec) return gyro::hil::cmd_demo(cfg, rec_out, json_path, operate_s, demo_transport, iface, record_s);
-    if (*soak) return gyro::hil::cmd_soak(cfg, soak_periods, soak_out, json_path, soak_progress_s, soak_growth_kib);
+    if (*demo) return gyro::hil::cmd_demo(cfg, demo_sets, out, json_path);
+    if (*lat) return gyro::hil::cmd_latency(cfg, sets, period_us, seconds, lat_out, json_path);
+    if (*bench) return gyro::hil::cmd_bench(cfg, sets, transport, periods, bench_out, json_path);
+    if (*rec) return gyro::hil::cmd_demo(cfg, demo_sets, rec_out, json_path, record_s);
+    if (*soak) return gyro::hil::cmd_soak(cfg, sets, soak_periods, soak_out, json_path, soak_progress_s, soak_growth_kib);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "gyro-hil: error: %s\n", e.what());
     return 2;

@@ -1,6 +1,8 @@
 #include "procs.hpp"
 
 #include "gyro/bus/udp_bus.hpp"
+#include "gyro/emulator/emulator_config.hpp"
+#include "gyro/runner/runner_config.hpp"
 
 #include <fcntl.h>
 #include <signal.h>
@@ -11,7 +13,6 @@
 #include <chrono>
 #include <cstring>
 #include <fstream>
-#include <regex>
 #include <sstream>
 #include <stdexcept>
 #include <thread>
@@ -63,22 +64,6 @@ json read_json(const fs::path& p) {
 
 fs::path exe_dir() { return fs::canonical("/proc/self/exe").parent_path(); }
 
-// The run's configuration: the template with the UDP ports replaced by free ones.
-void write_run_config(const fs::path& tmpl, const fs::path& out, const std::vector<std::uint16_t>& ports) {
-  std::string list;
-  for (std::size_t i = 0; i < ports.size(); ++i) list += (i ? ", " : "") + std::to_string(ports[i]);
-  std::ifstream in(tmpl);
-  if (!in) throw std::runtime_error(tmpl.string() + ": cannot open");
-  std::stringstream ss;
-  ss << in.rdbuf();
-  std::string text = ss.str();
-  const std::regex re(R"(udp_ports\s*=\s*\[[^\]]*\])");
-  const std::string repl = "udp_ports = [" + list + "]";
-  if (!std::regex_search(text, re)) throw std::runtime_error(tmpl.string() + ": [bus] needs udp_ports");
-  text = std::regex_replace(text, re, repl);
-  std::ofstream(out) << text;
-}
-
 std::vector<std::uint16_t> free_udp_ports(std::size_t n) {
   std::string err;
   const auto g = bus::UdpBus::open_group(n, err);
@@ -88,9 +73,81 @@ std::vector<std::uint16_t> free_udp_ports(std::size_t n) {
   return ports;
 }
 
-std::string two_node_template(const std::string& cfg) {
-  const fs::path p(cfg);
-  return p.filename() == "demo.toml" ? (p.parent_path() / "bench.toml").string() : cfg;
+const params::Table<DemoOptions>& demo_table() {
+  static const auto t = [] {
+    params::Table<DemoOptions> t("demo", "gyro-hil demo and record: the third node's run");
+    using D = DemoOptions;
+    t.text("transport", &D::transport, {"auto", "udp", "socketcan"},
+           "auto: SocketCAN on bus.interface when it opens and carries CAN FD, else the UDP bus");
+    t.real("operate_s", &D::operate_s, "s", params::positive(), "device seconds of OPERATE");
+    t.real("perturb_h_rel", &D::perturb_h_rel, "1", params::any(), "in-run perturbation h2/kn added during OPERATE");
+    t.real("perturb_alpha_deg", &D::perturb_alpha_deg, "deg", params::any(), "its axis");
+    t.real("perturb_at", &D::perturb_at, "1", params::between(0, 1), "when: this fraction of operate_s");
+    t.real("limit_s", &D::limit_s, "s", params::positive(), "wall seconds allowed to reach the end of OPERATE");
+    t.real("pass_h_rel_pct", &D::pass_h_rel_pct, "%", params::positive(), "pass: identified h/kn within this of the truth");
+    t.real("pass_alpha_deg", &D::pass_alpha_deg, "deg", params::positive(), "pass: identified alpha within this");
+    t.real("pass_angle_rel", &D::pass_angle_rel, "1", params::positive(), "pass: angle within this fraction of -int Omega dt");
+    return t;
+  }();
+  return t;
+}
+
+std::vector<const params::TableBase*> hil_tables() {
+  std::vector<const params::TableBase*> t = emu::emulator_tables();
+  t.push_back(&runner_table());
+  t.push_back(&demo_table());
+  return t;
+}
+
+HilConfig load_hil_config(const std::string& path, const std::vector<std::string>& sets) {
+  const params::Document doc = params::Document::load(path, params::parse_overrides(sets));
+  std::set<std::string> tables{"analyze"};
+  for (const auto* t : hil_tables()) tables.insert(t->name());
+  doc.check_tables(tables);
+  const emu::EmulatorConfig ec = emu::read_emulator_config(doc);
+  read_runner_setup(doc);
+  HilConfig c;
+  c.model = ec.model;
+  c.bus = ec.bus;
+  c.loop = bus::read_loop_config(doc);
+  doc.read(demo_table(), c.demo);
+  return c;
+}
+
+std::string default_config() { return std::string(GYRO_HIL_SOURCE_DIR) + "/config/gyro-hil.toml"; }
+
+std::vector<std::string> config_args(const std::string& path, const std::vector<std::string>& sets) {
+  std::vector<std::string> a{"--config", path};
+  for (const auto& s : sets) {
+    a.push_back("--set");
+    a.push_back(s);
+  }
+  return a;
+}
+
+std::vector<std::string> command(const fs::path& bin, const std::vector<std::string>& cfg_args,
+                                 const std::vector<std::string>& rest) {
+  std::vector<std::string> a{bin.string()};
+  a.insert(a.end(), cfg_args.begin(), cfg_args.end());
+  a.insert(a.end(), rest.begin(), rest.end());
+  return a;
+}
+
+std::string ports_set(const std::vector<std::uint16_t>& ports) {
+  std::string list;
+  for (std::size_t i = 0; i < ports.size(); ++i) list += (i ? ", " : "") + std::to_string(ports[i]);
+  return "bus.udp_ports=[" + list + "]";
+}
+
+std::vector<std::string> two_node_sets(const std::vector<std::string>& sets, const std::vector<std::uint16_t>& ports) {
+  // Later ones win.  x0_m first, a default the user may change: ringing from the start,
+  // so the integrator does real work from the first period.  The ports (held free for
+  // the children) and the transport last.
+  std::vector<std::string> s{"emulator.x0_m=1e-7"};
+  s.insert(s.end(), sets.begin(), sets.end());
+  s.push_back(ports_set(ports));
+  s.push_back("bus.transport=udp");
+  return s;
 }
 
 json last_json_line(const fs::path& log) {

@@ -1,5 +1,6 @@
 // Process helpers shared by the gyro-hil subcommands: start the emulator and the runner
-// as child processes, wait for them, and write a run's configuration with free ports.
+// as child processes, wait for them, and the configuration they run from (the one file
+// plus --set overrides; no run writes a configuration file of its own).
 #pragma once
 
 #include <sys/types.h>
@@ -10,7 +11,49 @@
 #include <string>
 #include <vector>
 
+#include "gyro/bus/bus_config.hpp"
+#include "gyro/model/config.hpp"
+#include "gyro/params/param_table.hpp"
+
 namespace gyro::hil {
+
+// The [demo] table: gyro-hil demo and record, the third node on the bus.
+struct DemoOptions {
+  std::string transport = "auto";  // auto | udp | socketcan (on bus.interface)
+  double operate_s = 0.1;          // device seconds of OPERATE
+  double perturb_h_rel = 0.01;     // AddPerturbation half way through OPERATE ...
+  double perturb_alpha_deg = 30;   // ... on this axis
+  double perturb_at = 0.5;         // ... at this fraction of operate_s
+  double limit_s = 600;            // wall seconds to reach the end of OPERATE
+  double pass_h_rel_pct = 0.05;    // pass: identified h/kn within this of the truth (% of kn)
+  double pass_alpha_deg = 0.05;    // pass: identified alpha within this
+  double pass_angle_rel = 0.01;    // pass: angle within this fraction of -int Omega dt
+};
+const params::Table<DemoOptions>& demo_table();
+// Every table of the one file, in order (what `gyro-hil ... --print-config` prints).
+std::vector<const params::TableBase*> hil_tables();
+
+struct HilConfig {
+  ModelConfig model;
+  bus::BusConfig bus;
+  bus::LoopConfig loop;
+  DemoOptions demo;
+};
+// Reads the file with `sets` as the processes will (each of their tables is checked here,
+// so a bad file or --set fails before anything starts).  Throws gyro::ConfigError.
+HilConfig load_hil_config(const std::string& path, const std::vector<std::string>& sets);
+// config/gyro-hil.toml of the source tree.
+std::string default_config();
+// --config PATH --set S... for a child process.
+std::vector<std::string> config_args(const std::string& path, const std::vector<std::string>& sets);
+// bin --config PATH --set S... rest...
+std::vector<std::string> command(const std::filesystem::path& bin, const std::vector<std::string>& cfg_args,
+                                 const std::vector<std::string>& rest);
+// "bus.udp_ports=[p0, p1, ...]".
+std::string ports_set(const std::vector<std::uint16_t>& ports);
+// Two nodes on `ports` (runner 0, emulator 1) and a ringing start: what bench, soak and
+// latency run.
+std::vector<std::string> two_node_sets(const std::vector<std::string>& sets, const std::vector<std::uint16_t>& ports);
 
 // posix_spawn with stdout and stderr to `log`.  Throws on failure.
 pid_t spawn(const std::vector<std::string>& args, const std::filesystem::path& log);
@@ -23,13 +66,7 @@ std::filesystem::path emulator_binary();
 std::filesystem::path runner_binary();
 // Ports free now on 127.0.0.1 (bound, then released for the children to bind).
 std::vector<std::uint16_t> free_udp_ports(std::size_t n);
-// The two-node template for `cfg` (config/demo.toml has three nodes: bench.toml beside it).
-std::string two_node_template(const std::string& cfg);
 // The last line of a tool's output that is a JSON object; discarded (is_discarded()) when
 // there is none or it does not parse.
 nlohmann::json last_json_line(const std::filesystem::path& log);
-// The template with [bus] udp_ports replaced by `ports`.
-void write_run_config(const std::filesystem::path& tmpl, const std::filesystem::path& out,
-                      const std::vector<std::uint16_t>& ports);
-
 }  // namespace gyro::hil

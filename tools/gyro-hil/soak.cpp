@@ -85,24 +85,23 @@ Progress read_progress(const fs::path& log) {
 
 }  // namespace
 
-int cmd_soak(const std::string& cfg_tmpl, long periods, const std::string& out_dir, const std::string& json_path,
+int cmd_soak(const std::string& cfg_path, const std::vector<std::string>& sets, long periods, const std::string& out_dir, const std::string& json_path,
              double progress_s, long max_rss_growth_kib) {
   const fs::path out(out_dir);
   fs::create_directories(out);
-  const std::string tmpl = two_node_template(cfg_tmpl);
   const std::vector<std::uint16_t> ports = free_udp_ports(2);
-  const fs::path cfg = out / "soak-run.toml";
-  write_run_config(tmpl, cfg, ports);
+  const std::vector<std::string> run = config_args(cfg_path, two_node_sets(sets, ports));
+  load_hil_config(cfg_path, two_node_sets(sets, ports));  // a bad file or --set fails here, before any process
   const long progress_every = std::max(1000L, std::min(periods / 20, 200000L));
   std::fprintf(stderr, "soak: emulator + runner, %ld lockstep periods over udp 127.0.0.1:%u,%u\n", periods,
                ports[0], ports[1]);
   const auto t0 = Clock::now();
-  const pid_t emu = spawn({emulator_binary().string(), "--config", cfg.string(), "--stats-json",
-                           (out / "emulator.json").string(), "--max-periods", std::to_string(periods + 1000)},
+  const pid_t emu = spawn(command(emulator_binary(), run, {"--stats-json",
+                           (out / "emulator.json").string(), "--max-periods", std::to_string(periods + 1000)}),
                           out / "emulator.out");
-  const pid_t rt = spawn({runner_binary().string(), "--config", cfg.string(), "--json", (out / "runner.json").string(),
+  const pid_t rt = spawn(command(runner_binary(), run, {"--json", (out / "runner.json").string(),
                           "--max-periods", std::to_string(periods), "--progress-every",
-                          std::to_string(progress_every)},
+                          std::to_string(progress_every)}),
                          out / "runner.out");
   auto seconds = [&] { return std::chrono::duration<double>(Clock::now() - t0).count(); };
   // Memory at the start: after a warm-up (the first progress line, or 1 s), when both

@@ -254,8 +254,11 @@ int cmd_paper(const std::string& json_path, const std::string& plots_dir, int ru
   return 0;
 }
 
-int cmd_scenario(const std::string& cfg_path, const std::string& case_s, const std::string& json_path) {
-  const ModelConfig cfg = load_model_config(cfg_path);
+int cmd_scenario(const std::string& cfg_path, const std::vector<std::string>& sets, const std::string& case_s,
+                 const std::string& json_path) {
+  // The one configuration file serves every program: the tables of the others are theirs.
+  const ModelConfig cfg = load_model_config(cfg_path, {"bus", "loop", "emulator", "runner", "demo", "analyze"},
+                                            params::parse_overrides(sets));
   sim::PaperSetup ps;
   ps.h_rel = cfg.device.h_N_per_m / cfg.device.kn_N_per_m;
   ps.alpha_deg = rad2deg(cfg.device.alpha_rad);
@@ -297,13 +300,24 @@ int main(int argc, char** argv) {
   paper->add_option("--runs", runs, "noisy records in the noise study")->check(CLI::Range(2, 100000));
   paper->add_option("--seed", seed, "noise seed");
   auto* scen = app.add_subcommand("scenario", "run one Fig. 11 case on a configured device");
-  scen->add_option("config", cfg_path, "TOML configuration ([device], [electrodes], [rotation])")->required();
+  std::vector<std::string> sets;
+  bool print_config = false, markdown = false;
+  scen->add_option("config", cfg_path, "TOML configuration ([device], [electrodes], [rotation])");
+  scen->add_option("--set", sets, "table.key=value: override one configuration key (repeatable)");
+  scen->add_flag("--print-config", print_config, "print every key of [device], [electrodes], [rotation] and exit");
+  scen->add_flag("--markdown", markdown, "with --print-config: as a markdown table");
   scen->add_option("--case", case_s, "a..f (default f: dual stage)");
   scen->add_option("--json", json_path, "write the result as JSON");
   CLI11_PARSE(app, argc, argv);
   try {
     if (*paper) return cmd_paper(json_path, plots_dir, runs, seed);
-    if (*scen) return cmd_scenario(cfg_path, case_s, json_path);
+    if (*scen && print_config) {
+      if (markdown) params::print_markdown(std::cout, model_tables());
+      else params::print_toml(std::cout, model_tables(), "gyro-sim scenario configuration (gyro-sim scenario --print-config)");
+      return 0;
+    }
+    if (*scen && cfg_path.empty()) throw std::invalid_argument("scenario: a configuration file is required");
+    if (*scen) return cmd_scenario(cfg_path, sets, case_s, json_path);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "gyro-sim: error: %s\n", e.what());
     return 2;

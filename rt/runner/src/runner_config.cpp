@@ -6,18 +6,101 @@
 
 namespace gyro {
 
+const params::Table<RunnerConfig>& runner_table() {
+  static const auto t = [] {
+    params::Table<RunnerConfig> t("runner", "gyro-rt: calibration, trim and operation of the device over the bus");
+    using R = RunnerConfig;
+    using params::nonneg;
+    using params::positive;
+    t.integer<std::size_t>("node", &R::node, "", params::between(0, 999999), "this node's index in bus.udp_ports");
+    t.real("noise_m", &R::noise_m, "m", positive(), "expected sensor noise (estimator)");
+    t.real("voltage_limit_V", &R::voltage_limit_V, "V", positive(), "no electrode is ever commanded beyond this");
+    // A margin <= 0 would let a trim leave the tuned stiffness at or below zero (pull-in).
+    t.real("trim_margin_N_per_m", &R::trim_margin_N_per_m, "N/m", positive(), "refuse trims leaving less tuned stiffness");
+    t.real("sample_deadline_s", &R::sample_deadline_s, "s", positive(), "no valid sample for this long: FAULT");
+    t.real("lockstep_retry_s", &R::lockstep_retry_s, "s", nonneg(),
+           "lockstep: no new sample this long after our drive: send it again (0: never)");
+    t.real("settle_s", &R::settle_s, "s", nonneg(), "calibration: at 0 V before anything (front-end offset)");
+    t.real("deflect_x_m", &R::deflect_x_m, "m", positive(), "calibration: deflect-and-release amplitude");
+    t.real("ramp_s", &R::ramp_s, "s", positive(), "calibration: quasi-static ramp of the deflecting force");
+    t.real("record_s", &R::record_s, "s", positive(), "identification record (alpha std ~ T^-1/2, f ~ T^-3/2)");
+    t.real("verify_deflect_m", &R::verify_deflect_m, "m", positive(), "verification deflection after the trim");
+    t.real("verify_record_s", &R::verify_record_s, "s", positive(), "verification record");
+    t.real("max_residual_h_rel", &R::max_residual_h_rel, "1", positive(), "verification: worse residual h/kn: FAULT");
+    t.real("operate_amplitude_m", &R::operate_amplitude_m, "m", positive(), "operate: pattern amplitude");
+    t.real("quiet_s", &R::quiet_s, "s", nonneg(), "operate: damp residual motion this long before exciting the pattern");
+    t.real("quiet_rate_per_s", &R::quiet_rate_per_s, "1/s", nonneg(), "... at this velocity-feedback decay rate");
+    t.real("energy_rate_per_s", &R::energy_rate_per_s, "1/s", nonneg(), "amplitude loop (eq. 28, sign corrected); 0: off");
+    t.real("estimator_accel_noise_m_per_s2", &R::estimator_accel_noise_m_per_s2, "m/s^2", positive(),
+           "estimator process noise: too low biases P under rotation, too high passes sensor noise on");
+    t.real("feedback_rate_per_s", &R::feedback_rate_per_s, "1/s", positive(), "quadrature loop: ellipticity decay rate");
+    t.real("v_feedback_max_V", &R::v_feedback_max_V, "V", positive(), "largest quadrature feedback voltage");
+    t.flag("auto_operate", &R::auto_operate, "TRIM done: OPERATE without a command");
+    t.integer<int>("status_every", &R::status_every, "periods", params::between(1, 1e9), "periods between Status frames (and on change)");
+    t.integer<int>("angle_every", &R::angle_every, "periods", params::between(1, 1e9), "periods between AngleOutput frames");
+    t.rule([](const RunnerConfig& c, const params::Check& check) {
+      // Checked before any cast: a huge record_s * rate as size_t is UB (and no record fits).
+      const double rec = std::ceil(std::max(c.record_s, c.verify_record_s) * c.control_rate_Hz);
+      if (!(rec >= 0 && rec <= 1e8))
+        check.fail(c.record_s >= c.verify_record_s ? "record_s" : "verify_record_s",
+                   "times loop.control_rate_Hz must be at most 1e8 samples");
+    });
+    return t;
+  }();
+  return t;
+}
+
 void validate(const RunnerConfig& cfg) {
   cfg.nominal.validate();
-  if (!(cfg.control_rate_Hz > 0)) throw std::invalid_argument("runner: control_rate_Hz must be > 0");
-  if (!(cfg.voltage_limit_V > 0)) throw std::invalid_argument("runner: voltage_limit_V must be > 0");
-  // A margin <= 0 would let a trim leave the tuned stiffness at or below zero (pull-in).
-  if (!(cfg.trim_margin_N_per_m > 0 && std::isfinite(cfg.trim_margin_N_per_m)))
-    throw std::invalid_argument("runner: trim_margin_N_per_m must be finite and > 0");
-  if (!(cfg.lockstep_retry_s >= 0)) throw std::invalid_argument("runner: lockstep_retry_s must be >= 0");
-  // Checked before the cast: a huge record_s * rate as size_t is UB (and no record fits).
-  const double rec_samples = std::ceil(std::max(cfg.record_s, cfg.verify_record_s) * cfg.control_rate_Hz);
-  if (!(rec_samples >= 0 && rec_samples <= 1e8))
-    throw std::invalid_argument("runner: record_s * control_rate_Hz must be at most 1e8 samples");
+  if (!(cfg.control_rate_Hz > 0 && std::isfinite(cfg.control_rate_Hz)))
+    throw std::invalid_argument("loop.control_rate_Hz: must be finite and > 0");
+  runner_table().validate(cfg);
+}
+
+std::vector<const params::TableBase*> runner_tables() {
+  auto t = model_tables();
+  t.push_back(&bus::bus_table());
+  t.push_back(&bus::loop_table());
+  t.push_back(&runner_table());
+  return t;
+}
+
+RunnerSetup read_runner_setup(const params::Document& doc) {
+  RunnerSetup s;
+  const ModelConfig mc = read_model_config(doc);
+  RunnerConfig& rc = s.runner;
+  rc.nominal = mc.device;
+  // The runner knows the nominal device only: its anisoelasticity is what it measures.
+  rc.nominal.h_N_per_m = 0;
+  rc.nominal.alpha_rad = 0;
+  rc.nominal.perturb_h_N_per_m = 0;
+  s.bus = bus::read_bus_config(doc);
+  s.loop = bus::read_loop_config(doc);
+  rc.control_rate_Hz = s.loop.control_rate_Hz;
+  rc.lockstep = s.loop.lockstep();
+  doc.read(runner_table(), rc);  // after the loop: its rules use the control rate
+  if (s.bus.transport == "udp" && rc.node >= s.bus.udp_ports.size())
+    throw ConfigError(doc.where("runner", "node") + ": runner.node: must index bus.udp_ports (" +
+                      std::to_string(s.bus.udp_ports.size()) + " ports, got " + std::to_string(rc.node) + ")");
+  return s;
+}
+
+namespace {
+RunnerSetup read_checked(const params::Document& doc) {
+  std::set<std::string> tables = kRunnerSkips;
+  for (const auto* t : runner_tables()) tables.insert(t->name());
+  doc.check_tables(tables);
+  return read_runner_setup(doc);
+}
+}  // namespace
+
+RunnerSetup parse_runner_setup(const std::string& text, const std::string& source,
+                               const std::vector<params::Override>& overrides) {
+  return read_checked(params::Document(text, source, overrides));
+}
+
+RunnerSetup load_runner_setup(const std::string& path, const std::vector<params::Override>& overrides) {
+  return read_checked(params::Document::load(path, overrides));
 }
 
 }  // namespace gyro

@@ -3,25 +3,8 @@
 // unknown key, a wrong type, an ID outside its width, duplicate IDs or a mapping that is
 // not a permutation is a gyro::ConfigError naming the file, line and key.
 //
-//   [bus]
-//   transport = "udp"            # "udp" (cannelloni v2 framing on loopback) | "socketcan"
-//   interface = "vcan0"          # SocketCAN interface; also the name in candump logs
-//   udp_host = "127.0.0.1"
-//   udp_ports = [47100, 47101]   # one port per node; every node sends to all the others
-//   extended_ids = false         # 29-bit identifiers
-//   brs = true                   # send FD frames with bit rate switch
-//   command_id = 0x050           # IDs: lower = higher priority on a physical bus
-//   drive_id = 0x110
-//   sample_id = 0x120
-//   status_id = 0x200
-//   params_id = 0x210
-//   angle_id = 0x220
-//   capacitance_lsb_fF = 1e-6    # C_fF = raw * lsb + offset (int32 raw on the wire)
-//   capacitance_offset_fF = 0.0
-//   voltage_lsb_V = 1e-6         # V = raw * lsb (int32 raw on the wire)
-//   voltage_limit_V = 50.0       # |V| beyond this is OutOfRange (encode and decode)
-//   sense_map = [0,1,2,3,4,5,6,7] # wire slot k carries electrode sense_map[k]
-//   drive_map = [0,1,2,3,4,5,6,7] # (electrodes 0..3 = x1..x4, 4..7 = y1..y4)
+// The keys, defaults, units and ranges are declared once, in bus_table() (bus_config.cpp);
+// `gyro-rt --print-config` prints them and README.md's "Parameters" lists them.
 #pragma once
 
 #include <array>
@@ -29,7 +12,7 @@
 #include <string>
 #include <vector>
 
-namespace toml { inline namespace v3 { class table; } }
+#include "gyro/params/param_table.hpp"
 
 namespace gyro::bus {
 
@@ -58,11 +41,24 @@ struct BusConfig {
   std::array<std::uint8_t, 8> drive_map{0, 1, 2, 3, 4, 5, 6, 7};
 };
 
+// The `[loop]` table: how the two processes on the bus keep time.  Both the runner and the
+// emulator read it, so the period they agree on is written once.
+struct LoopConfig {
+  std::string mode = "lockstep";   // "lockstep" | "realtime"
+  double control_rate_Hz = 200e3;  // one sample and one drive frame per period
+  double time_scale = 1.0;         // realtime: device seconds per wall second
+  bool lockstep() const { return mode == "lockstep"; }
+};
+
+const params::Table<BusConfig>& bus_table();
+const params::Table<LoopConfig>& loop_table();
+// Reads [bus] / [loop] of a document (absent: the defaults).  Throws gyro::ConfigError.
+BusConfig read_bus_config(const params::Document& doc);
+LoopConfig read_loop_config(const params::Document& doc);
+
 // Reads the `[bus]` table of a TOML document (other tables are left to their owners);
 // no `[bus]` table gives the defaults.  Throws gyro::ConfigError.
 BusConfig parse_bus_config(const std::string& toml_text, const std::string& source);
 BusConfig load_bus_config(const std::string& path);
-// Reads one already parsed `[bus]` table.
-BusConfig read_bus_table(const toml::table& bus, const std::string& source);
 
 }  // namespace gyro::bus

@@ -1,13 +1,23 @@
-// The runner's parameters ([runner] in the configuration file) and their validation.
+// The runner's parameters ([runner] in the configuration file), their validation, and the
+// reader of the whole document gyro-rt runs from.
 #pragma once
 
+#include <cstddef>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "gyro/bus/bus_config.hpp"
+#include "gyro/model/config.hpp"
 #include "gyro/model/device.hpp"
 
 namespace gyro {
 
+// Every field but `nominal`, `control_rate_Hz` and `lockstep` is a key of [runner] (see
+// runner_table()); those three come from [device]/[electrodes] and [loop].
 struct RunnerConfig {
   DeviceParams nominal;              // m, nominal kn and the electrode geometry
-  double control_rate_Hz = 200e3;    // one sample and one drive frame per period
+  double control_rate_Hz = 200e3;    // [loop]: one sample and one drive frame per period
   double noise_m = 1e-9;             // expected sensor noise (estimator)
   double voltage_limit_V = 20.0;     // no electrode is ever commanded beyond this
   double trim_margin_N_per_m = 0.05; // refuse trims leaving less tuned stiffness (must be > 0)
@@ -42,9 +52,31 @@ struct RunnerConfig {
   bool lockstep = true;
   int status_every = 2000;           // periods between Status frames (and on change)
   int angle_every = 200;             // periods between AngleOutput frames
+  std::size_t node = 0;              // this node's index in bus.udp_ports (gyro-rt)
 };
 
-// Throws std::invalid_argument naming the field when a value is outside its range.
+const params::Table<RunnerConfig>& runner_table();
+
+// Throws std::invalid_argument naming the field when a value is outside its range: the
+// ranges of runner_table(), the nominal device, and the control rate.
 void validate(const RunnerConfig& cfg);
+
+// What gyro-rt runs from: the runner's parameters with the nominal device and the loop
+// filled in, the bus, and the loop.
+struct RunnerSetup {
+  RunnerConfig runner;
+  bus::BusConfig bus;
+  bus::LoopConfig loop;
+};
+// The tables of the runner's file, in order: [device] [electrodes] [rotation] [bus]
+// [loop] [runner].
+std::vector<const params::TableBase*> runner_tables();
+// Top-level tables the runner leaves to the other programs.
+inline const std::set<std::string> kRunnerSkips{"emulator", "demo", "analyze"};
+RunnerSetup read_runner_setup(const params::Document& doc);
+// Throws gyro::ConfigError naming file, line (or the --set argument) and field.
+RunnerSetup parse_runner_setup(const std::string& text, const std::string& source,
+                               const std::vector<params::Override>& overrides = {});
+RunnerSetup load_runner_setup(const std::string& path, const std::vector<params::Override>& overrides = {});
 
 }  // namespace gyro
