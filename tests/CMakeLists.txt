@@ -26,18 +26,64 @@ add_test(NAME layering COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/laye
          ${PROJECT_SOURCE_DIR} --self-test)
 set_tests_properties(layering PROPERTIES LABELS unit TIMEOUT 60)
 
-# Command-line behaviour of gyro-sim: bad configuration gets a clear error naming the field.
+# Command-line behaviour on bad configuration: exit code 2 AND an error naming the file,
+# line and field (tests/cli/expect.py checks both; a crash printing the words fails).
 set(BAD ${CMAKE_CURRENT_SOURCE_DIR}/data/bad)
+set(EXPECT /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/expect.py)
+set(HIL_TOML ${PROJECT_SOURCE_DIR}/config/gyro-hil.toml)
 foreach(case negative_mass:m_kg zero_gap:d_m nan_stiffness:kn_N_per_m unknown_key:kn_N_per_mm)
   string(REPLACE ":" ";" parts ${case})
   list(GET parts 0 file)
   list(GET parts 1 field)
-  add_test(NAME cli_bad_config_${file} COMMAND gyro-sim scenario ${BAD}/${file}.toml)
-  set_tests_properties(cli_bad_config_${file} PROPERTIES LABELS cli
-    PASS_REGULAR_EXPRESSION "gyro-sim: error: .*${field}")
+  add_test(NAME cli_bad_config_${file} COMMAND ${EXPECT} --rc 2 --stderr "gyro-sim: error: .*${file}.toml:[0-9]+: .*${field}"
+           -- $<TARGET_FILE:gyro-sim> scenario ${BAD}/${file}.toml)
+  add_test(NAME cli_bad_config_emulator_${file} COMMAND ${EXPECT} --rc 2 --stderr "gyro-emulator: error: .*${file}.toml:[0-9]+: .*${field}"
+           -- $<TARGET_FILE:gyro-emulator> --config ${BAD}/${file}.toml)
+  add_test(NAME cli_bad_config_rt_${file} COMMAND ${EXPECT} --rc 2 --stderr "gyro-rt: error: .*${file}.toml:[0-9]+: .*${field}"
+           -- $<TARGET_FILE:gyro-rt> --config ${BAD}/${file}.toml)
+  set_tests_properties(cli_bad_config_${file} cli_bad_config_emulator_${file} cli_bad_config_rt_${file}
+    PROPERTIES LABELS cli)
 endforeach()
-add_test(NAME cli_missing_config COMMAND gyro-sim scenario ${BAD}/does_not_exist.toml)
-set_tests_properties(cli_missing_config PROPERTIES LABELS cli PASS_REGULAR_EXPRESSION "cannot open")
+add_test(NAME cli_missing_config COMMAND ${EXPECT} --rc 2 --stderr "does_not_exist.toml: cannot open"
+         -- $<TARGET_FILE:gyro-sim> scenario ${BAD}/does_not_exist.toml)
+add_test(NAME cli_missing_config_rt COMMAND ${EXPECT} --rc 2 --stderr "does_not_exist.toml: cannot open"
+         -- $<TARGET_FILE:gyro-rt> --config ${BAD}/does_not_exist.toml)
+# --set: typed and checked by the same tables, errors naming the argument and the key.
+add_test(NAME cli_set_range_rt COMMAND ${EXPECT} --rc 2
+         --stderr "--set runner.trim_margin_N_per_m=-1: runner.trim_margin_N_per_m: must be > 0"
+         -- $<TARGET_FILE:gyro-rt> --config ${HIL_TOML} --set runner.trim_margin_N_per_m=-1)
+add_test(NAME cli_set_unknown_key_rt COMMAND ${EXPECT} --rc 2 --stderr "--set runner.bogus=1: runner.bogus: unknown key"
+         -- $<TARGET_FILE:gyro-rt> --config ${HIL_TOML} --set runner.bogus=1)
+add_test(NAME cli_set_syntax_rt COMMAND ${EXPECT} --rc 2 --stderr "--set runner: expected table.key=value"
+         -- $<TARGET_FILE:gyro-rt> --config ${HIL_TOML} --set runner)
+add_test(NAME cli_set_unknown_table_emulator COMMAND ${EXPECT} --rc 2 --stderr "--set lop.mode=realtime: lop: unknown table"
+         -- $<TARGET_FILE:gyro-emulator> --config ${HIL_TOML} --set lop.mode=realtime)
+add_test(NAME cli_set_type_emulator COMMAND ${EXPECT} --rc 2 --stderr "--set emulator.seed=1.5: emulator.seed: must be an integer"
+         -- $<TARGET_FILE:gyro-emulator> --config ${HIL_TOML} --set emulator.seed=1.5)
+add_test(NAME cli_set_choice_loop COMMAND ${EXPECT} --rc 2 --stderr "loop.mode: must be \"lockstep\" or \"realtime\""
+         -- $<TARGET_FILE:gyro-emulator> --config ${HIL_TOML} --set loop.mode=fast)
+add_test(NAME cli_set_sim COMMAND ${EXPECT} --rc 2 --stderr "gyro-sim: error: --set device.m_kg=0: device.m_kg: must be > 0"
+         -- $<TARGET_FILE:gyro-sim> scenario ${HIL_TOML} --set device.m_kg=0)
+add_test(NAME cli_set_analyze COMMAND ${EXPECT} --rc 2 --stderr "gyro-analyze: error: --set bus.sample_id=0x110: bus.sample_id: duplicate frame ID"
+         -- $<TARGET_FILE:gyro-analyze> discrepancy ${HIL_TOML} --config ${HIL_TOML} --set bus.sample_id=0x110)
+# gyro-hil checks the file and its --set before starting any process.
+add_test(NAME cli_set_hil_demo COMMAND ${EXPECT} --rc 2 --stderr "gyro-hil: error: --set demo.operate_s=-1: demo.operate_s: must be > 0"
+         -- $<TARGET_FILE:gyro-hil> demo --out ${CMAKE_CURRENT_BINARY_DIR}/cli_set_hil_demo --set demo.operate_s=-1)
+add_test(NAME cli_set_hil_bench COMMAND ${EXPECT} --rc 2 --stderr "gyro-hil: error: --set runner.status_every=0: runner.status_every: must be an integer in 1"
+         -- $<TARGET_FILE:gyro-hil> bench --periods 100 --out ${CMAKE_CURRENT_BINARY_DIR}/cli_set_hil_bench --set runner.status_every=0)
+add_test(NAME cli_print_config COMMAND ${EXPECT} --rc 0 --stdout "[[]loop[]].*control_rate_Hz = 200000.0.*[[]runner[]]"
+         -- $<TARGET_FILE:gyro-rt> --print-config)
+set_tests_properties(cli_missing_config cli_missing_config_rt cli_set_range_rt cli_set_unknown_key_rt cli_set_syntax_rt
+  cli_set_unknown_table_emulator cli_set_type_emulator cli_set_choice_loop cli_set_sim cli_set_analyze
+  cli_set_hil_demo cli_set_hil_bench cli_print_config PROPERTIES LABELS cli)
+# The parameter tables themselves, and README.md's table generated from them.
+add_executable(test_params params/test_params.cpp)
+target_link_libraries(test_params PRIVATE gyro_runner gyro_emulator GTest::gtest_main)
+target_compile_definitions(test_params PRIVATE GYRO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+gtest_discover_tests(test_params DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
+add_test(NAME params_readme_table COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/params/check_readme_table.py
+         $<TARGET_FILE:gyro-hil> ${PROJECT_SOURCE_DIR}/README.md)
+set_tests_properties(params_readme_table PROPERTIES LABELS unit TIMEOUT 60)
 # The paper study end to end, with its JSON report checked by an independent reader.
 add_test(NAME cli_paper_report
   COMMAND ${CMAKE_COMMAND} -E env /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/check_paper_report.py

@@ -16,8 +16,11 @@ namespace {
 std::string real_text(double v) {
   if (std::isnan(v)) return "nan";
   if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
-  char buf[64];
-  const auto r = std::to_chars(buf, buf + sizeof buf, v);
+  // Fixed notation where a human writes it (200000.0, 0.05), else scientific (1e-09).
+  const double a = std::abs(v);
+  const auto fmt = (a == 0 || (a >= 1e-4 && a < 1e7)) ? std::chars_format::fixed : std::chars_format::scientific;
+  char buf[400];
+  const auto r = std::to_chars(buf, buf + sizeof buf, v, fmt);
   std::string s(buf, r.ptr);
   if (s.find_first_of(".e") == std::string::npos) s += ".0";
   return s;
@@ -25,8 +28,12 @@ std::string real_text(double v) {
 
 // Shortest round-trip text, as a human writes it (bounds: "0", "65535", "0.5").
 std::string int_text(double v) {
-  char buf[64];
-  const auto r = std::to_chars(buf, buf + sizeof buf, v);
+  if (std::isnan(v)) return "nan";
+  if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
+  const double a = std::abs(v);
+  const auto fmt = (a == 0 || (a >= 1e-4 && a < 1e16)) ? std::chars_format::fixed : std::chars_format::scientific;
+  char buf[400];
+  const auto r = std::to_chars(buf, buf + sizeof buf, v, fmt);
   return std::string(buf, r.ptr);
 }
 
