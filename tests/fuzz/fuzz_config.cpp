@@ -1,13 +1,13 @@
 // libFuzzer target: the TOML configuration readers on one document, as gyro-rt and
 // gyro-emulator read their file: gyro::parse_model_config (with the other components'
-// tables allowed), gyro::bus::parse_bus_config and gyro::emu::parse_emulator_config.
+// tables allowed), gyro::bus::parse_bus_config, gyro::emu::parse_emulator_config and
+// gyro::parse_runner_setup (gyro-rt's reader, [runner] and [loop] included).
 // Defined reaction: a value or a gyro::ConfigError naming the source; any other
 // exception escapes and libFuzzer reports it as a crash.
 // Invariants on success: the device passes DeviceParams::validate(); the bus IDs are
 // distinct and the electrode maps permutations (the codec tells every frame type apart);
-// an Emulator accepts the emulator configuration (documented in emulator.hpp).
-// gyro-rt's [runner] table reader is a static function of rt/gyro-rt/main.cpp and is not
-// reachable from here.
+// an Emulator accepts the emulator configuration (documented in emulator.hpp); the
+// runner's configuration passes validate(), as the Runner's constructor requires.
 #include <array>
 #include <cstddef>
 #include <cstdint>
@@ -18,6 +18,7 @@
 #include "gyro/bus/codec.hpp"
 #include "gyro/model/config.hpp"
 #include "gyro/emulator/emulator.hpp"
+#include "gyro/runner/runner_config.hpp"
 
 using namespace gyro;
 
@@ -72,6 +73,14 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     c.model.device.validate();
     const emu::Emulator emulator(c);  // "configs from parse_emulator_config are always accepted"
     (void)emulator;
+  } catch (const ConfigError& e) {
+    FUZZ_CHECK(names_source(e));
+  }
+
+  try {
+    const RunnerSetup r = parse_runner_setup(text, kSource);
+    check_bus(r.bus);
+    validate(r.runner);  // std::invalid_argument here escapes: a reader/validation mismatch
   } catch (const ConfigError& e) {
     FUZZ_CHECK(names_source(e));
   }
