@@ -66,17 +66,26 @@ def draw(effects, qr, seed):
 
 
 def config_text(source, device, noise, seed, transport):
-    """config/demo.toml with the drawn [device], no rotation, and the runner recording long."""
-    with open(os.path.join(source, "config", "demo.toml")) as f:
+    """config/gyro-hil.toml with the drawn [device], no rotation, and the runner recording long."""
+    with open(os.path.join(source, "config", "gyro-hil.toml")) as f:
         text = f.read()
     dev = "[device]\nm_kg = %r\nkn_N_per_m = %r\n" % (M, KN) + "".join("%s = %r\n" % kv for kv in device.items())
-    text = re.sub(r"\[device\].*?(?=\n\[electrodes\])", dev.rstrip("\n"), text, flags=re.S)
-    text = re.sub(r"rate_rad_per_s = [0-9.]+", "rate_rad_per_s = 0.0", text)
-    text = re.sub(r"noise_m = 1e-9 ", "noise_m = %r " % noise, text)
-    text = re.sub(r"\nseed = 1\n", "\nseed = %d\n" % seed, text)
-    text = re.sub(r"x0_m = 0.0", "x0_m = %r" % (A if transport == "csv" else 0.0), text)
+
+    def sub1(pattern, repl, text, flags=0):
+        # Each edit must hit exactly once: a pattern that no longer matches the file would
+        # otherwise leave the record drawn with the file's defaults, silently.
+        out, n = re.subn(pattern, lambda m: repl, text, count=1, flags=flags)
+        if n != 1:
+            raise SystemExit("config/gyro-hil.toml: no match for %r" % pattern)
+        return out
+
+    text = sub1(r"^\[device\].*?(?=\n\[electrodes\])", dev.rstrip("\n"), text, re.S | re.M)
+    text = sub1(r"(?m)^rate_rad_per_s = [0-9.]+", "rate_rad_per_s = 0.0", text)
+    text = sub1(r"(?m)^noise_m = 1e-9\b", "noise_m = %r" % noise, text)
+    text = sub1(r"(?m)^seed = 1\b", "seed = %d" % seed, text)
+    text = sub1(r"(?m)^x0_m = 0\.0\b", "x0_m = %r" % (A if transport == "csv" else 0.0), text)
     # The runner's calibration record outlasts the recording: the log is settle, ramp and ring-down.
-    text = text.replace("[runner]\n", "[runner]\nrecord_s = 0.5\ndeflect_x_m = %r\n" % A, 1)
+    text = sub1(r"(?m)^\[runner\][^\n]*\n", "[runner]\nrecord_s = 0.5\ndeflect_x_m = %r\n" % A, text)
     return text
 
 
