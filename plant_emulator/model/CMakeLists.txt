@@ -4,6 +4,8 @@ add_library(gyro_model
   src/device.cpp
   src/electrostatics.cpp
   src/rotation.cpp
+  src/motion.cpp
+  src/lawson.cpp
   src/plant.cpp
   src/integrator.cpp
   src/readout.cpp

@@ -8,9 +8,10 @@
 #include <mutex>
 #include <sstream>
 #include <unsupported/Eigen/NonLinearOptimization>
-#include <unsupported/Eigen/MatrixFunctions>
 
 #include "gyro/identification/identification.hpp"
+#include "gyro/model/lawson.hpp"
+#include "gyro/model/motion.hpp"
 
 namespace gyro {
 
@@ -53,62 +54,18 @@ double ModelParams::Q(double m_kg) const {
 namespace {
 
 using Vec4 = Eigen::Vector4d;
-using Mat4 = Eigen::Matrix4d;
 
-// The model split for an integrating-factor (Lawson) Runge-Kutta scheme: the linear,
-// constant part u' = A u (stiffness K0, damping D, rotation) is propagated exactly by
-// matrix exponentials; RK4 integrates only the small remainder g (drift, cubic spring,
-// amplitude-dependent damping, electrode forces) in the frame of the linear motion.  The
-// paper's model on a free record is therefore exact, and an extension's error scales
-// with the extension itself.
-struct Dynamics {
-  double m = 0, dk_per_s = 0, k3 = 0, mu = 0;
-  Eigen::Matrix2d K0, D;
-  const ElectrodeGeometry* el = nullptr;
-  bool nonlinear = false;  // any of dk, k3, mu non-zero
-
-  Mat4 A(double W) const {
-    Mat4 a = Mat4::Zero();
-    a.block<2, 2>(0, 2).setIdentity();
-    a.block<2, 2>(2, 0) = -K0 / m + W * W * Eigen::Matrix2d::Identity();
-    Eigen::Matrix2d J;
-    J << 0, -1, 1, 0;
-    a.block<2, 2>(2, 2) = -D - 2.0 * W * J;
-    return a;
-  }
-  // The remainder (acceleration only), with the voltages V (nullptr: 0 V).
-  Eigen::Vector2d g(const Vec4& u, double t, const ElectrodeVoltages* V) const {
-    const Eigen::Vector2d q = u.head<2>(), v = u.tail<2>();
-    Eigen::Vector2d a = Eigen::Vector2d::Zero();
-    if (nonlinear) {
-      const double r2 = q.squaredNorm();
-      a = -(dk_per_s * t + k3 * r2) / m * q - mu * r2 * (D * v);
-    }
-    if (V) a += electrostatic_force(*el, q, *V) / m;
-    return a;
-  }
-};
-
-// Exact propagators over a step h and h/2 at rate W, recomputed only when (h, W) change.
-struct Propagator {
+// Exact propagators over a sub-step hs at rate W, recomputed only when (hs, W) change.
+struct CachedPropagator {
   double h = -1, W = 0;
-  Mat4 E1, E2;  // exp(A h/2), exp(A h)
-  void update(const Dynamics& dyn, double h_new, double W_new) {
+  LinearPropagator P;
+  void update(const MotionCoefficients& c, double h_new, double W_new) {
     // Sample times read from a file or a bus carry rounding (ns ticks, decimal digits):
     // steps equal to 1e-9 are one step, so the exponential is computed once per record.
     if (std::abs(h_new - h) <= 1e-9 * h && W_new == W) return;
     h = h_new;
     W = W_new;
-    // In SI units A mixes w^2 ~ 4e9 with 1: the Pade/squaring of exp() then loses ~1e-9
-    // per step (a phase noise the optimiser sees as a rough cost).  Velocities in units
-    // of w make A ~ w, and the exponential accurate to rounding.
-    const double w = std::sqrt(std::abs(dyn.K0.trace()) / (2 * dyn.m)) + std::abs(W) + 1.0;
-    Vec4 sc;
-    sc << 1, 1, 1 / w, 1 / w;  // z = S u
-    const Mat4 As = sc.asDiagonal() * dyn.A(W) * sc.cwiseInverse().asDiagonal();
-    const Mat4 Es = (As * (0.5 * h)).exp();
-    E1 = sc.cwiseInverse().asDiagonal() * Es * sc.asDiagonal();
-    E2 = E1 * E1;
+    P.set(linear_system(c, W, true), linear_frequency_scale(c, W), h);
   }
 };
 
@@ -116,14 +73,6 @@ bool all_zero(const ElectrodeVoltages& V) {
   for (int i = 0; i < 4; ++i)
     if (V.Vx[i] != 0 || V.Vy[i] != 0) return false;
   return true;
-}
-
-Eigen::Matrix2d damping_matrix(const ModelParams& p) {
-  const double l1 = 2.0 / p.tau1_s, l2 = 2.0 / p.tau2_s;  // 2/inf = 0
-  const double c = std::cos(p.theta_tau_rad), s = std::sin(p.theta_tau_rad);
-  Eigen::Matrix2d R;
-  R << c, -s, s, c;
-  return R * Eigen::Vector2d(l1, l2).asDiagonal() * R.transpose();
 }
 
 // Clamps a drive to the limit the front end / emulator applies.
@@ -138,24 +87,36 @@ ElectrodeVoltages clamped(const ElectrodeVoltages& V, double lim) {
 
 }  // namespace
 
+DeviceParams ModelParams::device(const NominalDevice& dev) const {
+  DeviceParams d;
+  d.m_kg = dev.m_kg;
+  d.el = dev.el;
+  d.kn_N_per_m = kn_N_per_m;
+  d.h_N_per_m = h_N_per_m;
+  d.alpha_rad = alpha_rad;
+  d.tau1_s = tau1_s;
+  d.tau2_s = tau2_s;
+  d.theta_tau_rad = theta_tau_rad;
+  d.k3_N_per_m3 = k3_N_per_m3;
+  d.dkn_per_s = dkn_per_s;
+  d.mu_per_m2 = mu_per_m2;
+  return d;
+}
+
 bool simulate_model(const MeasuredRecord& r, const NominalDevice& dev, const ModelParams& p,
                     std::size_t n, std::vector<double>& xo, std::vector<double>& yo) {
   n = std::min(n, r.size());
   xo.assign(n, std::numeric_limits<double>::quiet_NaN());
   yo.assign(n, std::numeric_limits<double>::quiet_NaN());
   if (n == 0) return true;
-  Dynamics dyn;
-  dyn.m = dev.m_kg;
-  dyn.K0 = Eigen::Matrix2d::Identity() * p.kn_N_per_m + anisoelastic(p.h_N_per_m, p.alpha_rad);
-  dyn.dk_per_s = p.kn_N_per_m * p.dkn_per_s;
-  dyn.k3 = p.k3_N_per_m3;
-  dyn.mu = p.mu_per_m2;
-  dyn.D = damping_matrix(p);
-  dyn.el = &dev.el;
+  // The equations are gyro_model's (motion.hpp); the rate is held over each sample
+  // interval (the record's omega, zero-order hold), so the linear part including the
+  // frame terms is time-invariant per interval and propagated exactly.
+  const MotionCoefficients c = motion_coefficients(p.device(dev));
+  const bool extended = c.has_extensions();
   const double wn = std::sqrt(std::abs(p.kn_N_per_m) / dev.m_kg);
   const double d = dev.el.d_m;
-  dyn.nonlinear = p.dkn_per_s != 0 || p.k3_N_per_m3 != 0 || p.mu_per_m2 != 0;
-  Propagator P;
+  CachedPropagator P;
   Vec4 u = p.u0;
   ElectrodeVoltages Vk{};
   const bool lim = std::isfinite(dev.voltage_limit_V);
@@ -165,33 +126,25 @@ bool simulate_model(const MeasuredRecord& r, const NominalDevice& dev, const Mod
     yo[k] = u[1];
     if (k + 1 >= n) break;
     const double t0 = r.t_s[k], h = r.t_s[k + 1] - t0;
-    const ElectrodeVoltages* V = nullptr;
-    if (r.driven() && !all_zero(r.V[k])) {
-      Vk = lim ? clamped(r.V[k], dev.voltage_limit_V) : r.V[k];
-      V = &Vk;
-    }
+    const bool driven = r.driven() && !all_zero(r.V[k]);
+    if (driven) Vk = lim ? clamped(r.V[k], dev.voltage_limit_V) : r.V[k];
     // Sub-steps of at most 0.25 rad of the natural frequency for the remainder.
-    const int nsub = (dyn.nonlinear || V) ? std::max(1, static_cast<int>(std::ceil(wn * h / 0.25))) : 1;
+    const int nsub = (extended || driven) ? std::max(1, static_cast<int>(std::ceil(wn * h / 0.25))) : 1;
     const double hs = h / nsub;
-    P.update(dyn, hs, r.omega(k));
-    if (!dyn.nonlinear && !V) {
-      u = P.E2 * u;  // exact
+    P.update(c, hs, r.omega(k));
+    if (!extended && !driven) {
+      u = P.P.full() * u;  // the paper's model on a free interval: exact
       continue;
     }
+    // The remainder: the extension terms and the electrode force (0 V: none).
+    const auto remainder = [&](double t, const Vec4& w) -> Eigen::Vector2d {
+      const Eigen::Vector2d q = w.head<2>();
+      Eigen::Vector2d a = extended ? extension_acceleration(c, t, q, w.tail<2>()) : Eigen::Vector2d::Zero();
+      if (driven) a += electrostatic_force(dev.el, q, Vk) / c.m_kg;
+      return a;
+    };
     double t = t0;
-    for (int s = 0; s < nsub; ++s, t += hs) {
-      // Lawson RK4: RK4 on w = exp(-A t) u, written back in u.
-      const auto lift = [](const Eigen::Vector2d& a) { Vec4 z; z << 0, 0, a; return z; };
-      const Vec4 k1 = lift(dyn.g(u, t, V));
-      const Vec4 u2 = P.E1 * (u + 0.5 * hs * k1);
-      const Vec4 k2 = lift(dyn.g(u2, t + 0.5 * hs, V));
-      const Vec4 Eu = P.E1 * u;
-      const Vec4 u3 = Eu + 0.5 * hs * k2;
-      const Vec4 k3 = lift(dyn.g(u3, t + 0.5 * hs, V));
-      const Vec4 u4 = P.E2 * u + hs * (P.E1 * k3);
-      const Vec4 k4 = lift(dyn.g(u4, t + hs, V));
-      u = P.E2 * u + (hs / 6.0) * (P.E2 * k1 + 2.0 * (P.E1 * (k2 + k3)) + k4);
-    }
+    for (int s = 0; s < nsub; ++s, t += hs) lawson_rk4_step(P.P, u, t, remainder);
   }
   return true;
 }

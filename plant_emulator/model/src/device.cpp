@@ -1,5 +1,7 @@
 #include "gyro/model/device.hpp"
 
+#include "gyro/model/motion.hpp"
+
 #include <stdexcept>
 
 namespace gyro {
@@ -56,14 +58,7 @@ Eigen::Matrix2d DeviceParams::K(double t_s) const {
   return K;
 }
 
-Eigen::Matrix2d DeviceParams::D() const {
-  const double c = std::cos(theta_tau_rad), s = std::sin(theta_tau_rad);
-  Eigen::Matrix2d R;
-  R << c, -s, s, c;
-  const Eigen::Vector2d rates(std::isinf(tau1_s) ? 0.0 : 2.0 / tau1_s,
-                              std::isinf(tau2_s) ? 0.0 : 2.0 / tau2_s);
-  return R * rates.asDiagonal() * R.transpose();
-}
+Eigen::Matrix2d DeviceParams::D() const { return damping_matrix(tau1_s, tau2_s, theta_tau_rad); }
 
 void DeviceParams::validate() const {
   require(finite(m_kg) && m_kg > 0, "m_kg", "mass must be finite and > 0");

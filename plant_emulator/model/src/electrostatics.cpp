@@ -60,6 +60,21 @@ Eigen::Matrix2d electrostatic_stiffness(const ElectrodeGeometry& el, const Drive
   return 4.0 * el.eps0_F_per_m * el.t_m / (d * d) * Ke;
 }
 
+Eigen::Matrix2d electrostatic_stiffness_at_rest(const ElectrodeGeometry& el, const ElectrodeVoltages& V) {
+  // Derivatives of electrostatic_force at q = 0.
+  const double e = el.eps0_F_per_m * el.t_m, g = el.g_m, d = el.d_m, N = el.N;
+  const auto& a = V.Vx;
+  const auto& b = V.Vy;
+  const double a1 = a[0] * a[0], a2 = a[1] * a[1], a3 = a[2] * a[2], a4 = a[3] * a[3];
+  const double b1 = b[0] * b[0], b2 = b[1] * b[1], b3 = b[2] * b[2], b4 = b[3] * b[3];
+  const double dFx_dx = e * g * (a1 + a2 + a3 + a4) / (d * d * d);
+  const double dFy_dy = e * g * (b1 + b2 + b3 + b4) / (d * d * d);
+  const double dFx_dy = 0.5 * e * N * (-a1 + a2 + a3 - a4 - b1 + b2 + b3 - b4) / (d * d);
+  Eigen::Matrix2d Ke;
+  Ke << -dFx_dx, -dFx_dy, -dFx_dy, -dFy_dy;
+  return Ke;
+}
+
 Eigen::Matrix2d feedback_force_map(const ElectrodeGeometry& el, const DriveVoltages& v) {
   const double A = v.V_DC + v.v_xx, B = v.V_DC + v.v_yy, g = el.g_m, d = el.d_m;
   Eigen::Matrix2d G;

@@ -62,4 +62,46 @@ StepStatus Integrator::advance(const Plant& plant, State& u, double t0, double d
   return StepStatus::Ok;
 }
 
+bool ExponentialIntegrator::stale(const Eigen::Matrix4d& A, double w, double h) const {
+  if (!have_ || std::abs(h - P_.h_s()) > 1e-9 * h) return true;
+  // In units where velocities are scaled by w: stiffness/m by 1/w, damping and rotation as is.
+  const Eigen::Matrix4d dA = A - A_;
+  const double moved = std::max(dA.block<2, 2>(2, 0).cwiseAbs().maxCoeff() / w,
+                                dA.block<2, 2>(2, 2).cwiseAbs().maxCoeff());
+  return moved > opt_.relinearise_rel * w;
+}
+
+StepStatus ExponentialIntegrator::advance(const Plant& plant, State& u, double t0, double dt,
+                                          const PlantInput& in) {
+  if (!u.allFinite()) return StepStatus::NonFinite;
+  if (!plant.in_gap(u)) return StepStatus::PullIn;
+  const MotionCoefficients& c = plant.coefficients();
+  const double W = plant.rotation().rate(t0);
+  const Eigen::Matrix2d Ke = plant.options().electrostatics
+                                 ? electrostatic_stiffness_at_rest(plant.params().el, in.V)
+                                 : Eigen::Matrix2d::Zero();
+  const Eigen::Matrix4d A = linear_system(c, W, plant.options().full_kinematics, Ke);
+  const double w = linear_frequency_scale(c, W);
+  const int nsub = std::max(1, static_cast<int>(std::ceil(w * dt / opt_.max_step_rad)));
+  const double h = dt / nsub;
+  if (stale(A, w, h)) {
+    A_ = A;
+    P_.set(A_, w, h);
+    have_ = true;
+    ++exponentials_;
+  }
+  // Whatever the exponential does not carry, exactly: the plant's own derivatives minus
+  // the propagated linear part.
+  const auto remainder = [&](double t, const State& z) -> Eigen::Vector2d {
+    return plant.derivatives(t, z, in).tail<2>() - A_.block<2, 4>(2, 0) * z;
+  };
+  double t = t0;
+  for (int s = 0; s < nsub; ++s, t += h) {
+    lawson_rk4_step(P_, u, t, remainder);
+    ++steps_;
+    if (!plant.in_gap(u)) return u.allFinite() ? StepStatus::PullIn : StepStatus::NonFinite;
+  }
+  return StepStatus::Ok;
+}
+
 }  // namespace gyro

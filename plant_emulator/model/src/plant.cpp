@@ -5,8 +5,7 @@ namespace gyro {
 Plant::Plant(DeviceParams p, RotationProfile rot, PlantOptions opt)
     : p_(std::move(p)), rot_(std::move(rot)), opt_(opt) {
   p_.validate();
-  K0_ = p_.K(0.0);
-  D_ = p_.D();
+  c_ = motion_coefficients(p_);
 }
 
 bool Plant::in_gap(const State& u) const {
@@ -14,21 +13,15 @@ bool Plant::in_gap(const State& u) const {
   return std::abs(u[0]) < d && std::abs(u[1]) < d && u.allFinite();
 }
 
+Eigen::Vector2d Plant::applied_force_N(const Eigen::Vector2d& q, const PlantInput& in) const {
+  if (!opt_.electrostatics) return in.F_ext_N;
+  return in.F_ext_N + electrostatic_force(p_.el, q, in.V);
+}
+
 State Plant::derivatives(double t, const State& u, const PlantInput& in) const {
   const Eigen::Vector2d q = u.head<2>(), v = u.tail<2>();
-  const double r2 = q.squaredNorm();
-  const double W = rot_.rate(t);
-  // J q = Omega-hat x q for a unit rate about z: (x, y) -> (-y, x).
-  const Eigen::Vector2d Jq(-q.y(), q.x()), Jv(-v.y(), v.x());
-
-  const double dk = p_.kn_N_per_m * p_.dkn_per_s * t;  // linear stiffness drift
-  Eigen::Vector2d F = -(K0_ * q + dk * q) - p_.k3_N_per_m3 * r2 * q + in.F_ext_N;
-  if (opt_.electrostatics) F += electrostatic_force(p_.el, q, in.V);
-  Eigen::Vector2d a = F / p_.m_kg - (1.0 + p_.mu_per_m2 * r2) * (D_ * v) - 2.0 * W * Jv;
-  if (opt_.full_kinematics) a += W * W * q - rot_.rate_dot(t) * Jq;
-
   State du;
-  du << v, a;
+  du << v, acceleration(c_, frame(t), opt_.full_kinematics, t, q, v, applied_force_N(q, in));
   return du;
 }
 

@@ -4,14 +4,13 @@
 // the nominal device in, a result out (a progress callback is the only side channel).
 // Not real-time.
 //
-// The model, with q = (x, y), r^2 = x^2 + y^2 (per unit mass m):
-//   q'' = -(K(t)/m) q - (k3/m) r^2 q - (1 + mu r^2) D q' + F_e(q, V)/m
-//         - 2 Omega J q' + Omega^2 q                       (rotating frame, J = [[0,-1],[1,0]])
-//   K(t) = [[kn + h cos2a, h sin2a], [h sin2a, kn - h cos2a]] + kn (dkn_per_s t) I
-//   D    = R(theta_tau) diag(2/tau1, 2/tau2) R(theta_tau)^T   (isotropic: tau1 = tau2 = 2Q/wn)
-// F_e is the energy-derived force of the 8 parallel-plate electrodes (gyro/electrostatics.hpp,
-// the function the emulator's plant uses) at the record's voltages, zero-order hold.
-// The paper's model is k3 = dkn = mu = 0 and tau1 = tau2.
+// The model is the plant's: gyro_model's equations of motion (gyro/model/motion.hpp, one
+// definition of eq. (9) and of each extension term), with the record's rate held over each
+// sample interval and the energy-derived force of the 8 parallel-plate electrodes
+// (gyro/model/electrostatics.hpp) at the record's voltages, zero-order hold.  The paper's
+// model is k3 = dkn = mu = 0 and tau1 = tau2.  What differs from the emulator's plant is
+// only the integrator: exact propagation of the linear part and Lawson RK4 for the rest
+// (see simulate_model).
 #pragma once
 
 #include <Eigen/Dense>
@@ -50,6 +49,8 @@ struct ExtensionSet {
   bool operator==(const ExtensionSet&) const = default;
 };
 
+struct NominalDevice;
+
 // Physical parameters of the model above, in the meanings.
 struct ModelParams {
   double kn_N_per_m = 0, h_N_per_m = 0, alpha_rad = 0;
@@ -58,6 +59,9 @@ struct ModelParams {
   State u0 = State::Zero();  // state at the record's first sample
   // Isotropic-equivalent Q from the mean decay rate 1/tau1 + 1/tau2 = wn/Q.
   double Q(double m_kg) const;
+  // The same parameters as the plant's DeviceParams (m and electrodes from dev), from which
+  // gyro_model's motion_coefficients() gives the equations' coefficients.
+  DeviceParams device(const NominalDevice& dev) const;
 };
 
 // What the analysis knows about the device beforehand (configuration, file metadata).
@@ -68,11 +72,12 @@ struct NominalDevice {
   double voltage_limit_V = kInf;  // the emulator/front end clamps the drive to this
 };
 
-// Model output (x, y) at the record's sample times, for its first `n` samples, by
-// fixed-step Runge-Kutta-Fehlberg 7(8) sub-steps (at most 0.4 rad of the natural
-// frequency each: the integration error is far below 1e-6 of the amplitude over
-// 10^4 cycles).  Returns false if the state left the gap or went non-finite (then the
-// remaining outputs are NaN).
+// Model output (x, y) at the record's sample times, for its first `n` samples.  The
+// linear part (stiffness, damping, rotation) is propagated exactly by a matrix
+// exponential; the extensions and the electrode force by integrating-factor (Lawson) RK4
+// in sub-steps of at most 0.25 rad of the natural frequency (gyro/model/lawson.hpp), so
+// their error scales with the extension itself.  Returns false if the state left the gap
+// or went non-finite (then the remaining outputs are NaN).
 bool simulate_model(const MeasuredRecord& r, const NominalDevice& dev, const ModelParams& p,
                     std::size_t n, std::vector<double>& x_m, std::vector<double>& y_m);
 

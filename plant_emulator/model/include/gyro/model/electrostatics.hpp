@@ -46,6 +46,11 @@ Eigen::Vector2d electrostatic_force(const ElectrodeGeometry& el, const Eigen::Ve
 // (eq. 31, with N in Phi2): K_e = 4 eps0 t / d^2 [[Phi1, Phi2], [Phi2, Phi3]].
 Eigen::Matrix2d electrostatic_stiffness(const ElectrodeGeometry& el, const DriveVoltages& v);
 
+// K_e = -dF/dq at rest for any eight voltages: with the table's voltages and v_x = v_y = 0
+// it is eq. (31); feedback voltages add 4 eps0 t g (v_x^2, v_y^2) / d^3 on the diagonal.
+// What ExponentialIntegrator folds into the exactly propagated linear part.
+Eigen::Matrix2d electrostatic_stiffness_at_rest(const ElectrodeGeometry& el, const ElectrodeVoltages& V);
+
 // Linear force map at rest: F = G (v_x, v_y), G = 4 eps0 t/d^2 [[g A, -N d vq],[-N d vq, g B]].
 Eigen::Matrix2d feedback_force_map(const ElectrodeGeometry& el, const DriveVoltages& v);
 

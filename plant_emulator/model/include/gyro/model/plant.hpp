@@ -2,19 +2,18 @@
 // damping, the model extensions of docs/design.md §3, and the nonlinear electrodes.
 // Drake-style: the plant is a const, pure function of (parameters, state, input, time);
 // the caller owns state and time, so the emulator, the offline simulator and the tests all
-// call the same code.
+// call the same code.  The equations themselves are motion.hpp's (one definition, shared
+// with the discrepancy fit); the plant adds the electrodes and the rotation profile.
 #pragma once
 
 #include <Eigen/Dense>
 
 #include "gyro/model/device.hpp"
 #include "gyro/model/electrostatics.hpp"
+#include "gyro/model/motion.hpp"
 #include "gyro/model/rotation.hpp"
 
 namespace gyro {
-
-// u = (x, y, xdot, ydot) in m and m/s, in the rotating (device) frame.
-using State = Eigen::Vector4d;
 
 // What acts on the plant during one hold interval (zero-order hold).
 struct PlantInput {
@@ -37,10 +36,15 @@ class Plant {
   const DeviceParams& params() const { return p_; }
   const RotationProfile& rotation() const { return rot_; }
   const PlantOptions& options() const { return opt_; }
+  const MotionCoefficients& coefficients() const { return c_; }
 
   // du/dt.  Pure, real-time safe.  Near pull-in (|x| or |y| >= d) the force is undefined;
   // callers check `in_gap()` first (the integrator does).
   State derivatives(double t_s, const State& u, const PlantInput& in) const;
+
+  // What the input applies (N): the ideal actuator plus, unless disabled, the electrodes.
+  Eigen::Vector2d applied_force_N(const Eigen::Vector2d& q_m, const PlantInput& in) const;
+  FrameRate frame(double t_s) const { return {rot_.rate(t_s), rot_.rate_dot(t_s)}; }
 
   bool in_gap(const State& u) const;
 
@@ -52,8 +56,7 @@ class Plant {
   DeviceParams p_;
   RotationProfile rot_;
   PlantOptions opt_;
-  Eigen::Matrix2d K0_;   // K(0), cached: the RHS is the hot path
-  Eigen::Matrix2d D_;    // damping matrix, cached
+  MotionCoefficients c_;  // resolved once: the RHS is the hot path
 };
 
 }  // namespace gyro
