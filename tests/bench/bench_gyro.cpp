@@ -7,11 +7,14 @@
 //   BM_IdentifyPaper          identify_paper on a 10 ms, 1 MHz record (1 nm white noise)
 //   BM_IdentifyPrecise        identify_precise on the same record
 //   BM_Scenario10ms           sim::run_scenario on fig11_case(Case::d) (feedforward only)
-//   BM_Integrate10msOneShot   the same device and constant voltages, one Integrator,
-//                             one advance per 1 MHz output sample: the peer of one
-//                             scipy solve_ivp call with t_eval (tools/bench/peer_solve_ivp.py)
-//   BM_Integrate10msSingleAdvance  (context) one advance over the whole 10 ms, no outputs:
-//                             what the 1 MHz output grid costs the stepper
+//   BM_Integrate10msOneShot   the same device and constant voltages, one
+//                             ExponentialIntegrator (the offline simulator's), one advance
+//                             per 1 MHz output sample: the peer of one scipy solve_ivp call
+//                             with t_eval (tools/bench/peer_solve_ivp.py)
+//   BM_Integrate10msOneShotRkf78   (context) the same with the RKF78 Integrator (the
+//                             emulator's, and the reference the one-shot must agree with)
+//   BM_Integrate10msSingleAdvance  (context) one RKF78 advance over the whole 10 ms, no
+//                             outputs: what the 1 MHz output grid costs the stepper
 //
 // The case-(d) voltages and the one-shot's final state go into the JSON context
 // (case_d_*, computed once in main before the runs), so tools/bench/run-bench.sh can give the peer the same voltages and check
@@ -68,10 +71,11 @@ struct OneShot {
   long steps = 0;
   StepStatus status = StepStatus::Ok;
 };
+template <class Integ>
 OneShot integrate_one_shot(const sim::ScenarioSpec& s, std::vector<double>& x,
                            std::vector<double>& y) {
   const Plant plant(s.device, s.rotation);
-  Integrator integ;
+  Integ integ;
   PlantInput in;
   in.V = electrode_voltages(s.feedforward);  // constant: feedforward only
   const double dt = 1.0 / s.control_rate_Hz;
@@ -164,23 +168,31 @@ void BM_Scenario10ms(benchmark::State& st) {
 }
 BENCHMARK(BM_Scenario10ms)->Unit(benchmark::kMillisecond);
 
-void BM_Integrate10msOneShot(benchmark::State& st) {
+template <class Integ>
+void integrate_10ms(benchmark::State& st, double evals_per_step) {
   const auto s = case_spec(sim::Case::d);
   const auto n = static_cast<std::size_t>(std::llround(s.T_s * s.control_rate_Hz)) + 1;
   std::vector<double> x(n), y(n);  // the t_eval output, preallocated
   OneShot r;
   for (auto _ : st) {
-    r = integrate_one_shot(s, x, y);
+    r = integrate_one_shot<Integ>(s, x, y);
     benchmark::DoNotOptimize(x.data());
     benchmark::DoNotOptimize(y.data());
     benchmark::ClobberMemory();
   }
   if (r.status != StepStatus::Ok) st.SkipWithError(to_string(r.status));
   st.counters["integrator_steps"] = static_cast<double>(r.steps);
-  st.counters["rhs_evals_min"] = 13.0 * static_cast<double>(r.steps);  // RKF78: 13 stages/step
+  st.counters["rhs_evals_min"] = evals_per_step * static_cast<double>(r.steps);
   st.counters["outputs"] = static_cast<double>(n);
 }
+
+// Lawson RK4: 4 evaluations a step.
+void BM_Integrate10msOneShot(benchmark::State& st) { integrate_10ms<ExponentialIntegrator>(st, 4.0); }
 BENCHMARK(BM_Integrate10msOneShot)->Unit(benchmark::kMillisecond);
+
+// RKF78: 13 stages a step.
+void BM_Integrate10msOneShotRkf78(benchmark::State& st) { integrate_10ms<Integrator>(st, 13.0); }
+BENCHMARK(BM_Integrate10msOneShotRkf78)->Unit(benchmark::kMillisecond);
 
 void BM_Integrate10msSingleAdvance(benchmark::State& st) {
   const auto s = case_spec(sim::Case::d);
@@ -216,12 +228,15 @@ int main(int argc, char** argv) {
   // once, by the same code the benchmarks time.
   const auto n = static_cast<std::size_t>(std::llround(s.T_s * s.control_rate_Hz)) + 1;
   std::vector<double> x(n), y(n);
-  const OneShot one = integrate_one_shot(s, x, y);
+  const OneShot one = integrate_one_shot<ExponentialIntegrator>(s, x, y);
   benchmark::AddCustomContext("case_d_status", to_string(one.status));
   benchmark::AddCustomContext("case_d_x_end_m", num(one.u_end[0]));
   benchmark::AddCustomContext("case_d_y_end_m", num(one.u_end[1]));
   benchmark::AddCustomContext("case_d_xdot_end_m_per_s", num(one.u_end[2]));
   benchmark::AddCustomContext("case_d_ydot_end_m_per_s", num(one.u_end[3]));
+  const OneShot ref = integrate_one_shot<Integrator>(s, x, y);
+  benchmark::AddCustomContext("case_d_rkf78_x_end_m", num(ref.u_end[0]));
+  benchmark::AddCustomContext("case_d_rkf78_y_end_m", num(ref.u_end[1]));
   const sim::ScenarioResult sc = sim::run_scenario(s);
   benchmark::AddCustomContext("case_d_scenario_x_end_m", num(sc.trace.x_m.back()));
   benchmark::AddCustomContext("case_d_scenario_y_end_m", num(sc.trace.y_m.back()));

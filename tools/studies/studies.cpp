@@ -5,9 +5,28 @@
 
 namespace gyro::sim {
 
+namespace {
+
+// The chosen integrator as one advance(): the studies' loops do not care which.
+class Stepper {
+ public:
+  Stepper(Integration how, IntegratorOptions io) : how_(how), rkf_(io) {}
+  StepStatus advance(const Plant& plant, State& u, double t0, double dt, const PlantInput& in) {
+    return how_ == Integration::Rkf78 ? rkf_.advance(plant, u, t0, dt, in) : exp_.advance(plant, u, t0, dt, in);
+  }
+  long steps() const { return how_ == Integration::Rkf78 ? rkf_.steps() : exp_.steps(); }
+
+ private:
+  Integration how_;
+  Integrator rkf_;
+  ExponentialIntegrator exp_;
+};
+
+}  // namespace
+
 Record simulate_record(const DeviceParams& p, const RecordSpec& spec, IntegratorOptions io) {
   Plant plant(p, RotationProfile{}, {.full_kinematics = true, .electrostatics = spec.electrostatics});
-  Integrator integ(io);
+  Stepper integ(spec.integration, io);
   const auto n = static_cast<std::size_t>(std::llround(spec.T_s * spec.fs_Hz)) + 1;
   const double dt = 1.0 / spec.fs_Hz;
   Record r;
@@ -57,7 +76,7 @@ const char* case_title(Case c) {
 
 ScenarioResult run_scenario(const ScenarioSpec& s, IntegratorOptions io) {
   Plant plant(s.device, s.rotation);
-  Integrator integ(io);
+  Stepper integ(s.integration, io);
   DualStageController ctl({.el = s.device.el, .feedforward = s.feedforward, .feedback = s.feedback,
                            .quadrature = s.quadrature, .v_feedback_max_V = s.v_feedback_max_V});
   // Readout at the frequency the device actually has: sqrt(trace(K)/2m) with the bias.

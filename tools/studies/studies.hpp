@@ -15,6 +15,11 @@
 
 namespace gyro::sim {
 
+// Which integrator steps the plant.  Both integrate Plant::derivatives; Rkf78 is the
+// error-controlled reference (the emulator's), Exponential the fast one (exact linear part
+// + Lawson RK4, gyro/model/integrator.hpp).
+enum class Integration { Exponential, Rkf78 };
+
 // Paper's identification setup: 10 ms at 1 MHz (10001 samples, t = 0:1e-6:0.01, which
 // reproduces the paper's figures; see README), 0.1 um initial x deflection.
 struct RecordSpec {
@@ -24,6 +29,7 @@ struct RecordSpec {
   const EnergyController* energy = nullptr;  // energy-compensating controller (ideal force)
   bool electrostatics = false;               // electrodes grounded during the record
   DriveVoltages bias{};                      // if electrostatics: held voltages
+  Integration integration = Integration::Exponential;
 };
 Record simulate_record(const DeviceParams& p, const RecordSpec& spec,
                        IntegratorOptions io = {});
@@ -44,6 +50,7 @@ struct ScenarioSpec {
   double control_rate_Hz = 1e6;
   State u0 = State(0.1e-6, 0, 0, 0);
   int trace_every = 10;         // keep every n-th control period in the trace
+  Integration integration = Integration::Exponential;
 };
 
 struct ScenarioTrace {

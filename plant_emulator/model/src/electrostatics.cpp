@@ -29,27 +29,6 @@ Eigen::Vector2d deflection_from_capacitances(const ElectrodeGeometry& el,
   return {d * (sx1 - sx2) / (sx1 + sx2), d * (sy1 - sy2) / (sy1 + sy2)};
 }
 
-Eigen::Vector2d electrostatic_force(const ElectrodeGeometry& el, const Eigen::Vector2d& q,
-                                    const ElectrodeVoltages& V) {
-  // F_i = 1/2 sum_k V_k^2 dC_k/dq_i.  Each axis' electrodes pull along their own axis
-  // (1/(d -/+ i)^2 terms) and, through the overlap g -/+ N j, along the other axis.
-  const double e = el.eps0_F_per_m * el.t_m, g = el.g_m, d = el.d_m, N = el.N;
-  const double x = q.x(), y = q.y();
-  const auto& a = V.Vx;
-  const auto& b = V.Vy;
-  const double a1 = a[0] * a[0], a2 = a[1] * a[1], a3 = a[2] * a[2], a4 = a[3] * a[3];
-  const double b1 = b[0] * b[0], b2 = b[1] * b[1], b3 = b[2] * b[2], b4 = b[3] * b[3];
-  const double imx = 1.0 / (d - x), ipx = 1.0 / (d + x);
-  const double imy = 1.0 / (d - y), ipy = 1.0 / (d + y);
-  const double Fx = (g - N * y) * imx * imx * a1 + (g + N * y) * imx * imx * a2 -
-                    (g - N * y) * ipx * ipx * a3 - (g + N * y) * ipx * ipx * a4 +
-                    N * (-imy * b1 + imy * b2 - ipy * b3 + ipy * b4);
-  const double Fy = (g - N * x) * imy * imy * b1 + (g + N * x) * imy * imy * b2 -
-                    (g - N * x) * ipy * ipy * b3 - (g + N * x) * ipy * ipy * b4 +
-                    N * (-imx * a1 + imx * a2 - ipx * a3 + ipx * a4);
-  return {0.5 * e * Fx, 0.5 * e * Fy};
-}
-
 Eigen::Matrix2d electrostatic_stiffness(const ElectrodeGeometry& el, const DriveVoltages& v) {
   const double A = v.V_DC + v.v_xx, B = v.V_DC + v.v_yy, g = el.g_m, d = el.d_m;
   const double Phi1 = -(g / d) * (A * A + v.v_q * v.v_q);

@@ -90,10 +90,24 @@ StepStatus ExponentialIntegrator::advance(const Plant& plant, State& u, double t
     have_ = true;
     ++exponentials_;
   }
-  // Whatever the exponential does not carry, exactly: the plant's own derivatives minus
-  // the propagated linear part.
+  // Whatever the exponential does not carry, exactly (the terms of Plant::derivatives,
+  // motion.hpp, less the linear part A): the electrodes beyond their stiffness at rest, the
+  // extensions, a rate that changes within the interval, and what a skipped
+  // relinearisation left (A - A_).
+  const bool full = plant.options().full_kinematics;
+  const bool rate_varies = !plant.rotation().is_constant();
+  const bool relinearised = (A - A_).isZero(0.0);
+  const Eigen::Matrix<double, 2, 4> dA = (A - A_).block<2, 4>(2, 0);
+  const FrameRate frame_in_A{W, 0.0};
+  const double inv_m = 1.0 / c.m_kg;
   const auto remainder = [&](double t, const State& z) -> Eigen::Vector2d {
-    return plant.derivatives(t, z, in).tail<2>() - A_.block<2, 4>(2, 0) * z;
+    const Eigen::Vector2d q = z.head<2>(), v = z.tail<2>();
+    Eigen::Vector2d a = (plant.applied_force_N(q, in) + Ke * q) * inv_m;
+    if (c.has_extensions()) a += extension_acceleration(c, t, q, v);
+    if (rate_varies)
+      a += frame_acceleration(plant.frame(t), full, q, v) - frame_acceleration(frame_in_A, full, q, v);
+    if (!relinearised) a += dA * z;
+    return a;
   };
   double t = t0;
   for (int s = 0; s < nsub; ++s, t += h) {

@@ -13,11 +13,6 @@ bool Plant::in_gap(const State& u) const {
   return std::abs(u[0]) < d && std::abs(u[1]) < d && u.allFinite();
 }
 
-Eigen::Vector2d Plant::applied_force_N(const Eigen::Vector2d& q, const PlantInput& in) const {
-  if (!opt_.electrostatics) return in.F_ext_N;
-  return in.F_ext_N + electrostatic_force(p_.el, q, in.V);
-}
-
 State Plant::derivatives(double t, const State& u, const PlantInput& in) const {
   const Eigen::Vector2d q = u.head<2>(), v = u.tail<2>();
   State du;

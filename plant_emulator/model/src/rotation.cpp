@@ -30,6 +30,12 @@ RotationProfile& RotationProfile::add(const RotationTerm& t) {
   return *this;
 }
 
+bool RotationProfile::is_constant() const {
+  for (const auto& k : terms_)
+    if (k.kind != RotationTerm::Kind::Constant) return false;
+  return true;
+}
+
 namespace {
 // Linear rise from 0 to 1 between t0 and t0 + T: value, derivative, integral.
 double ramp01(double t, double t0, double T) {

@@ -38,9 +38,10 @@ std::array<double, 8> capacitances(const ElectrodeGeometry& el, const Eigen::Vec
 Eigen::Vector2d deflection_from_capacitances(const ElectrodeGeometry& el,
                                              const std::array<double, 8>& C_F);
 
-// Electrostatic force (N) on the proof mass at deflection q, from the energy.
-Eigen::Vector2d electrostatic_force(const ElectrodeGeometry& el, const Eigen::Vector2d& q_m,
-                                    const ElectrodeVoltages& V);
+// Electrostatic force (N) on the proof mass at deflection q, from the energy.  Inline: it
+// is the plant's hot path (4 evaluations per Lawson step, 13 per RKF78 step).
+inline Eigen::Vector2d electrostatic_force(const ElectrodeGeometry& el, const Eigen::Vector2d& q_m,
+                                           const ElectrodeVoltages& V);
 
 // Linearised electrostatic stiffness K_e = -dF/dq at rest for the feedforward voltages
 // (eq. 31, with N in Phi2): K_e = 4 eps0 t / d^2 [[Phi1, Phi2], [Phi2, Phi3]].
@@ -53,5 +54,30 @@ Eigen::Matrix2d electrostatic_stiffness_at_rest(const ElectrodeGeometry& el, con
 
 // Linear force map at rest: F = G (v_x, v_y), G = 4 eps0 t/d^2 [[g A, -N d vq],[-N d vq, g B]].
 Eigen::Matrix2d feedback_force_map(const ElectrodeGeometry& el, const DriveVoltages& v);
+
+inline Eigen::Vector2d electrostatic_force(const ElectrodeGeometry& el, const Eigen::Vector2d& q,
+                                           const ElectrodeVoltages& V) {
+  // F_i = 1/2 sum_k V_k^2 dC_k/dq_i.  Each axis' electrodes pull along their own axis
+  // (1/(d -/+ i)^2 terms) and, through the overlap g -/+ N j, along the other axis.
+  const double e = el.eps0_F_per_m * el.t_m, g = el.g_m, d = el.d_m, N = el.N;
+  const double x = q.x(), y = q.y();
+  const auto& a = V.Vx;
+  const auto& b = V.Vy;
+  const double a1 = a[0] * a[0], a2 = a[1] * a[1], a3 = a[2] * a[2], a4 = a[3] * a[3];
+  const double b1 = b[0] * b[0], b2 = b[1] * b[1], b3 = b[2] * b[2], b4 = b[3] * b[3];
+  // The four reciprocal gaps from one division (a division costs as much as ten products).
+  const double Px = (d - x) * (d + x), Py = (d - y) * (d + y);
+  const double inv = 1.0 / (Px * Py);
+  const double ix = Py * inv, iy = Px * inv;  // 1/Px, 1/Py
+  const double imx = (d + x) * ix, ipx = (d - x) * ix;
+  const double imy = (d + y) * iy, ipy = (d - y) * iy;
+  const double Fx = (g - N * y) * imx * imx * a1 + (g + N * y) * imx * imx * a2 -
+                    (g - N * y) * ipx * ipx * a3 - (g + N * y) * ipx * ipx * a4 +
+                    N * (-imy * b1 + imy * b2 - ipy * b3 + ipy * b4);
+  const double Fy = (g - N * x) * imy * imy * b1 + (g + N * x) * imy * imy * b2 -
+                    (g - N * x) * ipy * ipy * b3 - (g + N * x) * ipy * ipy * b4 +
+                    N * (-imx * a1 + imx * a2 - ipx * a3 + ipx * a4);
+  return {0.5 * e * Fx, 0.5 * e * Fy};
+}
 
 }  // namespace gyro

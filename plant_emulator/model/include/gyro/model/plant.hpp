@@ -43,7 +43,10 @@ class Plant {
   State derivatives(double t_s, const State& u, const PlantInput& in) const;
 
   // What the input applies (N): the ideal actuator plus, unless disabled, the electrodes.
-  Eigen::Vector2d applied_force_N(const Eigen::Vector2d& q_m, const PlantInput& in) const;
+  Eigen::Vector2d applied_force_N(const Eigen::Vector2d& q_m, const PlantInput& in) const {
+    if (!opt_.electrostatics) return in.F_ext_N;
+    return in.F_ext_N + electrostatic_force(p_.el, q_m, in.V);
+  }
   FrameRate frame(double t_s) const { return {rot_.rate(t_s), rot_.rate_dot(t_s)}; }
 
   bool in_gap(const State& u) const;

@@ -25,6 +25,8 @@ class RotationProfile {
 
   RotationProfile& add(const RotationTerm& term);  // throws on invalid term
   const std::vector<RotationTerm>& terms() const { return terms_; }
+  // Constant terms only (or none): the rate never changes and dOmega/dt = 0.
+  bool is_constant() const;
 
   double rate(double t_s) const;            // Omega (rad/s)
   double rate_dot(double t_s) const;        // dOmega/dt (rad/s^2)

@@ -1,5 +1,7 @@
-// Electrostatic trim, the feedback map, the quadrature loop and the six cases of Fig. 11.
+// Control laws: the force-to-voltage inverse, limits and the quadrature loop.
 #include <gtest/gtest.h>
+
+#include <cmath>
 
 #include "studies.hpp"
 
@@ -8,40 +10,6 @@ using namespace gyro;
 namespace {
 DeviceParams device(double h_rel = 0.10, double alpha_deg = 10) { return paper_device(h_rel, alpha_deg); }
 }  // namespace
-
-TEST(Trim, OptimalBiasIsPapers420V) {
-  const TrimSolution s = solve_optimal_trim(device());
-  EXPECT_NEAR(s.v.V_DC, 4.20, 0.05);
-  // the optimum is a maximum of the trace
-  EXPECT_GT(s.k_tuned_N_per_m, solve_trim(device(), s.v.V_DC - 0.2).k_tuned_N_per_m);
-  EXPECT_GT(s.k_tuned_N_per_m, solve_trim(device(), s.v.V_DC + 0.2).k_tuned_N_per_m);
-}
-
-TEST(Trim, TunedStiffnessIsIsotropic) {
-  for (double a : {10.0, -25.0, 40.0, 70.0}) {
-    const TrimSolution s = solve_optimal_trim(device(0.08, a));
-    EXPECT_NEAR(s.K_total(0, 1), 0.0, 1e-14) << a;
-    EXPECT_NEAR(s.K_total(1, 0), 0.0, 1e-14) << a;
-    EXPECT_NEAR(s.K_total(0, 0), s.K_total(1, 1), 1e-13) << a;
-    EXPECT_GT(s.k_tuned_N_per_m, 0);
-    // eqs. (33)/(34): only the stiffer axis is tuned down
-    if (std::cos(2 * deg2rad(a)) >= 0) EXPECT_EQ(s.v.v_yy, 0.0); else EXPECT_EQ(s.v.v_xx, 0.0);
-  }
-}
-
-TEST(Trim, RefusesAnUnstableTrimAndSaysWhy) {
-  // The paper's prototype: h/kn = 72 %, alpha = 45 deg.
-  try {
-    solve_optimal_trim(device(0.72, 45));
-    FAIL() << "trim accepted";
-  } catch (const TrimRefused& e) {
-    EXPECT_NE(std::string(e.what()).find("unstable"), std::string::npos) << e.what();
-  }
-  // A margin refuses a trim that would be stable but too soft.
-  const TrimSolution s = solve_optimal_trim(device());
-  EXPECT_THROW(solve_optimal_trim(device(), s.k_tuned_N_per_m + 0.01), TrimRefused);
-  EXPECT_THROW(solve_trim(device(), std::nan("")), std::invalid_argument);
-}
 
 TEST(Control, FeedbackVoltageInverseIsExact) {
   const TrimSolution s = solve_optimal_trim(device());
@@ -108,23 +76,4 @@ TEST(Control, QuadratureLoopRemovesEllipticityWithTheRightSign) {
   // The opposite sign pumps energy into the ellipticity (or drives the mass into pull-in).
   const double b_neg = final_ellipticity(-g);
   EXPECT_TRUE(b_neg < 0 || b_neg > 2 * b_off) << b_neg;
-}
-
-TEST(Fig11, SixCases) {
-  const sim::PaperSetup ps;
-  const TrimSolution trim = solve_optimal_trim(device());
-  auto err = [&](sim::Case c) {
-    const auto r = sim::run_scenario(sim::fig11_case(c, ps, trim));
-    EXPECT_EQ(r.status, StepStatus::Ok);
-    return std::abs((r.phi_end_rad - r.ideal_end_rad) / r.ideal_end_rad);
-  };
-  const double a = err(sim::Case::a), b = err(sim::Case::b), c = err(sim::Case::c), d = err(sim::Case::d),
-               e = err(sim::Case::e), f = err(sim::Case::f);
-  EXPECT_LT(a, 0.02);
-  EXPECT_GE(b, 0.50);
-  EXPECT_GE(c, 0.20);
-  EXPECT_LT(d, 0.05);
-  EXPECT_GE(e, 0.20);
-  EXPECT_LT(f, 0.05);
-  EXPECT_LE(4 * f, e);
 }

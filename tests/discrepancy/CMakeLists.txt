@@ -1,0 +1,1 @@
+gyro_test(test_discrepancy gyro_discrepancy gyro_emulator)

@@ -1,0 +1,1 @@
+gyro_test(test_identification gyro_studies)

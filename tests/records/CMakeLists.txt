@@ -1,0 +1,1 @@
+gyro_test(test_record_io gyro_records)

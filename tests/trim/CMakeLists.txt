@@ -1,0 +1,1 @@
+gyro_test(test_trim gyro_trim)
