@@ -36,7 +36,15 @@ def main():
     check(lq["rms_error_h_rel_pct"] <= 0.05 and lq["rms_error_alpha_deg"] <= 0.05, f"Q=50 with controller {lq}")
     t = r["trim"]
     check(abs(t["vdc_opt_V"] - 4.20) <= 0.05, f"V_DC {t['vdc_opt_V']:.4f} ~ 4.20")
-    check(t["residual_h_rel_pct"] <= 0.01, f"trim residual {t['residual_h_rel_pct']:.5f} % <= 0.01 %")
+    check(t["residual_h_rel_pct"] <= 0.01, f"trim residual {t['residual_h_rel_pct']:.5f} % <= 0.01 % at x0 = 0.01 um")
+    # At the operating amplitude (the identification record's 0.1 um) the electrodes' cubic
+    # terms leave 0.16 %: bounded, and falling as x0^2 (so it is the cubic terms, not the trim).
+    op = t["residual_operating_h_rel_pct"]
+    check(abs(t["residual_operating_x0_m"] - 0.1e-6) < 1e-12 and op <= 0.2,
+          f"trim residual at the operating amplitude {op:.4f} % <= 0.2 %")
+    by = {round(a["x0_m"] * 1e9): abs(a["residual_h_rel_pct"]) for a in t["residual_by_amplitude"]}
+    ratio = by[100] / by[50]
+    check(3.2 <= ratio <= 4.8, f"trim residual falls as x0^2: 0.1 um / 0.05 um = {ratio:.2f} (4 expected)")
     err = {c: abs(s["phi_end_deg"] - s["ideal_deg"]) / abs(s["ideal_deg"]) for c, s in r["scenarios"].items()}
     check(err["a"] <= 0.02, f"(a) {err['a']:.4f} within 2 %")
     check(err["b"] >= 0.5, f"(b) {err['b']:.3f} >= 50 % off")

@@ -81,22 +81,40 @@ void write_plot_data(const fs::path& dir, const MeasuredRecord& r, const Analysi
         << "," << s->quadrature_m[k] << "\n";
 }
 
-int cmd_discrepancy(const std::string& file, const std::string& cfg_path, const std::string& json_path,
-                    const std::string& plots_dir, double train_fraction, bool quiet, const std::string& dump_csv) {
-  const auto t_start = std::chrono::steady_clock::now();
-  // Nominal device, bus layout and rotation from the configuration ([runner] and [demo]
-  // are skipped; the device's imperfections in an emulator file are what we look for,
-  // so only m, kn and the electrodes are taken from it).
-  emu::EmulatorConfig cfg;
-  cfg.model.device = paper_device(0, 0);
-  if (!cfg_path.empty()) cfg = emu::load_emulator_config(cfg_path);
-  NominalDevice dev{cfg.model.device.m_kg, cfg.model.device.kn_N_per_m, cfg.model.device.el,
-                    cfg.emulator.voltage_limit_V};
+// gyro-analyze discrepancy's options.
+struct DiscrepancyOptions {
+  std::string file, cfg_path, json_path, plots_dir, dump_csv;
+  double train_fraction = 0.5;
+  bool quiet = false;
+};
 
-  if (!fs::exists(file)) throw RecordError(file + ": cannot open");
+// The record and what is known about its device beforehand.
+struct Input {
+  emu::EmulatorConfig cfg;
+  NominalDevice dev;
   MeasuredRecord r;
   std::string kind;
   analyze::BusLogStats ls;
+};
+
+Input read_input(const DiscrepancyOptions& o) {
+  const std::string& file = o.file;
+  const std::string& cfg_path = o.cfg_path;
+  Input in;
+  emu::EmulatorConfig& cfg = in.cfg;
+  // Nominal device, bus layout and rotation from the configuration ([runner] and [demo]
+  // are skipped; the device's imperfections in an emulator file are what we look for,
+  // so only m, kn and the electrodes are taken from it).
+  cfg.model.device = paper_device(0, 0);
+  if (!cfg_path.empty()) cfg = emu::load_emulator_config(cfg_path);
+  NominalDevice& dev = in.dev;
+  dev = NominalDevice{cfg.model.device.m_kg, cfg.model.device.kn_N_per_m, cfg.model.device.el,
+                    cfg.emulator.voltage_limit_V};
+
+  if (!fs::exists(file)) throw RecordError(file + ": cannot open");
+  MeasuredRecord& r = in.r;
+  std::string& kind = in.kind;
+  analyze::BusLogStats& ls = in.ls;
   if (analyze::looks_like_candump(file)) {
     kind = "candump log";
     r = analyze::read_bus_log(file, cfg.bus, dev.el, cfg.model.rotation, ls);
@@ -113,11 +131,21 @@ int cmd_discrepancy(const std::string& file, const std::string& cfg_path, const 
     }
   }
   r.validate();
-  if (!dump_csv.empty()) {  // the record as read (a bus log converted), for other tools
-    std::ofstream f(dump_csv);
+  if (!o.dump_csv.empty()) {  // the record as read (a bus log converted), for other tools
+    std::ofstream f(o.dump_csv);
     write_csv_record(f, r);
-    if (!f) throw RecordError(dump_csv + ": cannot write");
+    if (!f) throw RecordError(o.dump_csv + ": cannot write");
   }
+  return in;
+}
+
+void print_input(const Input& in, const DiscrepancyOptions& o) {
+  const auto& r = in.r;
+  const auto& dev = in.dev;
+  const auto& ls = in.ls;
+  const std::string& kind = in.kind;
+  const std::string& file = o.file;
+  const std::string& cfg_path = o.cfg_path;
   const double fs_meta = r.meta_number("sample_rate_hz", 0);
   std::printf("gyro-analyze discrepancy: %s (%s)\n", file.c_str(), kind.c_str());
   std::printf("  %zu samples over %.4f s at %.0f Hz%s; %s; rate %s\n", r.size(), r.t_s.back() - r.t_s.front(),
@@ -133,15 +161,9 @@ int cmd_discrepancy(const std::string& file, const std::string& cfg_path, const 
               std::sqrt(dev.kn_N_per_m / dev.m_kg) / (2 * kPi), cfg_path.empty() ? ", the paper's" : "");
   std::fflush(stdout);
 
-  AnalysisOptions opt;
-  opt.train_fraction = train_fraction;
-  const Progress progress = [&](double f, const std::string& what) {
-    if (quiet) return;
-    const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
-    std::fprintf(stderr, "  [%3.0f %%  %5.1f s] %s\n", 100 * f, el, what.c_str());
-  };
-  const Analysis an = analyze_discrepancy(r, dev, opt, progress);
+}
 
+void print_analysis(const Analysis& an, const NominalDevice& dev, double train_fraction) {
   const auto& nf = an.nominal_full.p;
   const auto& S = an.summary;
   std::printf("\n1. The paper's model fitted to the whole record\n");
@@ -186,7 +208,16 @@ int cmd_discrepancy(const std::string& file, const std::string& cfg_path, const 
   std::printf("   residual of the chosen model on the whole record: %.3f nm rms (the noise, if the model is right)\n",
               1e9 * an.noise_estimate_m);
 
-  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+}
+
+json analysis_json(const Analysis& an, const Input& in, const std::string& file, double elapsed) {
+  const auto& r = in.r;
+  const auto& dev = in.dev;
+  const std::string& kind = in.kind;
+  const auto& nf = an.nominal_full.p;
+  const auto& S = an.summary;
+  const auto& p = an.extended_full.p;
+  const auto& sg = an.extended_full.sigma;
   json out;
   out["causes"] = an.causes.names();
   out["parameters"] = params_json(p, dev, an.causes);
@@ -213,16 +244,34 @@ int cmd_discrepancy(const std::string& file, const std::string& cfg_path, const 
   out["candidates"] = cands;
   out["selection"] = an.log;
   out["elapsed_s"] = elapsed;
-  if (!json_path.empty()) {
-    if (fs::path(json_path).has_parent_path()) fs::create_directories(fs::path(json_path).parent_path());
-    std::ofstream(json_path) << out.dump(2) << "\n";
+  return out;
+}
+
+int cmd_discrepancy(const DiscrepancyOptions& o) {
+  const auto t_start = std::chrono::steady_clock::now();
+  const Input in = read_input(o);
+  print_input(in, o);
+  AnalysisOptions opt;
+  opt.train_fraction = o.train_fraction;
+  const Progress progress = [&](double f, const std::string& what) {
+    if (o.quiet) return;
+    const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+    std::fprintf(stderr, "  [%3.0f %%  %5.1f s] %s\n", 100 * f, el, what.c_str());
+  };
+  const Analysis an = analyze_discrepancy(in.r, in.dev, opt, progress);
+  print_analysis(an, in.dev, o.train_fraction);
+  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  const json out = analysis_json(an, in, o.file, elapsed);
+  if (!o.json_path.empty()) {
+    if (fs::path(o.json_path).has_parent_path()) fs::create_directories(fs::path(o.json_path).parent_path());
+    std::ofstream(o.json_path) << out.dump(2) << "\n";
   }
-  if (!plots_dir.empty()) {
-    write_plot_data(plots_dir, r, an);
-    std::ofstream(fs::path(plots_dir) / "discrepancy.json") << out.dump(2) << "\n";
-    const std::string cmd = "/usr/bin/python3 '" + plot_script().string() + "' '" + plots_dir + "'";
+  if (!o.plots_dir.empty()) {
+    write_plot_data(o.plots_dir, in.r, an);
+    std::ofstream(fs::path(o.plots_dir) / "discrepancy.json") << out.dump(2) << "\n";
+    const std::string cmd = "/usr/bin/python3 '" + plot_script().string() + "' '" + o.plots_dir + "'";
     if (std::system(cmd.c_str()) != 0) std::fprintf(stderr, "gyro-analyze: the plotting script failed\n");
-    else std::printf("\nplots: %s/discrepancy_*.png\n", plots_dir.c_str());
+    else std::printf("\nplots: %s/discrepancy_*.png\n", o.plots_dir.c_str());
   }
   std::printf("analysed in %.1f s\n", elapsed);
   return 0;
@@ -233,22 +282,19 @@ int cmd_discrepancy(const std::string& file, const std::string& cfg_path, const 
 int main(int argc, char** argv) {
   CLI::App app{"gyro-analyze: what the device model gets wrong, given measured data"};
   app.require_subcommand(1);
-  std::string file, cfg, json_path, plots;
-  double train_fraction = 0.5;
-  bool quiet = false;
+  DiscrepancyOptions o;
   auto* d = app.add_subcommand("discrepancy", "fit the paper's model, name the cause, fit the extended model, validate");
-  d->add_option("file", file, "CSV record or candump -L log")->required();
-  d->add_option("--config", cfg, "TOML configuration ([device], [electrodes], [rotation], [bus], [emulator])");
-  d->add_option("--json", json_path, "write the result as JSON");
-  d->add_option("--plots", plots, "write CSV data and PNG plots into this folder");
-  d->add_option("--train-fraction", train_fraction, "fit on this first part, predict the rest")
+  d->add_option("file", o.file, "CSV record or candump -L log")->required();
+  d->add_option("--config", o.cfg_path, "TOML configuration ([device], [electrodes], [rotation], [bus], [emulator])");
+  d->add_option("--json", o.json_path, "write the result as JSON");
+  d->add_option("--plots", o.plots_dir, "write CSV data and PNG plots into this folder");
+  d->add_option("--train-fraction", o.train_fraction, "fit on this first part, predict the rest")
       ->check(CLI::Range(0.2, 0.9));
-  d->add_flag("--quiet", quiet, "no progress lines");
-  std::string dump_csv;
-  d->add_option("--record-csv", dump_csv, "also write the record as read (e.g. a bus log converted) as CSV");
+  d->add_flag("--quiet", o.quiet, "no progress lines");
+  d->add_option("--record-csv", o.dump_csv, "also write the record as read (e.g. a bus log converted) as CSV");
   CLI11_PARSE(app, argc, argv);
   try {
-    if (*d) return cmd_discrepancy(file, cfg, json_path, plots, train_fraction, quiet, dump_csv);
+    if (*d) return cmd_discrepancy(o);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "gyro-analyze: error: %s\n", e.what());
     return 2;

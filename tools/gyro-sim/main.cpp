@@ -57,23 +57,31 @@ fs::path plot_script() {
   return fs::path(GYRO_HIL_SOURCE_DIR) / "tools/plots/paper_plots.py";
 }
 
-int cmd_paper(const std::string& json_path, const std::string& plots_dir, int runs, std::uint64_t seed) {
-  const auto t_start = std::chrono::steady_clock::now();
+// gyro-sim paper's options and what its studies share.
+struct PaperOptions {
+  std::string json_path, plots_dir;
+  int runs = 100;
+  std::uint64_t seed = 1;
+};
+struct PaperContext {
   sim::PaperSetup ps;
-  const DeviceParams dev = paper_device(ps.h_rel, ps.alpha_deg);
-  const double m = dev.m_kg, kn = dev.kn_N_per_m;
-  json out;
-  out["natural_frequency_hz"] = dev.natural_frequency_Hz();
-
-  std::printf("gyro-sim paper: Painter & Shkel 2003 on the device model\n");
-  std::printf("device: m = %.3g kg, kn = %.3g N/m, f_n = %.1f Hz, electrodes g = %.0f um, d = %.0f um, "
-              "t = %.0f um, N = %.0f\n\n",
-              m, kn, dev.natural_frequency_Hz(), dev.el.g_m * 1e6, dev.el.d_m * 1e6, dev.el.t_m * 1e6, dev.el.N);
-
-  // 1. Identification on the paper's setup.
+  DeviceParams dev;
+  double m = 0, kn = 0;
   sim::RecordSpec rs;
-  const Record rec = sim::simulate_record(dev, rs);
+  Record rec;       // the identification record (noise-free)
+  Identified idp;   // the paper's identification of it
+  json out;
+};
+
+// 1. Identification on the paper's setup.
+void study_identification(PaperContext& cx) {
+  const auto& ps = cx.ps;
+  const double m = cx.m, kn = cx.kn;
+  json& out = cx.out;
+  cx.rec = sim::simulate_record(cx.dev, cx.rs);
+  const Record& rec = cx.rec;
   const Identified idp = identify_paper(rec, m);
+  cx.idp = idp;
   const Identified id2 = identify_two_peak(rec, m);
   const Identified idq = identify_precise(rec, m, kn);
   std::printf("1. Identification (10 ms at 1 MHz, x0 = 0.1 um, h/kn = 10 %%, alpha = 10 deg, no damping)\n");
@@ -96,7 +104,18 @@ int cmd_paper(const std::string& json_path, const std::string& plots_dir, int ru
                                       {"kn_N_per_m", idq.kn_N_per_m},
                                       {"iterations", idq.iterations}};
 
-  // 2. Noise study.
+}
+
+// 2. Noise study: the precise estimator against the Cramer-Rao bound.
+void study_noise(PaperContext& cx, const PaperOptions& po) {
+  const auto& ps = cx.ps;
+  const auto& dev = cx.dev;
+  const auto& rs = cx.rs;
+  const auto& rec = cx.rec;
+  const double m = cx.m, kn = cx.kn;
+  const int runs = po.runs;
+  const std::uint64_t seed = po.seed;
+  json& out = cx.out;
   const double noise = 1e-9;
   double se_h = 0, se_a = 0;
   for (int i = 0; i < runs; ++i) {
@@ -121,7 +140,18 @@ int cmd_paper(const std::string& json_path, const std::string& plots_dir, int ru
                                           {"rms_error_alpha_deg", rad2deg(rms_a)},
                                           {"crlb_alpha_deg", rad2deg(cb.alpha_rad)}};
 
-  // 3. Low Q: Q = 50 with and without the energy-compensating controller.
+}
+
+// 3. Low Q: Q = 50 with and without the energy-compensating controller.
+void study_low_q(PaperContext& cx, const PaperOptions& po) {
+  const auto& ps = cx.ps;
+  const auto& dev = cx.dev;
+  const auto& rs = cx.rs;
+  const double m = cx.m, kn = cx.kn;
+  const int runs = po.runs;
+  const std::uint64_t seed = po.seed;
+  const double noise = 1e-9;
+  json& out = cx.out;
   {
     DeviceParams lq = dev;
     lq.set_Q(50);
@@ -164,7 +194,14 @@ int cmd_paper(const std::string& json_path, const std::string& plots_dir, int ru
         {"paper_without_controller", {{"rms_error_h_rel_pct", pct(rms(pwo.h))}, {"rms_error_alpha_deg", rad2deg(rms(pwo.a))}}}};
   }
 
-  // 4. Trim.
+}
+
+// 4. Trim, verified by identifying the trimmed device with the full nonlinear electrodes.
+TrimSolution study_trim(PaperContext& cx) {
+  const auto& dev = cx.dev;
+  const auto& rs = cx.rs;
+  const double m = cx.m, kn = cx.kn;
+  json& out = cx.out;
   const TrimSolution trim = solve_optimal_trim(dev);
   // Verify: identify the trimmed device with the full nonlinear electrodes on.  The trim
   // is exact for the linearised stiffness; what remains is the electrodes' cubic
@@ -176,7 +213,8 @@ int cmd_paper(const std::string& json_path, const std::string& plots_dir, int ru
               trim.k_tuned_N_per_m, kn, std::sqrt(trim.k_tuned_N_per_m / m) / (2 * kPi));
   std::printf("   identification (precise) on the trimmed device, full nonlinear electrodes:\n");
   std::printf("   %-16s %16s\n", "x0 (um)", "residual h/k (%)");
-  double residual = 0;
+  double residual = 0, residual_operating = 0;
+  json by_amplitude = json::array();
   for (double x0 : {0.1e-6, 0.05e-6, 0.02e-6, 0.01e-6}) {
     sim::RecordSpec vs = rs;
     vs.electrostatics = true;
@@ -185,14 +223,26 @@ int cmd_paper(const std::string& json_path, const std::string& plots_dir, int ru
     const Identified idv = identify_precise(sim::simulate_record(dev, vs), m, trim.k_tuned_N_per_m);
     std::printf("   %-16.3f %16.5f\n", x0 * 1e6, pct(idv.h_rel()));
     residual = idv.h_rel();  // the last, smallest deflection is the verification record
+    if (x0 == cx.rs.u0[0]) residual_operating = idv.h_rel();  // the identification record's amplitude
+    by_amplitude.push_back({{"x0_m", x0}, {"residual_h_rel_pct", pct(idv.h_rel())}});
   }
   std::printf("   (verification record: x0 = 0.01 um; the residual falls as x0^2)\n\n");
   out["trim"] = {{"vdc_opt_V", trim.v.V_DC},  {"v_xx_V", trim.v.v_xx}, {"v_yy_V", trim.v.v_yy},
                  {"v_q_V", trim.v.v_q},       {"k_tuned_N_per_m", trim.k_tuned_N_per_m},
                  {"residual_h_rel_pct", pct(std::abs(residual))},
-                 {"residual_record_x0_m", 0.01e-6}};
+                 {"residual_record_x0_m", 0.01e-6},
+                 // At the operating amplitude the electrodes' cubic terms leave the most.
+                 {"residual_operating_h_rel_pct", pct(std::abs(residual_operating))},
+                 {"residual_operating_x0_m", cx.rs.u0[0]},
+                 {"residual_by_amplitude", by_amplitude}};
 
-  // 5. Fig. 11.
+  return trim;
+}
+
+// 5. Fig. 11: the six cases.
+std::vector<sim::ScenarioResult> study_fig11(PaperContext& cx, const TrimSolution& trim) {
+  const auto& ps = cx.ps;
+  json& out = cx.out;
   std::printf("5. Fig. 11: precession at 10 ms, Omega = %.0f rad/s constant, V_DC = %.3f V in every case\n",
               ps.rate_rad_per_s, trim.v.V_DC);
   std::printf("   (in-run perturbation h2/kn = 1 %% at %.0f deg; feedback: ellipticity decay %.0f /s)\n",
@@ -213,7 +263,15 @@ int cmd_paper(const std::string& json_path, const std::string& plots_dir, int ru
                             {"perturb_alpha_deg", ps.perturb_alpha_deg},
                             {"feedback_decay_rate_per_s", ps.feedback_rate_per_s}};
 
-  if (!plots_dir.empty()) {
+  return results;
+}
+
+// The CSV data behind the plots, and the plots.
+void write_plots(const PaperContext& cx, const std::vector<sim::ScenarioResult>& results, const std::string& plots_dir) {
+  const Record& rec = cx.rec;
+  const Identified& idp = cx.idp;
+  const json& out = cx.out;
+  {
     fs::create_directories(plots_dir);
     const fs::path d(plots_dir);
     std::vector<double> t(rec.size());
@@ -241,13 +299,33 @@ int cmd_paper(const std::string& json_path, const std::string& plots_dir, int ru
     else
       std::printf("\nplots: %s/fig8_lissajous_spectra.png, %s/fig11_cases.png\n", d.c_str(), d.c_str());
   }
-  if (!json_path.empty()) {
-    std::ofstream f(json_path);
+}
+
+int cmd_paper(const PaperOptions& po) {
+  const auto t_start = std::chrono::steady_clock::now();
+  PaperContext cx;
+  cx.dev = paper_device(cx.ps.h_rel, cx.ps.alpha_deg);
+  cx.m = cx.dev.m_kg;
+  cx.kn = cx.dev.kn_N_per_m;
+  const auto& dev = cx.dev;
+  cx.out["natural_frequency_hz"] = dev.natural_frequency_Hz();
+  std::printf("gyro-sim paper: Painter & Shkel 2003 on the device model\n");
+  std::printf("device: m = %.3g kg, kn = %.3g N/m, f_n = %.1f Hz, electrodes g = %.0f um, d = %.0f um, "
+              "t = %.0f um, N = %.0f\n\n",
+              cx.m, cx.kn, dev.natural_frequency_Hz(), dev.el.g_m * 1e6, dev.el.d_m * 1e6, dev.el.t_m * 1e6, dev.el.N);
+  study_identification(cx);
+  study_noise(cx, po);
+  study_low_q(cx, po);
+  const TrimSolution trim = study_trim(cx);
+  const auto results = study_fig11(cx, trim);
+  if (!po.plots_dir.empty()) write_plots(cx, results, po.plots_dir);
+  if (!po.json_path.empty()) {
+    std::ofstream f(po.json_path);
     if (!f) {
-      std::fprintf(stderr, "error: cannot write %s\n", json_path.c_str());
+      std::fprintf(stderr, "error: cannot write %s\n", po.json_path.c_str());
       return 1;
     }
-    f << out.dump(2) << "\n";
+    f << cx.out.dump(2) << "\n";
   }
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   std::printf("\n(done in %.1f s)\n", secs);
@@ -288,21 +366,20 @@ int cmd_scenario(const std::string& cfg_path, const std::string& case_s, const s
 int main(int argc, char** argv) {
   CLI::App app{"gyro-sim: offline studies of Painter & Shkel 2003 on the gyro-hil device model"};
   app.require_subcommand(1);
-  std::string json_path, plots_dir, cfg_path, case_s = "f";
-  int runs = 100;
-  std::uint64_t seed = 1;
+  std::string json_path, cfg_path, case_s = "f";
+  PaperOptions po;
   auto* paper = app.add_subcommand("paper", "run the paper's studies and print the report");
-  paper->add_option("--json", json_path, "write the report as JSON");
-  paper->add_option("--plots", plots_dir, "write CSV data and PNG plots into this folder");
-  paper->add_option("--runs", runs, "noisy records in the noise study")->check(CLI::Range(2, 100000));
-  paper->add_option("--seed", seed, "noise seed");
+  paper->add_option("--json", po.json_path, "write the report as JSON");
+  paper->add_option("--plots", po.plots_dir, "write CSV data and PNG plots into this folder");
+  paper->add_option("--runs", po.runs, "noisy records in the noise study")->check(CLI::Range(2, 100000));
+  paper->add_option("--seed", po.seed, "noise seed");
   auto* scen = app.add_subcommand("scenario", "run one Fig. 11 case on a configured device");
   scen->add_option("config", cfg_path, "TOML configuration ([device], [electrodes], [rotation])")->required();
   scen->add_option("--case", case_s, "a..f (default f: dual stage)");
   scen->add_option("--json", json_path, "write the result as JSON");
   CLI11_PARSE(app, argc, argv);
   try {
-    if (*paper) return cmd_paper(json_path, plots_dir, runs, seed);
+    if (*paper) return cmd_paper(po);
     if (*scen) return cmd_scenario(cfg_path, case_s, json_path);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "gyro-sim: error: %s\n", e.what());

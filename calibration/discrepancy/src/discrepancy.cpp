@@ -333,6 +333,71 @@ double sse_of(const MeasuredRecord& r, const std::vector<double>& x, const std::
 
 }  // namespace
 
+namespace {
+
+// Continuation: from a span of ~40 cycles, growing 1.6-fold, so that each stage starts
+// well inside the basin of its optimum (the phase predicted from the previous span is off
+// by far less than a radian at the end of the next).  The first span reaches 40 cycles
+// past the start of the motion (a log may begin at rest, before the calibration deflects
+// the mass): a span at rest fixes nothing.
+std::vector<double> continuation_stages(const MeasuredRecord& r, const NominalDevice& dev, const ModelParams& p,
+                                        std::size_t n) {
+  std::vector<double> stages;
+  const double wn = std::sqrt(std::max(p.kn_N_per_m, 1e-30) / dev.m_kg);
+  double peak = 0;
+  for (std::size_t k = 0; k < n; ++k) peak = std::max(peak, std::hypot(r.x_m[k], r.y_m[k]));
+  std::size_t k0 = 0;
+  while (k0 < n && std::hypot(r.x_m[k0], r.y_m[k0]) < 0.1 * peak) ++k0;
+  const double T = r.t_s[n - 1] - r.t_s[0];
+  const double t_first = std::min(T, r.t_s[std::min(k0, n - 1)] - r.t_s[0] + 40 * 2 * kPi / wn);
+  for (double f = std::max(t_first / std::max(T, 1e-12), 1e-3); f < 1.0; f *= 1.6) stages.push_back(f);
+  stages.push_back(1.0);
+  return stages;
+}
+
+// 1-sigma uncertainty at the optimum z: Gauss-Newton covariance, in physical units via the
+// parameter map's local derivative (differences of from_theta, the delta method).
+ModelParams parameter_sigma(const Residuals& res, const Eigen::VectorXd& z, const ModelParams& p,
+                            const NominalDevice& dev) {
+  Eigen::VectorXd f0;
+  res(z, f0);
+  const double dof = std::max<double>(1.0, static_cast<double>(f0.size()) - static_cast<double>(z.size()));
+  const double s2 = f0.squaredNorm() / dof;
+  Eigen::MatrixXd J;
+  res.df(z, J);
+  const Eigen::MatrixXd C = (J.transpose() * J).ldlt().solve(Eigen::MatrixXd::Identity(z.size(), z.size())) * s2;
+  const auto field = [&](const ModelParams& q) {
+    return std::array<double, 12>{q.kn_N_per_m, q.h_N_per_m, q.alpha_rad, q.tau1_s, q.tau2_s,
+                                  q.theta_tau_rad, q.k3_N_per_m3, q.dkn_per_s, q.mu_per_m2,
+                                  q.u0[0], q.u0[1], q.Q(dev.m_kg)};
+  };
+  const auto base = field(p);
+  Eigen::MatrixXd G(12, z.size());
+  for (Eigen::Index j = 0; j < z.size(); ++j) {
+    const double step = 1e-6 * std::max(1.0, std::abs(z[j]));
+    Eigen::VectorXd zj = z;
+    zj[j] += step;
+    const auto fj = field(from_theta(res.full(zj), res.s));
+    for (int i = 0; i < 12; ++i) G(i, j) = (fj[static_cast<std::size_t>(i)] - base[static_cast<std::size_t>(i)]) / step;
+  }
+  const Eigen::MatrixXd CP = G * C * G.transpose();
+  std::array<double, 12> sd{};
+  for (int i = 0; i < 12; ++i) sd[static_cast<std::size_t>(i)] = std::sqrt(std::max(0.0, CP(i, i)));
+  ModelParams sigma;
+  sigma.kn_N_per_m = sd[0];
+  sigma.h_N_per_m = sd[1];
+  sigma.alpha_rad = sd[2];
+  sigma.tau1_s = sd[3];
+  sigma.tau2_s = sd[4];
+  sigma.theta_tau_rad = sd[5];
+  sigma.k3_N_per_m3 = sd[6];
+  sigma.dkn_per_s = sd[7];
+  sigma.mu_per_m2 = sd[8];
+  return sigma;
+}
+
+}  // namespace
+
 FitResult fit_model(const MeasuredRecord& r, const NominalDevice& dev, ExtensionSet ext,
                     const ModelParams& p0, std::size_t n, const FitOptions& opt) {
   n = std::min(n, r.size());
@@ -342,23 +407,7 @@ FitResult fit_model(const MeasuredRecord& r, const NominalDevice& dev, Extension
   out.n_fit = n;
   ModelParams p = restrict_to(p0, ext);
   const std::vector<int> free = free_indices(ext);
-  std::vector<double> stages = opt.stages;
-  if (stages.empty()) {
-    // Continuation: from a span of ~40 cycles, growing 1.6-fold, so that each stage starts
-    // well inside the basin of its optimum (the phase predicted from the previous span
-    // is off by far less than a radian at the end of the next).
-    // The first span reaches 40 cycles past the start of the motion (a log may begin at
-    // rest, before the calibration deflects the mass): a span at rest fixes nothing.
-    const double wn = std::sqrt(std::max(p.kn_N_per_m, 1e-30) / dev.m_kg);
-    double peak = 0;
-    for (std::size_t k = 0; k < n; ++k) peak = std::max(peak, std::hypot(r.x_m[k], r.y_m[k]));
-    std::size_t k0 = 0;
-    while (k0 < n && std::hypot(r.x_m[k0], r.y_m[k0]) < 0.1 * peak) ++k0;
-    const double T = r.t_s[n - 1] - r.t_s[0];
-    const double t_first = std::min(T, r.t_s[std::min(k0, n - 1)] - r.t_s[0] + 40 * 2 * kPi / wn);
-    for (double f = std::max(t_first / std::max(T, 1e-12), 1e-3); f < 1.0; f *= 1.6) stages.push_back(f);
-    stages.push_back(1.0);
-  }
+  const std::vector<double> stages = opt.stages.empty() ? continuation_stages(r, dev, p, n) : opt.stages;
   for (double frac : stages) {
     const std::size_t ns = std::clamp<std::size_t>(static_cast<std::size_t>(frac * static_cast<double>(n)), 16, n);
     Residuals res{r, dev, scales_for(r, dev, p, ns), {}, free, ns, {}, {}, 0};
@@ -372,44 +421,7 @@ FitResult fit_model(const MeasuredRecord& r, const NominalDevice& dev, Extension
     lm.minimize(z);
     out.iterations += static_cast<int>(lm.iter);
     p = from_theta(res.full(z), res.s);
-    if (ns == n) {
-      // Uncertainty: Gauss-Newton covariance at the optimum, in physical units via the
-      // parameter map's local derivative (by differences of from_theta).
-      Eigen::VectorXd f0;
-      res(z, f0);
-      const double dof = std::max<double>(1.0, static_cast<double>(f0.size()) - static_cast<double>(z.size()));
-      const double s2 = f0.squaredNorm() / dof;
-      Eigen::MatrixXd J;
-      res.df(z, J);
-      Eigen::MatrixXd C = (J.transpose() * J).ldlt().solve(Eigen::MatrixXd::Identity(z.size(), z.size())) * s2;
-      // Standard deviation of each physical field by the delta method.
-      std::array<double, 12> var{};
-      const auto field = [&](const ModelParams& q) {
-        return std::array<double, 12>{q.kn_N_per_m, q.h_N_per_m, q.alpha_rad, q.tau1_s, q.tau2_s,
-                                      q.theta_tau_rad, q.k3_N_per_m3, q.dkn_per_s, q.mu_per_m2,
-                                      q.u0[0], q.u0[1], q.Q(dev.m_kg)};
-      };
-      const auto base = field(p);
-      Eigen::MatrixXd G(12, z.size());
-      for (Eigen::Index j = 0; j < z.size(); ++j) {
-        const double step = 1e-6 * std::max(1.0, std::abs(z[j]));
-        Eigen::VectorXd zj = z;
-        zj[j] += step;
-        const auto fj = field(from_theta(res.full(zj), res.s));
-        for (int i = 0; i < 12; ++i) G(i, j) = (fj[static_cast<std::size_t>(i)] - base[static_cast<std::size_t>(i)]) / step;
-      }
-      const Eigen::MatrixXd CP = G * C * G.transpose();
-      for (int i = 0; i < 12; ++i) var[static_cast<std::size_t>(i)] = std::sqrt(std::max(0.0, CP(i, i)));
-      out.sigma.kn_N_per_m = var[0];
-      out.sigma.h_N_per_m = var[1];
-      out.sigma.alpha_rad = var[2];
-      out.sigma.tau1_s = var[3];
-      out.sigma.tau2_s = var[4];
-      out.sigma.theta_tau_rad = var[5];
-      out.sigma.k3_N_per_m3 = var[6];
-      out.sigma.dkn_per_s = var[7];
-      out.sigma.mu_per_m2 = var[8];
-    }
+    if (ns == n) out.sigma = parameter_sigma(res, z, p, dev);
   }
   out.p = p;
   std::vector<double> xs, ys;
@@ -609,11 +621,13 @@ void summarize(const Signatures& s, double& curv, double& dfdA2, double& dfdt, d
 
 }  // namespace
 
-Analysis analyze_discrepancy(const MeasuredRecord& r, const NominalDevice& dev, const AnalysisOptions& opt,
-                             const Progress& progress) {
+namespace {
+
+// What a record must have to be fitted at all (RecordError otherwise); fills the record's
+// size, rate and the training split.  Returns the record's length in nominal cycles.
+double check_fittable(const MeasuredRecord& r, const NominalDevice& dev, const AnalysisOptions& opt, Analysis& an) {
   r.validate();
   if (!(dev.m_kg > 0) || !(dev.kn_N_per_m > 0)) throw RecordError("nominal device: mass and stiffness must be > 0");
-  Analysis an;
   an.dev = dev;
   an.n = r.size();
   an.fs_Hz = r.mean_rate_Hz();
@@ -631,162 +645,188 @@ Analysis analyze_discrepancy(const MeasuredRecord& r, const NominalDevice& dev, 
   for (std::size_t k = 0; k < an.n; ++k) peak = std::max(peak, std::hypot(r.x_m[k], r.y_m[k]));
   if (!(peak > 0)) throw RecordError(r.source + ": no motion in the record (x and y are all zero)");
   if (peak >= dev.el.d_m) throw RecordError(r.source + ": deflection beyond the electrode gap d = " + std::to_string(dev.el.d_m) + " m");
-
   an.n_train = std::max<std::size_t>(100, static_cast<std::size_t>(opt.train_fraction * static_cast<double>(an.n)));
   if (an.n_train >= an.n) an.n_train = an.n - 1;
+  return cycles;
+}
 
-  // Progress: each fit counts one unit; the total is an estimate (selection may stop early).
-  std::mutex mu;
-  double done = 0, total = 1 + kExtensionCount + 3 + 2;
-  const auto report = [&](const std::string& what) {
-    std::lock_guard<std::mutex> lk(mu);
-    done += 1;
-    if (progress) progress(std::min(0.99, done / total), what);
-  };
-  if (progress) progress(0.0, "start: " + std::to_string(an.n) + " samples, " + std::to_string(static_cast<long>(cycles)) + " cycles");
+std::string describe(const CandidateFit& c) {
+  std::ostringstream os;
+  os.precision(4);
+  os << c.ext.str() << ": BIC " << std::fixed << c.train.bic << ", training rms " << c.train.rms_m * 1e9
+     << " nm, held-out rms " << c.rms_holdout_m * 1e9 << " nm";
+  return os.str();
+}
 
-  const ModelParams p0 = initial_guess(r, dev);
-  std::map<std::uint8_t, CandidateFit> cache;
-  const auto holdout = [&](const FitResult& f) {
-    std::vector<double> xs, ys;
-    simulate_model(r, dev, f.p, an.n, xs, ys);
-    return std::sqrt(sse_of(r, xs, ys, an.n_train, an.n) / (2.0 * static_cast<double>(an.n - an.n_train)));
-  };
-  // A candidate is fitted twice from the model it extends: warm (one stage over the whole
-  // training span) and with continuation from a short span (the added effect is then
-  // picked up while the phase is still in the basin); the better fit counts.  `added` is the extension new to this candidate (none: the paper's).
-  const auto fit_candidate = [&](ExtensionSet e, const ModelParams& start, std::optional<Extension> added) {
-    CandidateFit c;
-    c.ext = e;
-    c.train = fit_model(r, dev, e, start, an.n_train, opt.fit);
-    if (added) {
-      FitOptions warm = opt.fit;
-      warm.stages = {1.0};
-      const FitResult w = fit_model(r, dev, e, start, an.n_train, warm);
-      const FitResult s = fit_model(r, dev, e, start, an.n_train, opt.fit);
-      c.train = (w.ok && (!s.ok || w.sse_m2 <= s.sse_m2)) ? w : s;
-    }
-    c.rms_holdout_m = c.train.ok ? holdout(c.train) : kInf;
-    report("fitted " + e.str() + ": training rms " + std::to_string(c.train.rms_m * 1e9) + " nm, held-out rms " +
-           std::to_string(c.rms_holdout_m * 1e9) + " nm");
-    return c;
-  };
-  // Fits a batch of candidates, two at a time when allowed.
+// The model selection: every candidate fitted (on the training part) once, by its
+// extension set; forward steps, backward steps and the held-out test read from it.
+class Selection {
+ public:
   struct Job {
     ExtensionSet ext;
     ModelParams start;
-    std::optional<Extension> added;
+    std::optional<Extension> added;  // the extension new to this candidate (none: the paper's)
   };
-  const auto fit_batch = [&](const std::vector<Job>& jobs) {
+
+  Selection(const MeasuredRecord& r, const NominalDevice& dev, const AnalysisOptions& opt, Analysis& an,
+            const Progress& progress)
+      : r_(r), dev_(dev), opt_(opt), an_(an), progress_(progress) {}
+
+  const CandidateFit& at(ExtensionSet e) { return cache_[e.bits]; }
+  bool has(ExtensionSet e) const { return cache_.count(e.bits) != 0; }
+
+  // Progress: each fit counts one unit; the total is an estimate (selection may stop early).
+  void report(const std::string& what) {
+    std::lock_guard<std::mutex> lk(mu_);
+    done_ += 1;
+    if (progress_) progress_(std::min(0.99, done_ / total_), what);
+  }
+  void expect_more(double fits) { total_ = done_ + fits; }
+
+  // Fits a batch of candidates, two at a time when allowed.
+  void fit_batch(const std::vector<Job>& jobs) {
     std::vector<CandidateFit> out(jobs.size());
-    if (opt.threads && jobs.size() > 1) {
+    if (opt_.threads && jobs.size() > 1) {
       for (std::size_t i = 0; i < jobs.size(); i += 2) {
-        auto f1 = std::async(std::launch::async, fit_candidate, jobs[i].ext, jobs[i].start, jobs[i].added);
-        if (i + 1 < jobs.size()) out[i + 1] = fit_candidate(jobs[i + 1].ext, jobs[i + 1].start, jobs[i + 1].added);
+        auto f1 = std::async(std::launch::async, [&, i] { return fit_candidate(jobs[i]); });
+        if (i + 1 < jobs.size()) out[i + 1] = fit_candidate(jobs[i + 1]);
         out[i] = f1.get();
       }
     } else {
-      for (std::size_t i = 0; i < jobs.size(); ++i) out[i] = fit_candidate(jobs[i].ext, jobs[i].start, jobs[i].added);
+      for (std::size_t i = 0; i < jobs.size(); ++i) out[i] = fit_candidate(jobs[i]);
     }
     for (const auto& c : out) {
-      cache[c.ext.bits] = c;
-      an.candidates.push_back(c);
+      cache_[c.ext.bits] = c;
+      an_.candidates.push_back(c);
     }
-  };
+  }
 
-  fit_batch({Job{ExtensionSet{}, p0, std::nullopt}});
-  an.nominal = cache[0];
-  if (!an.nominal.train.ok || !std::isfinite(an.nominal.train.sse_m2))
-    throw RecordError(r.source + ": the paper's model could not be fitted to the record (the fit left the gap or "
-                                 "diverged): is the nominal device right for it?");
-  std::ostringstream lg;
-  const auto describe = [](const CandidateFit& c) {
-    std::ostringstream os;
-    os.precision(4);
-    os << c.ext.str() << ": BIC " << std::fixed << c.train.bic << ", training rms " << c.train.rms_m * 1e9
-       << " nm, held-out rms " << c.rms_holdout_m * 1e9 << " nm";
-    return os.str();
-  };
-  an.log.push_back("paper's model  " + describe(an.nominal));
+  ExtensionSet forward(ExtensionSet cur);
+  ExtensionSet backward(ExtensionSet cur);
+  ExtensionSet require_holdout_gain(ExtensionSet cur);
 
-  // Forward selection: add the extension that lowers the BIC most, while it earns its place
-  // (BIC lower by min_delta_bic and a better held-out prediction); then drop any that no
-  // longer does.
-  ExtensionSet cur{};
+ private:
+  double holdout_rms(const FitResult& f) const {
+    std::vector<double> xs, ys;
+    simulate_model(r_, dev_, f.p, an_.n, xs, ys);
+    return std::sqrt(sse_of(r_, xs, ys, an_.n_train, an_.n) / (2.0 * static_cast<double>(an_.n - an_.n_train)));
+  }
+
+  // A candidate that adds an extension is fitted twice from the model it extends: with
+  // continuation from a short span (the added effect is then picked up while the phase is
+  // still in the basin) and warm (one stage over the whole training span); the better fit
+  // counts.  The paper's model is fitted with continuation only.
+  CandidateFit fit_candidate(const Job& job) {
+    CandidateFit c;
+    c.ext = job.ext;
+    c.train = fit_model(r_, dev_, job.ext, job.start, an_.n_train, opt_.fit);
+    if (job.added) {
+      FitOptions warm = opt_.fit;
+      warm.stages = {1.0};
+      const FitResult w = fit_model(r_, dev_, job.ext, job.start, an_.n_train, warm);
+      if (w.ok && (!c.train.ok || w.sse_m2 <= c.train.sse_m2)) c.train = w;
+    }
+    c.rms_holdout_m = c.train.ok ? holdout_rms(c.train) : kInf;
+    report("fitted " + job.ext.str() + ": training rms " + std::to_string(c.train.rms_m * 1e9) +
+           " nm, held-out rms " + std::to_string(c.rms_holdout_m * 1e9) + " nm");
+    return c;
+  }
+
+  const MeasuredRecord& r_;
+  const NominalDevice& dev_;
+  const AnalysisOptions& opt_;
+  Analysis& an_;
+  const Progress& progress_;
+  std::map<std::uint8_t, CandidateFit> cache_;
+  std::mutex mu_;
+  double done_ = 0, total_ = 1 + kExtensionCount + 3 + 2;
+};
+
+// Forward selection: add the extension that lowers the BIC most, while it earns its place
+// (BIC lower by min_delta_bic).  Steps go by the criterion alone: with two effects, either
+// one alone may predict the held-out part no better (cubic spring and drift each bend the
+// frequency the wrong way); the prediction test applies to the final set.
+ExtensionSet Selection::forward(ExtensionSet cur) {
   for (;;) {
     std::vector<Job> jobs;
     for (Extension e : kAllExtensions)
-      if (!cur.has(e) && !cache.count(cur.with(e).bits)) jobs.push_back({cur.with(e), cache[cur.bits].train.p, e});
+      if (!cur.has(e) && !has(cur.with(e))) jobs.push_back({cur.with(e), at(cur).train.p, e});
     fit_batch(jobs);
     const CandidateFit* best = nullptr;
     for (Extension e : kAllExtensions) {
       if (cur.has(e)) continue;
-      const CandidateFit& c = cache[cur.with(e).bits];
+      const CandidateFit& c = at(cur.with(e));
       if (c.train.ok && (!best || c.train.bic < best->train.bic)) best = &c;
     }
-    if (!best) break;
-    const CandidateFit& now = cache[cur.bits];
+    if (!best) return cur;
+    const CandidateFit& now = at(cur);
     const double dbic = now.train.bic - best->train.bic;
     const double hg = now.rms_holdout_m / best->rms_holdout_m;
     std::ostringstream os;
     os.precision(3);
     os << "try " << best->ext.str() << ": BIC lower by " << std::fixed << dbic << ", held-out rms / " << hg;
-    // Steps go by the criterion alone: with two effects, either one alone may predict the
-    // held-out part no better (cubic spring and drift each bend the frequency the wrong
-    // way); the prediction test applies to the final set below.
-    if (dbic > opt.min_delta_bic) {
-      an.log.push_back(os.str() + " -> accepted");
-      cur = best->ext;
-      if (cur.count() == kExtensionCount) break;
-    } else {
-      an.log.push_back(os.str() + " -> rejected (needs BIC lower by " + std::to_string(static_cast<int>(opt.min_delta_bic)) + ")");
-      break;
+    if (!(dbic > opt_.min_delta_bic)) {
+      an_.log.push_back(os.str() + " -> rejected (needs BIC lower by " +
+                        std::to_string(static_cast<int>(opt_.min_delta_bic)) + ")");
+      return cur;
     }
+    an_.log.push_back(os.str() + " -> accepted");
+    cur = best->ext;
+    if (cur.count() == kExtensionCount) return cur;
   }
+}
+
+// Backward steps: drop any extension that no longer earns its place in the set.
+ExtensionSet Selection::backward(ExtensionSet cur) {
   for (bool changed = cur.count() > 1; changed && cur.count() > 1;) {
     changed = false;
     for (Extension e : kAllExtensions) {
       if (!cur.has(e)) continue;
       const ExtensionSet less = cur.without(e);
-      if (!cache.count(less.bits)) fit_batch({Job{less, cache[cur.bits].train.p, std::nullopt}});
-      const double dbic = cache[less.bits].train.bic - cache[cur.bits].train.bic;
-      if (dbic <= opt.min_delta_bic) {
-        an.log.push_back("drop " + std::string(to_string(e)) + ": the BIC rises by only " + std::to_string(dbic));
+      if (!has(less)) fit_batch({Job{less, at(cur).train.p, std::nullopt}});
+      const double dbic = at(less).train.bic - at(cur).train.bic;
+      if (dbic <= opt_.min_delta_bic) {
+        an_.log.push_back("drop " + std::string(to_string(e)) + ": the BIC rises by only " + std::to_string(dbic));
         cur = less;
         changed = true;
         break;
       }
     }
   }
-  // The chosen set must also predict the held-out part better than the paper's model.
-  if (!cur.empty()) {
-    const double hg = cache[0].rms_holdout_m / cache[cur.bits].rms_holdout_m;
-    if (!(hg >= opt.min_holdout_gain)) {
-      std::ostringstream os;
-      os.precision(3);
-      os << cur.str() << " lowers the BIC but predicts the held-out part only " << std::fixed << hg
-         << "x better (needs " << opt.min_holdout_gain << "x): none";
-      an.log.push_back(os.str());
-      cur = ExtensionSet{};
-    }
-  }
-  an.causes = cur;
-  an.chosen = cache[cur.bits];
-  an.gain = an.nominal.rms_holdout_m / an.chosen.rms_holdout_m;
+  return cur;
+}
 
-  // Whole-record fits: the reported parameters and the residual plots.
+// The chosen set must also predict the held-out part better than the paper's model.
+ExtensionSet Selection::require_holdout_gain(ExtensionSet cur) {
+  if (cur.empty()) return cur;
+  const double hg = at(ExtensionSet{}).rms_holdout_m / at(cur).rms_holdout_m;
+  if (hg >= opt_.min_holdout_gain) return cur;
+  std::ostringstream os;
+  os.precision(3);
+  os << cur.str() << " lowers the BIC but predicts the held-out part only " << std::fixed << hg << "x better (needs "
+     << opt_.min_holdout_gain << "x): none";
+  an_.log.push_back(os.str());
+  return ExtensionSet{};
+}
+
+// Whole-record fits (the reported parameters and the residual plots), the model curves
+// and the signatures of data and models.
+void fit_whole_record(const MeasuredRecord& r, const NominalDevice& dev, const AnalysisOptions& opt, Analysis& an,
+                      Selection& sel) {
   FitOptions whole = opt.fit;
   whole.stages = {1.0};
-  total = done + (cur.empty() ? 1 : 2);
+  sel.expect_more(an.causes.empty() ? 1 : 2);
   an.nominal_full = fit_model(r, dev, ExtensionSet{}, an.nominal.train.p, an.n, whole);
-  report("paper's model on the whole record");
-  an.extended_full = cur.empty() ? an.nominal_full : fit_model(r, dev, cur, an.chosen.train.p, an.n, whole);
-  if (!cur.empty()) report("extended model on the whole record");
+  sel.report("paper's model on the whole record");
+  an.extended_full = an.causes.empty() ? an.nominal_full : fit_model(r, dev, an.causes, an.chosen.train.p, an.n, whole);
+  if (!an.causes.empty()) sel.report("extended model on the whole record");
   an.noise_estimate_m = an.extended_full.rms_m;
-
   simulate_model(r, dev, an.nominal_full.p, an.n, an.x_nominal_m, an.y_nominal_m);
   simulate_model(r, dev, an.extended_full.p, an.n, an.x_extended_m, an.y_extended_m);
-  const double f_ref = std::sqrt(an.nominal_full.p.kn_N_per_m / dev.m_kg) / (2 * kPi);
+}
+
+void compute_signatures(const MeasuredRecord& r, Analysis& an) {
+  const double f_ref = std::sqrt(an.nominal_full.p.kn_N_per_m / an.dev.m_kg) / (2 * kPi);
   an.sig_data = signatures(r.t_s, r.x_m, r.y_m, f_ref);
   an.sig_nominal = signatures(r.t_s, an.x_nominal_m, an.y_nominal_m, f_ref);
   an.sig_extended = signatures(r.t_s, an.x_extended_m, an.y_extended_m, f_ref);
@@ -795,7 +835,29 @@ Analysis analyze_discrepancy(const MeasuredRecord& r, const NominalDevice& dev, 
             S.quad_rate_data_nm_per_s);
   summarize(an.sig_nominal, S.envelope_curvature_nominal, S.dfreq_dA2_nominal, S.dfreq_dt_nominal,
             S.phi_rate_nominal_deg_per_s, S.quad_rate_nominal_nm_per_s);
-  if (progress) progress(1.0, "done: causes " + cur.str());
+}
+
+}  // namespace
+
+Analysis analyze_discrepancy(const MeasuredRecord& r, const NominalDevice& dev, const AnalysisOptions& opt,
+                             const Progress& progress) {
+  Analysis an;
+  const double cycles = check_fittable(r, dev, opt, an);
+  if (progress)
+    progress(0.0, "start: " + std::to_string(an.n) + " samples, " + std::to_string(static_cast<long>(cycles)) + " cycles");
+  Selection sel(r, dev, opt, an, progress);
+  sel.fit_batch({Selection::Job{ExtensionSet{}, initial_guess(r, dev), std::nullopt}});
+  an.nominal = sel.at(ExtensionSet{});
+  if (!an.nominal.train.ok || !std::isfinite(an.nominal.train.sse_m2))
+    throw RecordError(r.source + ": the paper's model could not be fitted to the record (the fit left the gap or "
+                                 "diverged): is the nominal device right for it?");
+  an.log.push_back("paper's model  " + describe(an.nominal));
+  an.causes = sel.require_holdout_gain(sel.backward(sel.forward(ExtensionSet{})));
+  an.chosen = sel.at(an.causes);
+  an.gain = an.nominal.rms_holdout_m / an.chosen.rms_holdout_m;
+  fit_whole_record(r, dev, opt, an, sel);
+  compute_signatures(r, an);
+  if (progress) progress(1.0, "done: causes " + an.causes.str());
   return an;
 }
 
