@@ -6,12 +6,16 @@ function(gyro_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
 endfunction()
 
-gyro_test(test_model gyro_model)
-gyro_test(test_identification gyro_studies)
-gyro_test(test_trim_control gyro_studies)
+# Unit tests of the model, calibration, control and studies, one folder per library and
+# one file per source file.
+add_subdirectory(model)
+add_subdirectory(identification)
+add_subdirectory(trim)
+add_subdirectory(records)
+add_subdirectory(discrepancy)
+add_subdirectory(control)
+add_subdirectory(studies)
 gyro_test(test_drivers gyro_bus)
-gyro_test(test_estimator gyro_studies)
-gyro_test(test_discrepancy gyro_discrepancy gyro_emulator)
 gyro_test(test_rt_alloc gyro_runner gyro_emulator)
 add_subdirectory(bus)       # tests/bus/test_lockstep.cpp
 add_subdirectory(runner)    # one test program per rt/runner source

@@ -8,9 +8,10 @@
 #include <mutex>
 #include <sstream>
 #include <unsupported/Eigen/NonLinearOptimization>
-#include <unsupported/Eigen/MatrixFunctions>
 
 #include "gyro/identification/identification.hpp"
+#include "gyro/model/lawson.hpp"
+#include "gyro/model/motion.hpp"
 
 namespace gyro {
 
@@ -53,62 +54,18 @@ double ModelParams::Q(double m_kg) const {
 namespace {
 
 using Vec4 = Eigen::Vector4d;
-using Mat4 = Eigen::Matrix4d;
 
-// The model split for an integrating-factor (Lawson) Runge-Kutta scheme: the linear,
-// constant part u' = A u (stiffness K0, damping D, rotation) is propagated exactly by
-// matrix exponentials; RK4 integrates only the small remainder g (drift, cubic spring,
-// amplitude-dependent damping, electrode forces) in the frame of the linear motion.  The
-// paper's model on a free record is therefore exact, and an extension's error scales
-// with the extension itself.
-struct Dynamics {
-  double m = 0, dk_per_s = 0, k3 = 0, mu = 0;
-  Eigen::Matrix2d K0, D;
-  const ElectrodeGeometry* el = nullptr;
-  bool nonlinear = false;  // any of dk, k3, mu non-zero
-
-  Mat4 A(double W) const {
-    Mat4 a = Mat4::Zero();
-    a.block<2, 2>(0, 2).setIdentity();
-    a.block<2, 2>(2, 0) = -K0 / m + W * W * Eigen::Matrix2d::Identity();
-    Eigen::Matrix2d J;
-    J << 0, -1, 1, 0;
-    a.block<2, 2>(2, 2) = -D - 2.0 * W * J;
-    return a;
-  }
-  // The remainder (acceleration only), with the voltages V (nullptr: 0 V).
-  Eigen::Vector2d g(const Vec4& u, double t, const ElectrodeVoltages* V) const {
-    const Eigen::Vector2d q = u.head<2>(), v = u.tail<2>();
-    Eigen::Vector2d a = Eigen::Vector2d::Zero();
-    if (nonlinear) {
-      const double r2 = q.squaredNorm();
-      a = -(dk_per_s * t + k3 * r2) / m * q - mu * r2 * (D * v);
-    }
-    if (V) a += electrostatic_force(*el, q, *V) / m;
-    return a;
-  }
-};
-
-// Exact propagators over a step h and h/2 at rate W, recomputed only when (h, W) change.
-struct Propagator {
+// Exact propagators over a sub-step hs at rate W, recomputed only when (hs, W) change.
+struct CachedPropagator {
   double h = -1, W = 0;
-  Mat4 E1, E2;  // exp(A h/2), exp(A h)
-  void update(const Dynamics& dyn, double h_new, double W_new) {
+  LinearPropagator P;
+  void update(const MotionCoefficients& c, double h_new, double W_new) {
     // Sample times read from a file or a bus carry rounding (ns ticks, decimal digits):
     // steps equal to 1e-9 are one step, so the exponential is computed once per record.
     if (std::abs(h_new - h) <= 1e-9 * h && W_new == W) return;
     h = h_new;
     W = W_new;
-    // In SI units A mixes w^2 ~ 4e9 with 1: the Pade/squaring of exp() then loses ~1e-9
-    // per step (a phase noise the optimiser sees as a rough cost).  Velocities in units
-    // of w make A ~ w, and the exponential accurate to rounding.
-    const double w = std::sqrt(std::abs(dyn.K0.trace()) / (2 * dyn.m)) + std::abs(W) + 1.0;
-    Vec4 sc;
-    sc << 1, 1, 1 / w, 1 / w;  // z = S u
-    const Mat4 As = sc.asDiagonal() * dyn.A(W) * sc.cwiseInverse().asDiagonal();
-    const Mat4 Es = (As * (0.5 * h)).exp();
-    E1 = sc.cwiseInverse().asDiagonal() * Es * sc.asDiagonal();
-    E2 = E1 * E1;
+    P.set(linear_system(c, W, true), linear_frequency_scale(c, W), h);
   }
 };
 
@@ -116,14 +73,6 @@ bool all_zero(const ElectrodeVoltages& V) {
   for (int i = 0; i < 4; ++i)
     if (V.Vx[i] != 0 || V.Vy[i] != 0) return false;
   return true;
-}
-
-Eigen::Matrix2d damping_matrix(const ModelParams& p) {
-  const double l1 = 2.0 / p.tau1_s, l2 = 2.0 / p.tau2_s;  // 2/inf = 0
-  const double c = std::cos(p.theta_tau_rad), s = std::sin(p.theta_tau_rad);
-  Eigen::Matrix2d R;
-  R << c, -s, s, c;
-  return R * Eigen::Vector2d(l1, l2).asDiagonal() * R.transpose();
 }
 
 // Clamps a drive to the limit the front end / emulator applies.
@@ -138,24 +87,36 @@ ElectrodeVoltages clamped(const ElectrodeVoltages& V, double lim) {
 
 }  // namespace
 
+DeviceParams ModelParams::device(const NominalDevice& dev) const {
+  DeviceParams d;
+  d.m_kg = dev.m_kg;
+  d.el = dev.el;
+  d.kn_N_per_m = kn_N_per_m;
+  d.h_N_per_m = h_N_per_m;
+  d.alpha_rad = alpha_rad;
+  d.tau1_s = tau1_s;
+  d.tau2_s = tau2_s;
+  d.theta_tau_rad = theta_tau_rad;
+  d.k3_N_per_m3 = k3_N_per_m3;
+  d.dkn_per_s = dkn_per_s;
+  d.mu_per_m2 = mu_per_m2;
+  return d;
+}
+
 bool simulate_model(const MeasuredRecord& r, const NominalDevice& dev, const ModelParams& p,
                     std::size_t n, std::vector<double>& xo, std::vector<double>& yo) {
   n = std::min(n, r.size());
   xo.assign(n, std::numeric_limits<double>::quiet_NaN());
   yo.assign(n, std::numeric_limits<double>::quiet_NaN());
   if (n == 0) return true;
-  Dynamics dyn;
-  dyn.m = dev.m_kg;
-  dyn.K0 = Eigen::Matrix2d::Identity() * p.kn_N_per_m + anisoelastic(p.h_N_per_m, p.alpha_rad);
-  dyn.dk_per_s = p.kn_N_per_m * p.dkn_per_s;
-  dyn.k3 = p.k3_N_per_m3;
-  dyn.mu = p.mu_per_m2;
-  dyn.D = damping_matrix(p);
-  dyn.el = &dev.el;
+  // The equations are gyro_model's (motion.hpp); the rate is held over each sample
+  // interval (the record's omega, zero-order hold), so the linear part including the
+  // frame terms is time-invariant per interval and propagated exactly.
+  const MotionCoefficients c = motion_coefficients(p.device(dev));
+  const bool extended = c.has_extensions();
   const double wn = std::sqrt(std::abs(p.kn_N_per_m) / dev.m_kg);
   const double d = dev.el.d_m;
-  dyn.nonlinear = p.dkn_per_s != 0 || p.k3_N_per_m3 != 0 || p.mu_per_m2 != 0;
-  Propagator P;
+  CachedPropagator P;
   Vec4 u = p.u0;
   ElectrodeVoltages Vk{};
   const bool lim = std::isfinite(dev.voltage_limit_V);
@@ -165,33 +126,25 @@ bool simulate_model(const MeasuredRecord& r, const NominalDevice& dev, const Mod
     yo[k] = u[1];
     if (k + 1 >= n) break;
     const double t0 = r.t_s[k], h = r.t_s[k + 1] - t0;
-    const ElectrodeVoltages* V = nullptr;
-    if (r.driven() && !all_zero(r.V[k])) {
-      Vk = lim ? clamped(r.V[k], dev.voltage_limit_V) : r.V[k];
-      V = &Vk;
-    }
+    const bool driven = r.driven() && !all_zero(r.V[k]);
+    if (driven) Vk = lim ? clamped(r.V[k], dev.voltage_limit_V) : r.V[k];
     // Sub-steps of at most 0.25 rad of the natural frequency for the remainder.
-    const int nsub = (dyn.nonlinear || V) ? std::max(1, static_cast<int>(std::ceil(wn * h / 0.25))) : 1;
+    const int nsub = (extended || driven) ? std::max(1, static_cast<int>(std::ceil(wn * h / 0.25))) : 1;
     const double hs = h / nsub;
-    P.update(dyn, hs, r.omega(k));
-    if (!dyn.nonlinear && !V) {
-      u = P.E2 * u;  // exact
+    P.update(c, hs, r.omega(k));
+    if (!extended && !driven) {
+      u = P.P.full() * u;  // the paper's model on a free interval: exact
       continue;
     }
+    // The remainder: the extension terms and the electrode force (0 V: none).
+    const auto remainder = [&](double t, const Vec4& w) -> Eigen::Vector2d {
+      const Eigen::Vector2d q = w.head<2>();
+      Eigen::Vector2d a = extended ? extension_acceleration(c, t, q, w.tail<2>()) : Eigen::Vector2d::Zero();
+      if (driven) a += electrostatic_force(dev.el, q, Vk) / c.m_kg;
+      return a;
+    };
     double t = t0;
-    for (int s = 0; s < nsub; ++s, t += hs) {
-      // Lawson RK4: RK4 on w = exp(-A t) u, written back in u.
-      const auto lift = [](const Eigen::Vector2d& a) { Vec4 z; z << 0, 0, a; return z; };
-      const Vec4 k1 = lift(dyn.g(u, t, V));
-      const Vec4 u2 = P.E1 * (u + 0.5 * hs * k1);
-      const Vec4 k2 = lift(dyn.g(u2, t + 0.5 * hs, V));
-      const Vec4 Eu = P.E1 * u;
-      const Vec4 u3 = Eu + 0.5 * hs * k2;
-      const Vec4 k3 = lift(dyn.g(u3, t + 0.5 * hs, V));
-      const Vec4 u4 = P.E2 * u + hs * (P.E1 * k3);
-      const Vec4 k4 = lift(dyn.g(u4, t + hs, V));
-      u = P.E2 * u + (hs / 6.0) * (P.E2 * k1 + 2.0 * (P.E1 * (k2 + k3)) + k4);
-    }
+    for (int s = 0; s < nsub; ++s, t += hs) lawson_rk4_step(P.P, u, t, remainder);
   }
   return true;
 }
@@ -380,6 +333,71 @@ double sse_of(const MeasuredRecord& r, const std::vector<double>& x, const std::
 
 }  // namespace
 
+namespace {
+
+// Continuation: from a span of ~40 cycles, growing 1.6-fold, so that each stage starts
+// well inside the basin of its optimum (the phase predicted from the previous span is off
+// by far less than a radian at the end of the next).  The first span reaches 40 cycles
+// past the start of the motion (a log may begin at rest, before the calibration deflects
+// the mass): a span at rest fixes nothing.
+std::vector<double> continuation_stages(const MeasuredRecord& r, const NominalDevice& dev, const ModelParams& p,
+                                        std::size_t n) {
+  std::vector<double> stages;
+  const double wn = std::sqrt(std::max(p.kn_N_per_m, 1e-30) / dev.m_kg);
+  double peak = 0;
+  for (std::size_t k = 0; k < n; ++k) peak = std::max(peak, std::hypot(r.x_m[k], r.y_m[k]));
+  std::size_t k0 = 0;
+  while (k0 < n && std::hypot(r.x_m[k0], r.y_m[k0]) < 0.1 * peak) ++k0;
+  const double T = r.t_s[n - 1] - r.t_s[0];
+  const double t_first = std::min(T, r.t_s[std::min(k0, n - 1)] - r.t_s[0] + 40 * 2 * kPi / wn);
+  for (double f = std::max(t_first / std::max(T, 1e-12), 1e-3); f < 1.0; f *= 1.6) stages.push_back(f);
+  stages.push_back(1.0);
+  return stages;
+}
+
+// 1-sigma uncertainty at the optimum z: Gauss-Newton covariance, in physical units via the
+// parameter map's local derivative (differences of from_theta, the delta method).
+ModelParams parameter_sigma(const Residuals& res, const Eigen::VectorXd& z, const ModelParams& p,
+                            const NominalDevice& dev) {
+  Eigen::VectorXd f0;
+  res(z, f0);
+  const double dof = std::max<double>(1.0, static_cast<double>(f0.size()) - static_cast<double>(z.size()));
+  const double s2 = f0.squaredNorm() / dof;
+  Eigen::MatrixXd J;
+  res.df(z, J);
+  const Eigen::MatrixXd C = (J.transpose() * J).ldlt().solve(Eigen::MatrixXd::Identity(z.size(), z.size())) * s2;
+  const auto field = [&](const ModelParams& q) {
+    return std::array<double, 12>{q.kn_N_per_m, q.h_N_per_m, q.alpha_rad, q.tau1_s, q.tau2_s,
+                                  q.theta_tau_rad, q.k3_N_per_m3, q.dkn_per_s, q.mu_per_m2,
+                                  q.u0[0], q.u0[1], q.Q(dev.m_kg)};
+  };
+  const auto base = field(p);
+  Eigen::MatrixXd G(12, z.size());
+  for (Eigen::Index j = 0; j < z.size(); ++j) {
+    const double step = 1e-6 * std::max(1.0, std::abs(z[j]));
+    Eigen::VectorXd zj = z;
+    zj[j] += step;
+    const auto fj = field(from_theta(res.full(zj), res.s));
+    for (int i = 0; i < 12; ++i) G(i, j) = (fj[static_cast<std::size_t>(i)] - base[static_cast<std::size_t>(i)]) / step;
+  }
+  const Eigen::MatrixXd CP = G * C * G.transpose();
+  std::array<double, 12> sd{};
+  for (int i = 0; i < 12; ++i) sd[static_cast<std::size_t>(i)] = std::sqrt(std::max(0.0, CP(i, i)));
+  ModelParams sigma;
+  sigma.kn_N_per_m = sd[0];
+  sigma.h_N_per_m = sd[1];
+  sigma.alpha_rad = sd[2];
+  sigma.tau1_s = sd[3];
+  sigma.tau2_s = sd[4];
+  sigma.theta_tau_rad = sd[5];
+  sigma.k3_N_per_m3 = sd[6];
+  sigma.dkn_per_s = sd[7];
+  sigma.mu_per_m2 = sd[8];
+  return sigma;
+}
+
+}  // namespace
+
 FitResult fit_model(const MeasuredRecord& r, const NominalDevice& dev, ExtensionSet ext,
                     const ModelParams& p0, std::size_t n, const FitOptions& opt) {
   n = std::min(n, r.size());
@@ -389,23 +407,7 @@ FitResult fit_model(const MeasuredRecord& r, const NominalDevice& dev, Extension
   out.n_fit = n;
   ModelParams p = restrict_to(p0, ext);
   const std::vector<int> free = free_indices(ext);
-  std::vector<double> stages = opt.stages;
-  if (stages.empty()) {
-    // Continuation: from a span of ~40 cycles, growing 1.6-fold, so that each stage starts
-    // well inside the basin of its optimum (the phase predicted from the previous span
-    // is off by far less than a radian at the end of the next).
-    // The first span reaches 40 cycles past the start of the motion (a log may begin at
-    // rest, before the calibration deflects the mass): a span at rest fixes nothing.
-    const double wn = std::sqrt(std::max(p.kn_N_per_m, 1e-30) / dev.m_kg);
-    double peak = 0;
-    for (std::size_t k = 0; k < n; ++k) peak = std::max(peak, std::hypot(r.x_m[k], r.y_m[k]));
-    std::size_t k0 = 0;
-    while (k0 < n && std::hypot(r.x_m[k0], r.y_m[k0]) < 0.1 * peak) ++k0;
-    const double T = r.t_s[n - 1] - r.t_s[0];
-    const double t_first = std::min(T, r.t_s[std::min(k0, n - 1)] - r.t_s[0] + 40 * 2 * kPi / wn);
-    for (double f = std::max(t_first / std::max(T, 1e-12), 1e-3); f < 1.0; f *= 1.6) stages.push_back(f);
-    stages.push_back(1.0);
-  }
+  const std::vector<double> stages = opt.stages.empty() ? continuation_stages(r, dev, p, n) : opt.stages;
   for (double frac : stages) {
     const std::size_t ns = std::clamp<std::size_t>(static_cast<std::size_t>(frac * static_cast<double>(n)), 16, n);
     Residuals res{r, dev, scales_for(r, dev, p, ns), {}, free, ns, {}, {}, 0};
@@ -419,44 +421,7 @@ FitResult fit_model(const MeasuredRecord& r, const NominalDevice& dev, Extension
     lm.minimize(z);
     out.iterations += static_cast<int>(lm.iter);
     p = from_theta(res.full(z), res.s);
-    if (ns == n) {
-      // Uncertainty: Gauss-Newton covariance at the optimum, in physical units via the
-      // parameter map's local derivative (by differences of from_theta).
-      Eigen::VectorXd f0;
-      res(z, f0);
-      const double dof = std::max<double>(1.0, static_cast<double>(f0.size()) - static_cast<double>(z.size()));
-      const double s2 = f0.squaredNorm() / dof;
-      Eigen::MatrixXd J;
-      res.df(z, J);
-      Eigen::MatrixXd C = (J.transpose() * J).ldlt().solve(Eigen::MatrixXd::Identity(z.size(), z.size())) * s2;
-      // Standard deviation of each physical field by the delta method.
-      std::array<double, 12> var{};
-      const auto field = [&](const ModelParams& q) {
-        return std::array<double, 12>{q.kn_N_per_m, q.h_N_per_m, q.alpha_rad, q.tau1_s, q.tau2_s,
-                                      q.theta_tau_rad, q.k3_N_per_m3, q.dkn_per_s, q.mu_per_m2,
-                                      q.u0[0], q.u0[1], q.Q(dev.m_kg)};
-      };
-      const auto base = field(p);
-      Eigen::MatrixXd G(12, z.size());
-      for (Eigen::Index j = 0; j < z.size(); ++j) {
-        const double step = 1e-6 * std::max(1.0, std::abs(z[j]));
-        Eigen::VectorXd zj = z;
-        zj[j] += step;
-        const auto fj = field(from_theta(res.full(zj), res.s));
-        for (int i = 0; i < 12; ++i) G(i, j) = (fj[static_cast<std::size_t>(i)] - base[static_cast<std::size_t>(i)]) / step;
-      }
-      const Eigen::MatrixXd CP = G * C * G.transpose();
-      for (int i = 0; i < 12; ++i) var[static_cast<std::size_t>(i)] = std::sqrt(std::max(0.0, CP(i, i)));
-      out.sigma.kn_N_per_m = var[0];
-      out.sigma.h_N_per_m = var[1];
-      out.sigma.alpha_rad = var[2];
-      out.sigma.tau1_s = var[3];
-      out.sigma.tau2_s = var[4];
-      out.sigma.theta_tau_rad = var[5];
-      out.sigma.k3_N_per_m3 = var[6];
-      out.sigma.dkn_per_s = var[7];
-      out.sigma.mu_per_m2 = var[8];
-    }
+    if (ns == n) out.sigma = parameter_sigma(res, z, p, dev);
   }
   out.p = p;
   std::vector<double> xs, ys;
@@ -656,11 +621,13 @@ void summarize(const Signatures& s, double& curv, double& dfdA2, double& dfdt, d
 
 }  // namespace
 
-Analysis analyze_discrepancy(const MeasuredRecord& r, const NominalDevice& dev, const AnalysisOptions& opt,
-                             const Progress& progress) {
+namespace {
+
+// What a record must have to be fitted at all (RecordError otherwise); fills the record's
+// size, rate and the training split.  Returns the record's length in nominal cycles.
+double check_fittable(const MeasuredRecord& r, const NominalDevice& dev, const AnalysisOptions& opt, Analysis& an) {
   r.validate();
   if (!(dev.m_kg > 0) || !(dev.kn_N_per_m > 0)) throw RecordError("nominal device: mass and stiffness must be > 0");
-  Analysis an;
   an.dev = dev;
   an.n = r.size();
   an.fs_Hz = r.mean_rate_Hz();
@@ -678,162 +645,188 @@ Analysis analyze_discrepancy(const MeasuredRecord& r, const NominalDevice& dev, 
   for (std::size_t k = 0; k < an.n; ++k) peak = std::max(peak, std::hypot(r.x_m[k], r.y_m[k]));
   if (!(peak > 0)) throw RecordError(r.source + ": no motion in the record (x and y are all zero)");
   if (peak >= dev.el.d_m) throw RecordError(r.source + ": deflection beyond the electrode gap d = " + std::to_string(dev.el.d_m) + " m");
-
   an.n_train = std::max<std::size_t>(100, static_cast<std::size_t>(opt.train_fraction * static_cast<double>(an.n)));
   if (an.n_train >= an.n) an.n_train = an.n - 1;
+  return cycles;
+}
 
-  // Progress: each fit counts one unit; the total is an estimate (selection may stop early).
-  std::mutex mu;
-  double done = 0, total = 1 + kExtensionCount + 3 + 2;
-  const auto report = [&](const std::string& what) {
-    std::lock_guard<std::mutex> lk(mu);
-    done += 1;
-    if (progress) progress(std::min(0.99, done / total), what);
-  };
-  if (progress) progress(0.0, "start: " + std::to_string(an.n) + " samples, " + std::to_string(static_cast<long>(cycles)) + " cycles");
+std::string describe(const CandidateFit& c) {
+  std::ostringstream os;
+  os.precision(4);
+  os << c.ext.str() << ": BIC " << std::fixed << c.train.bic << ", training rms " << c.train.rms_m * 1e9
+     << " nm, held-out rms " << c.rms_holdout_m * 1e9 << " nm";
+  return os.str();
+}
 
-  const ModelParams p0 = initial_guess(r, dev);
-  std::map<std::uint8_t, CandidateFit> cache;
-  const auto holdout = [&](const FitResult& f) {
-    std::vector<double> xs, ys;
-    simulate_model(r, dev, f.p, an.n, xs, ys);
-    return std::sqrt(sse_of(r, xs, ys, an.n_train, an.n) / (2.0 * static_cast<double>(an.n - an.n_train)));
-  };
-  // A candidate is fitted twice from the model it extends: warm (one stage over the whole
-  // training span) and with continuation from a short span (the added effect is then
-  // picked up while the phase is still in the basin); the better fit counts.  `added` is the extension new to this candidate (none: the paper's).
-  const auto fit_candidate = [&](ExtensionSet e, const ModelParams& start, std::optional<Extension> added) {
-    CandidateFit c;
-    c.ext = e;
-    c.train = fit_model(r, dev, e, start, an.n_train, opt.fit);
-    if (added) {
-      FitOptions warm = opt.fit;
-      warm.stages = {1.0};
-      const FitResult w = fit_model(r, dev, e, start, an.n_train, warm);
-      const FitResult s = fit_model(r, dev, e, start, an.n_train, opt.fit);
-      c.train = (w.ok && (!s.ok || w.sse_m2 <= s.sse_m2)) ? w : s;
-    }
-    c.rms_holdout_m = c.train.ok ? holdout(c.train) : kInf;
-    report("fitted " + e.str() + ": training rms " + std::to_string(c.train.rms_m * 1e9) + " nm, held-out rms " +
-           std::to_string(c.rms_holdout_m * 1e9) + " nm");
-    return c;
-  };
-  // Fits a batch of candidates, two at a time when allowed.
+// The model selection: every candidate fitted (on the training part) once, by its
+// extension set; forward steps, backward steps and the held-out test read from it.
+class Selection {
+ public:
   struct Job {
     ExtensionSet ext;
     ModelParams start;
-    std::optional<Extension> added;
+    std::optional<Extension> added;  // the extension new to this candidate (none: the paper's)
   };
-  const auto fit_batch = [&](const std::vector<Job>& jobs) {
+
+  Selection(const MeasuredRecord& r, const NominalDevice& dev, const AnalysisOptions& opt, Analysis& an,
+            const Progress& progress)
+      : r_(r), dev_(dev), opt_(opt), an_(an), progress_(progress) {}
+
+  const CandidateFit& at(ExtensionSet e) { return cache_[e.bits]; }
+  bool has(ExtensionSet e) const { return cache_.count(e.bits) != 0; }
+
+  // Progress: each fit counts one unit; the total is an estimate (selection may stop early).
+  void report(const std::string& what) {
+    std::lock_guard<std::mutex> lk(mu_);
+    done_ += 1;
+    if (progress_) progress_(std::min(0.99, done_ / total_), what);
+  }
+  void expect_more(double fits) { total_ = done_ + fits; }
+
+  // Fits a batch of candidates, two at a time when allowed.
+  void fit_batch(const std::vector<Job>& jobs) {
     std::vector<CandidateFit> out(jobs.size());
-    if (opt.threads && jobs.size() > 1) {
+    if (opt_.threads && jobs.size() > 1) {
       for (std::size_t i = 0; i < jobs.size(); i += 2) {
-        auto f1 = std::async(std::launch::async, fit_candidate, jobs[i].ext, jobs[i].start, jobs[i].added);
-        if (i + 1 < jobs.size()) out[i + 1] = fit_candidate(jobs[i + 1].ext, jobs[i + 1].start, jobs[i + 1].added);
+        auto f1 = std::async(std::launch::async, [&, i] { return fit_candidate(jobs[i]); });
+        if (i + 1 < jobs.size()) out[i + 1] = fit_candidate(jobs[i + 1]);
         out[i] = f1.get();
       }
     } else {
-      for (std::size_t i = 0; i < jobs.size(); ++i) out[i] = fit_candidate(jobs[i].ext, jobs[i].start, jobs[i].added);
+      for (std::size_t i = 0; i < jobs.size(); ++i) out[i] = fit_candidate(jobs[i]);
     }
     for (const auto& c : out) {
-      cache[c.ext.bits] = c;
-      an.candidates.push_back(c);
+      cache_[c.ext.bits] = c;
+      an_.candidates.push_back(c);
     }
-  };
+  }
 
-  fit_batch({Job{ExtensionSet{}, p0, std::nullopt}});
-  an.nominal = cache[0];
-  if (!an.nominal.train.ok || !std::isfinite(an.nominal.train.sse_m2))
-    throw RecordError(r.source + ": the paper's model could not be fitted to the record (the fit left the gap or "
-                                 "diverged): is the nominal device right for it?");
-  std::ostringstream lg;
-  const auto describe = [](const CandidateFit& c) {
-    std::ostringstream os;
-    os.precision(4);
-    os << c.ext.str() << ": BIC " << std::fixed << c.train.bic << ", training rms " << c.train.rms_m * 1e9
-       << " nm, held-out rms " << c.rms_holdout_m * 1e9 << " nm";
-    return os.str();
-  };
-  an.log.push_back("paper's model  " + describe(an.nominal));
+  ExtensionSet forward(ExtensionSet cur);
+  ExtensionSet backward(ExtensionSet cur);
+  ExtensionSet require_holdout_gain(ExtensionSet cur);
 
-  // Forward selection: add the extension that lowers the BIC most, while it earns its place
-  // (BIC lower by min_delta_bic and a better held-out prediction); then drop any that no
-  // longer does.
-  ExtensionSet cur{};
+ private:
+  double holdout_rms(const FitResult& f) const {
+    std::vector<double> xs, ys;
+    simulate_model(r_, dev_, f.p, an_.n, xs, ys);
+    return std::sqrt(sse_of(r_, xs, ys, an_.n_train, an_.n) / (2.0 * static_cast<double>(an_.n - an_.n_train)));
+  }
+
+  // A candidate that adds an extension is fitted twice from the model it extends: with
+  // continuation from a short span (the added effect is then picked up while the phase is
+  // still in the basin) and warm (one stage over the whole training span); the better fit
+  // counts.  The paper's model is fitted with continuation only.
+  CandidateFit fit_candidate(const Job& job) {
+    CandidateFit c;
+    c.ext = job.ext;
+    c.train = fit_model(r_, dev_, job.ext, job.start, an_.n_train, opt_.fit);
+    if (job.added) {
+      FitOptions warm = opt_.fit;
+      warm.stages = {1.0};
+      const FitResult w = fit_model(r_, dev_, job.ext, job.start, an_.n_train, warm);
+      if (w.ok && (!c.train.ok || w.sse_m2 <= c.train.sse_m2)) c.train = w;
+    }
+    c.rms_holdout_m = c.train.ok ? holdout_rms(c.train) : kInf;
+    report("fitted " + job.ext.str() + ": training rms " + std::to_string(c.train.rms_m * 1e9) +
+           " nm, held-out rms " + std::to_string(c.rms_holdout_m * 1e9) + " nm");
+    return c;
+  }
+
+  const MeasuredRecord& r_;
+  const NominalDevice& dev_;
+  const AnalysisOptions& opt_;
+  Analysis& an_;
+  const Progress& progress_;
+  std::map<std::uint8_t, CandidateFit> cache_;
+  std::mutex mu_;
+  double done_ = 0, total_ = 1 + kExtensionCount + 3 + 2;
+};
+
+// Forward selection: add the extension that lowers the BIC most, while it earns its place
+// (BIC lower by min_delta_bic).  Steps go by the criterion alone: with two effects, either
+// one alone may predict the held-out part no better (cubic spring and drift each bend the
+// frequency the wrong way); the prediction test applies to the final set.
+ExtensionSet Selection::forward(ExtensionSet cur) {
   for (;;) {
     std::vector<Job> jobs;
     for (Extension e : kAllExtensions)
-      if (!cur.has(e) && !cache.count(cur.with(e).bits)) jobs.push_back({cur.with(e), cache[cur.bits].train.p, e});
+      if (!cur.has(e) && !has(cur.with(e))) jobs.push_back({cur.with(e), at(cur).train.p, e});
     fit_batch(jobs);
     const CandidateFit* best = nullptr;
     for (Extension e : kAllExtensions) {
       if (cur.has(e)) continue;
-      const CandidateFit& c = cache[cur.with(e).bits];
+      const CandidateFit& c = at(cur.with(e));
       if (c.train.ok && (!best || c.train.bic < best->train.bic)) best = &c;
     }
-    if (!best) break;
-    const CandidateFit& now = cache[cur.bits];
+    if (!best) return cur;
+    const CandidateFit& now = at(cur);
     const double dbic = now.train.bic - best->train.bic;
     const double hg = now.rms_holdout_m / best->rms_holdout_m;
     std::ostringstream os;
     os.precision(3);
     os << "try " << best->ext.str() << ": BIC lower by " << std::fixed << dbic << ", held-out rms / " << hg;
-    // Steps go by the criterion alone: with two effects, either one alone may predict the
-    // held-out part no better (cubic spring and drift each bend the frequency the wrong
-    // way); the prediction test applies to the final set below.
-    if (dbic > opt.min_delta_bic) {
-      an.log.push_back(os.str() + " -> accepted");
-      cur = best->ext;
-      if (cur.count() == kExtensionCount) break;
-    } else {
-      an.log.push_back(os.str() + " -> rejected (needs BIC lower by " + std::to_string(static_cast<int>(opt.min_delta_bic)) + ")");
-      break;
+    if (!(dbic > opt_.min_delta_bic)) {
+      an_.log.push_back(os.str() + " -> rejected (needs BIC lower by " +
+                        std::to_string(static_cast<int>(opt_.min_delta_bic)) + ")");
+      return cur;
     }
+    an_.log.push_back(os.str() + " -> accepted");
+    cur = best->ext;
+    if (cur.count() == kExtensionCount) return cur;
   }
+}
+
+// Backward steps: drop any extension that no longer earns its place in the set.
+ExtensionSet Selection::backward(ExtensionSet cur) {
   for (bool changed = cur.count() > 1; changed && cur.count() > 1;) {
     changed = false;
     for (Extension e : kAllExtensions) {
       if (!cur.has(e)) continue;
       const ExtensionSet less = cur.without(e);
-      if (!cache.count(less.bits)) fit_batch({Job{less, cache[cur.bits].train.p, std::nullopt}});
-      const double dbic = cache[less.bits].train.bic - cache[cur.bits].train.bic;
-      if (dbic <= opt.min_delta_bic) {
-        an.log.push_back("drop " + std::string(to_string(e)) + ": the BIC rises by only " + std::to_string(dbic));
+      if (!has(less)) fit_batch({Job{less, at(cur).train.p, std::nullopt}});
+      const double dbic = at(less).train.bic - at(cur).train.bic;
+      if (dbic <= opt_.min_delta_bic) {
+        an_.log.push_back("drop " + std::string(to_string(e)) + ": the BIC rises by only " + std::to_string(dbic));
         cur = less;
         changed = true;
         break;
       }
     }
   }
-  // The chosen set must also predict the held-out part better than the paper's model.
-  if (!cur.empty()) {
-    const double hg = cache[0].rms_holdout_m / cache[cur.bits].rms_holdout_m;
-    if (!(hg >= opt.min_holdout_gain)) {
-      std::ostringstream os;
-      os.precision(3);
-      os << cur.str() << " lowers the BIC but predicts the held-out part only " << std::fixed << hg
-         << "x better (needs " << opt.min_holdout_gain << "x): none";
-      an.log.push_back(os.str());
-      cur = ExtensionSet{};
-    }
-  }
-  an.causes = cur;
-  an.chosen = cache[cur.bits];
-  an.gain = an.nominal.rms_holdout_m / an.chosen.rms_holdout_m;
+  return cur;
+}
 
-  // Whole-record fits: the reported parameters and the residual plots.
+// The chosen set must also predict the held-out part better than the paper's model.
+ExtensionSet Selection::require_holdout_gain(ExtensionSet cur) {
+  if (cur.empty()) return cur;
+  const double hg = at(ExtensionSet{}).rms_holdout_m / at(cur).rms_holdout_m;
+  if (hg >= opt_.min_holdout_gain) return cur;
+  std::ostringstream os;
+  os.precision(3);
+  os << cur.str() << " lowers the BIC but predicts the held-out part only " << std::fixed << hg << "x better (needs "
+     << opt_.min_holdout_gain << "x): none";
+  an_.log.push_back(os.str());
+  return ExtensionSet{};
+}
+
+// Whole-record fits (the reported parameters and the residual plots), the model curves
+// and the signatures of data and models.
+void fit_whole_record(const MeasuredRecord& r, const NominalDevice& dev, const AnalysisOptions& opt, Analysis& an,
+                      Selection& sel) {
   FitOptions whole = opt.fit;
   whole.stages = {1.0};
-  total = done + (cur.empty() ? 1 : 2);
+  sel.expect_more(an.causes.empty() ? 1 : 2);
   an.nominal_full = fit_model(r, dev, ExtensionSet{}, an.nominal.train.p, an.n, whole);
-  report("paper's model on the whole record");
-  an.extended_full = cur.empty() ? an.nominal_full : fit_model(r, dev, cur, an.chosen.train.p, an.n, whole);
-  if (!cur.empty()) report("extended model on the whole record");
+  sel.report("paper's model on the whole record");
+  an.extended_full = an.causes.empty() ? an.nominal_full : fit_model(r, dev, an.causes, an.chosen.train.p, an.n, whole);
+  if (!an.causes.empty()) sel.report("extended model on the whole record");
   an.noise_estimate_m = an.extended_full.rms_m;
-
   simulate_model(r, dev, an.nominal_full.p, an.n, an.x_nominal_m, an.y_nominal_m);
   simulate_model(r, dev, an.extended_full.p, an.n, an.x_extended_m, an.y_extended_m);
-  const double f_ref = std::sqrt(an.nominal_full.p.kn_N_per_m / dev.m_kg) / (2 * kPi);
+}
+
+void compute_signatures(const MeasuredRecord& r, Analysis& an) {
+  const double f_ref = std::sqrt(an.nominal_full.p.kn_N_per_m / an.dev.m_kg) / (2 * kPi);
   an.sig_data = signatures(r.t_s, r.x_m, r.y_m, f_ref);
   an.sig_nominal = signatures(r.t_s, an.x_nominal_m, an.y_nominal_m, f_ref);
   an.sig_extended = signatures(r.t_s, an.x_extended_m, an.y_extended_m, f_ref);
@@ -842,7 +835,29 @@ Analysis analyze_discrepancy(const MeasuredRecord& r, const NominalDevice& dev, 
             S.quad_rate_data_nm_per_s);
   summarize(an.sig_nominal, S.envelope_curvature_nominal, S.dfreq_dA2_nominal, S.dfreq_dt_nominal,
             S.phi_rate_nominal_deg_per_s, S.quad_rate_nominal_nm_per_s);
-  if (progress) progress(1.0, "done: causes " + cur.str());
+}
+
+}  // namespace
+
+Analysis analyze_discrepancy(const MeasuredRecord& r, const NominalDevice& dev, const AnalysisOptions& opt,
+                             const Progress& progress) {
+  Analysis an;
+  const double cycles = check_fittable(r, dev, opt, an);
+  if (progress)
+    progress(0.0, "start: " + std::to_string(an.n) + " samples, " + std::to_string(static_cast<long>(cycles)) + " cycles");
+  Selection sel(r, dev, opt, an, progress);
+  sel.fit_batch({Selection::Job{ExtensionSet{}, initial_guess(r, dev), std::nullopt}});
+  an.nominal = sel.at(ExtensionSet{});
+  if (!an.nominal.train.ok || !std::isfinite(an.nominal.train.sse_m2))
+    throw RecordError(r.source + ": the paper's model could not be fitted to the record (the fit left the gap or "
+                                 "diverged): is the nominal device right for it?");
+  an.log.push_back("paper's model  " + describe(an.nominal));
+  an.causes = sel.require_holdout_gain(sel.backward(sel.forward(ExtensionSet{})));
+  an.chosen = sel.at(an.causes);
+  an.gain = an.nominal.rms_holdout_m / an.chosen.rms_holdout_m;
+  fit_whole_record(r, dev, opt, an, sel);
+  compute_signatures(r, an);
+  if (progress) progress(1.0, "done: causes " + an.causes.str());
   return an;
 }
 

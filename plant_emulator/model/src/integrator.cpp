@@ -62,4 +62,60 @@ StepStatus Integrator::advance(const Plant& plant, State& u, double t0, double d
   return StepStatus::Ok;
 }
 
+bool ExponentialIntegrator::stale(const Eigen::Matrix4d& A, double w, double h) const {
+  if (!have_ || std::abs(h - P_.h_s()) > 1e-9 * h) return true;
+  // In units where velocities are scaled by w: stiffness/m by 1/w, damping and rotation as is.
+  const Eigen::Matrix4d dA = A - A_;
+  const double moved = std::max(dA.block<2, 2>(2, 0).cwiseAbs().maxCoeff() / w,
+                                dA.block<2, 2>(2, 2).cwiseAbs().maxCoeff());
+  return moved > opt_.relinearise_rel * w;
+}
+
+StepStatus ExponentialIntegrator::advance(const Plant& plant, State& u, double t0, double dt,
+                                          const PlantInput& in) {
+  if (!u.allFinite()) return StepStatus::NonFinite;
+  if (!plant.in_gap(u)) return StepStatus::PullIn;
+  const MotionCoefficients& c = plant.coefficients();
+  const double W = plant.rotation().rate(t0);
+  const Eigen::Matrix2d Ke = plant.options().electrostatics
+                                 ? electrostatic_stiffness_at_rest(plant.params().el, in.V)
+                                 : Eigen::Matrix2d::Zero();
+  const Eigen::Matrix4d A = linear_system(c, W, plant.options().full_kinematics, Ke);
+  const double w = linear_frequency_scale(c, W);
+  const int nsub = std::max(1, static_cast<int>(std::ceil(w * dt / opt_.max_step_rad)));
+  const double h = dt / nsub;
+  if (stale(A, w, h)) {
+    A_ = A;
+    P_.set(A_, w, h);
+    have_ = true;
+    ++exponentials_;
+  }
+  // Whatever the exponential does not carry, exactly (the terms of Plant::derivatives,
+  // motion.hpp, less the linear part A): the electrodes beyond their stiffness at rest, the
+  // extensions, a rate that changes within the interval, and what a skipped
+  // relinearisation left (A - A_).
+  const bool full = plant.options().full_kinematics;
+  const bool rate_varies = !plant.rotation().is_constant();
+  const bool relinearised = (A - A_).isZero(0.0);
+  const Eigen::Matrix<double, 2, 4> dA = (A - A_).block<2, 4>(2, 0);
+  const FrameRate frame_in_A{W, 0.0};
+  const double inv_m = 1.0 / c.m_kg;
+  const auto remainder = [&](double t, const State& z) -> Eigen::Vector2d {
+    const Eigen::Vector2d q = z.head<2>(), v = z.tail<2>();
+    Eigen::Vector2d a = (plant.applied_force_N(q, in) + Ke * q) * inv_m;
+    if (c.has_extensions()) a += extension_acceleration(c, t, q, v);
+    if (rate_varies)
+      a += frame_acceleration(plant.frame(t), full, q, v) - frame_acceleration(frame_in_A, full, q, v);
+    if (!relinearised) a += dA * z;
+    return a;
+  };
+  double t = t0;
+  for (int s = 0; s < nsub; ++s, t += h) {
+    lawson_rk4_step(P_, u, t, remainder);
+    ++steps_;
+    if (!plant.in_gap(u)) return u.allFinite() ? StepStatus::PullIn : StepStatus::NonFinite;
+  }
+  return StepStatus::Ok;
+}
+
 }  // namespace gyro
