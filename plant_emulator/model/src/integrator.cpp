@@ -111,7 +111,7 @@ StepStatus ExponentialIntegrator::advance(const Plant& plant, State& u, double t
   };
   double t = t0;
   for (int s = 0; s < nsub; ++s, t += h) {
-    lawson_rk4_step(P_, u, t, remainder);
+    lawson_rk4_step<true>(P_, u, t, remainder);
     ++steps_;
     if (!plant.in_gap(u)) return u.allFinite() ? StepStatus::PullIn : StepStatus::NonFinite;
   }

@@ -26,30 +26,44 @@ class LinearPropagator {
 };
 
 // One Lawson RK4 step of u' = A u + (0, 0, a(t, u)) over P.h_s(), where a(t, u) returns the
-// remainder acceleration (Eigen::Vector2d).
-template <class Remainder>
+// remainder acceleration (Eigen::Vector2d).  The remainder acts on the velocities only, so
+// E (0, 0, a) = E.rightCols<2>() a; which form GCC compiles faster depends on the caller
+// (measured: columns for ExponentialIntegrator, 1.2 against 1.8 ms for the 10 ms bench
+// case; full 4-vectors for the discrepancy fit, 7.7 against 10.4 s CPU on the 0.2 s
+// record), hence the switch.  Same arithmetic either way.
+template <bool kVelocityColumns = false, class Remainder>
 inline void lawson_rk4_step(const LinearPropagator& P, Eigen::Vector4d& u, double t, Remainder&& a) {
   const double h = P.h_s();
   const Eigen::Matrix4d& E1 = P.half();
   const Eigen::Matrix4d& E2 = P.full();
-  // The remainder acts on the velocities only: E k = E.rightCols<2>() a (half the work).
-  const auto E1v = E1.rightCols<2>();
-  const auto E2v = E2.rightCols<2>();
   const auto lift = [](const Eigen::Vector2d& acc) {
     Eigen::Vector4d z;
     z << 0, 0, acc;
     return z;
   };
-  const Eigen::Vector2d k1 = a(t, u);
-  const Eigen::Vector4d u2 = E1 * (u + 0.5 * h * lift(k1));
-  const Eigen::Vector2d k2 = a(t + 0.5 * h, u2);
-  const Eigen::Vector4d Eu = E1 * u;
-  const Eigen::Vector4d u3 = Eu + 0.5 * h * lift(k2);
-  const Eigen::Vector2d k3 = a(t + 0.5 * h, u3);
-  const Eigen::Vector4d E2u = E2 * u;
-  const Eigen::Vector4d u4 = E2u + h * (E1v * k3);
-  const Eigen::Vector2d k4 = a(t + h, u4);
-  u = E2u + (h / 6.0) * (E2v * k1 + 2.0 * (E1v * (k2 + k3)) + lift(k4));
+  if constexpr (kVelocityColumns) {
+    const auto E1v = E1.rightCols<2>();
+    const auto E2v = E2.rightCols<2>();
+    const Eigen::Vector2d k1 = a(t, u);
+    const Eigen::Vector4d u2 = E1 * (u + 0.5 * h * lift(k1));
+    const Eigen::Vector2d k2 = a(t + 0.5 * h, u2);
+    const Eigen::Vector4d u3 = E1 * u + 0.5 * h * lift(k2);
+    const Eigen::Vector2d k3 = a(t + 0.5 * h, u3);
+    const Eigen::Vector4d E2u = E2 * u;
+    const Eigen::Vector4d u4 = E2u + h * (E1v * k3);
+    const Eigen::Vector2d k4 = a(t + h, u4);
+    u = E2u + (h / 6.0) * (E2v * k1 + 2.0 * (E1v * (k2 + k3)) + lift(k4));
+  } else {
+    const Eigen::Vector4d k1 = lift(a(t, u));
+    const Eigen::Vector4d u2 = E1 * (u + 0.5 * h * k1);
+    const Eigen::Vector4d k2 = lift(a(t + 0.5 * h, u2));
+    const Eigen::Vector4d u3 = E1 * u + 0.5 * h * k2;
+    const Eigen::Vector4d k3 = lift(a(t + 0.5 * h, u3));
+    const Eigen::Vector4d E2u = E2 * u;
+    const Eigen::Vector4d u4 = E2u + h * (E1 * k3);
+    const Eigen::Vector4d k4 = lift(a(t + h, u4));
+    u = E2u + (h / 6.0) * (E2 * k1 + 2.0 * (E1 * (k2 + k3)) + k4);
+  }
 }
 
 }  // namespace gyro
