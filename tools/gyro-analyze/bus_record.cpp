@@ -20,29 +20,25 @@ bool looks_like_candump(const std::string& path) {
   return false;
 }
 
-MeasuredRecord read_bus_log(const std::string& path, const bus::BusConfig& bc, const ElectrodeGeometry& el,
-                            const RotationProfile& rotation, BusLogStats& st) {
-  const bus::LogReadResult log = bus::read_candump_file(path);
-  st.lines = log.lines;
-  if (!log.ok()) {
-    std::string msg = log.errors.front().message;  // names the file and line already
-    if (log.errors.size() > 1) msg += " (and " + std::to_string(log.errors.size() - 1) + " more bad lines)";
-    throw RecordError(msg);
-  }
+namespace {
+
+struct Sample {
+  std::uint64_t t_ns;
+  std::uint16_t seq;
+  Eigen::Vector2d q;
+  std::size_t log_pos;  // index in the log, for matching drives
+};
+struct Drive {
+  std::uint16_t answers;
+  ElectrodeVoltages V;
+  std::size_t log_pos;
+};
+
+// The log's samples (through the front end: capacitances -> deflection) and drives, in
+// log order; everything else counted.
+void decode_log(const bus::LogReadResult& log, const bus::BusConfig& bc, const ElectrodeGeometry& el,
+                std::vector<Sample>& samples, std::vector<Drive>& drives, BusLogStats& st) {
   const bus::FrameCodec codec(bc);
-  struct Sample {
-    std::uint64_t t_ns;
-    std::uint16_t seq;
-    Eigen::Vector2d q;
-    std::size_t log_pos;
-  };
-  struct Drive {
-    std::uint16_t answers;
-    ElectrodeVoltages V;
-    std::size_t log_pos;
-  };
-  std::vector<Sample> samples;
-  std::vector<Drive> drives;
   for (std::size_t i = 0; i < log.records.size(); ++i) {
     const auto& rec = log.records[i];
     bus::Message m;
@@ -74,13 +70,17 @@ MeasuredRecord read_bus_log(const std::string& path, const bus::BusConfig& bc, c
       ++st.other_frames;
     }
   }
-  // Each drive to the sample it answers.  A monitor's log is not causal across senders (the
-  // runner's answer can reach the monitor before the emulator's sample does), and the
-  // 16-bit counter recurs every 65536 periods: the sample with that counter nearest in the
-  // log is the one.
+}
+
+// Each drive to the sample it answers.  A monitor's log is not causal across senders (the
+// runner's answer can reach the monitor before the emulator's sample does), and the
+// 16-bit counter recurs every 65536 periods: the sample with that counter nearest in the
+// log is the one.  Sample index -> voltages (the last drive wins).
+std::map<std::size_t, ElectrodeVoltages> match_drives(const std::vector<Sample>& samples,
+                                                      const std::vector<Drive>& drives) {
   std::map<std::uint16_t, std::vector<std::size_t>> by_seq;  // seq -> sample indices, in order
   for (std::size_t k = 0; k < samples.size(); ++k) by_seq[samples[k].seq].push_back(k);
-  std::map<std::size_t, ElectrodeVoltages> drive_for;  // sample index -> voltages (the last drive wins)
+  std::map<std::size_t, ElectrodeVoltages> drive_for;
   for (const auto& dv : drives) {
     const auto it = by_seq.find(dv.answers);
     if (it == by_seq.end()) continue;
@@ -97,27 +97,28 @@ MeasuredRecord read_bus_log(const std::string& path, const bus::BusConfig& bc, c
     }
     drive_for[best] = dv.V;
   }
-  st.samples = samples.size();
-  if (samples.empty())
-    throw RecordError(path + ": no capacitance frames (ID 0x" + [&] {
-      char b[16];
-      std::snprintf(b, sizeof b, "%X", bc.ids.sample);
-      return std::string(b);
-    }() + ") in " + std::to_string(log.records.size()) + " frames: wrong [bus] configuration?");
+  return drive_for;
+}
+
+// The record: device time as on the bus (K(t) drifts from device time 0), the deflection,
+// the configured rate, and the voltages in force at each sample (a sample no drive answered
+// keeps the latest, as in realtime).  Sample gaps counted in periods.
+MeasuredRecord build_record(const std::string& path, const std::vector<Sample>& samples,
+                            const std::map<std::size_t, ElectrodeVoltages>& drive_for,
+                            const RotationProfile& rotation, BusLogStats& st) {
   MeasuredRecord r;
   r.source = path;
   bool any_drive = false;
   ElectrodeVoltages held{};
-  const double t0 = 0;  // device time as on the bus: K(t) drifts from device time 0
   std::uint64_t step_ns = 0;
   for (std::size_t k = 0; k < samples.size(); ++k) {
     const auto& s = samples[k];
-    r.t_s.push_back(t0 + 1e-9 * static_cast<double>(s.t_ns));
+    r.t_s.push_back(1e-9 * static_cast<double>(s.t_ns));
     r.x_m.push_back(s.q.x());
     r.y_m.push_back(s.q.y());
     r.omega_rad_per_s.push_back(rotation.rate(r.t_s.back()));
     const auto it = drive_for.find(k);
-    if (it != drive_for.end()) held = it->second;  // else: the latest one holds (realtime)
+    if (it != drive_for.end()) held = it->second;
     for (int i = 0; i < 4; ++i) any_drive = any_drive || held.Vx[i] != 0 || held.Vy[i] != 0;
     r.V.push_back(held);
     if (k > 0) {
@@ -133,6 +134,31 @@ MeasuredRecord read_bus_log(const std::string& path, const bus::BusConfig& bc, c
   for (double w : r.omega_rad_per_s) any_rate = any_rate || w != 0;
   if (!any_rate) r.omega_rad_per_s.clear();
   return r;
+}
+
+}  // namespace
+
+MeasuredRecord read_bus_log(const std::string& path, const bus::BusConfig& bc, const ElectrodeGeometry& el,
+                            const RotationProfile& rotation, BusLogStats& st) {
+  const bus::LogReadResult log = bus::read_candump_file(path);
+  st.lines = log.lines;
+  if (!log.ok()) {
+    std::string msg = log.errors.front().message;  // names the file and line already
+    if (log.errors.size() > 1) msg += " (and " + std::to_string(log.errors.size() - 1) + " more bad lines)";
+    throw RecordError(msg);
+  }
+  std::vector<Sample> samples;
+  std::vector<Drive> drives;
+  decode_log(log, bc, el, samples, drives, st);
+  const auto drive_for = match_drives(samples, drives);
+  st.samples = samples.size();
+  if (samples.empty()) {
+    char id[16];
+    std::snprintf(id, sizeof id, "%X", bc.ids.sample);
+    throw RecordError(path + ": no capacitance frames (ID 0x" + id + ") in " +
+                      std::to_string(log.records.size()) + " frames: wrong [bus] configuration?");
+  }
+  return build_record(path, samples, drive_for, rotation, st);
 }
 
 }  // namespace gyro::analyze

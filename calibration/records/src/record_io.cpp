@@ -80,73 +80,84 @@ void MeasuredRecord::validate() const {
   }
 }
 
-MeasuredRecord read_csv_record(std::istream& in, const std::string& source) {
-  MeasuredRecord r;
-  r.source = source;
-  std::string line;
-  std::size_t lineno = 0;
-  // Column index of each quantity (-1: absent).
-  int it = -1, ix = -1, iy = -1, iw = -1;
-  std::array<int, 8> iv;
-  iv.fill(-1);
-  std::size_t ncols = 0, header_line = 0;
-  bool header = false;
-  const auto fail = [&](const std::string& what) -> void {
-    throw RecordError(source + ":" + std::to_string(lineno) + ": " + what);
-  };
-  while (std::getline(in, line)) {
-    ++lineno;
-    const std::string_view l = trim(line);
-    if (l.empty()) continue;
-    if (l.front() == '#') {
-      if (header) fail("comment after the header row (comments go first)");
-      const std::string_view body = trim(l.substr(1));
-      const std::size_t eq = body.find('=');
-      const std::string key(eq == std::string_view::npos ? std::string_view() : trim(body.substr(0, eq)));
-      // key=value when the key is one word (free-text comments may contain '=' too).
-      if (!key.empty() && key.find_first_of(" \t") == std::string::npos) {
-        r.metadata[key] = std::string(trim(body.substr(eq + 1)));
-        if (key == "sample_rate_hz" || key == "mass_kg" || key == "nominal_stiffness_N_per_m") {
-          double v = 0;
-          if (!parse_double(r.metadata[key], v) || !std::isfinite(v) || !(v > 0))
-            fail("metadata " + key + ": '" + r.metadata[key] + "' is not a positive number");
-        }
-      }
-      continue;
-    }
+namespace {
+
+// One pass over a CSV record: `# key=value` metadata first, then a header row naming the
+// columns, then data rows.  Every error names the source and the line.
+class CsvReader {
+ public:
+  explicit CsvReader(const std::string& source) { r_.source = source; }
+
+  void line(std::string_view l) {
+    ++lineno_;
+    if (l.empty()) return;
+    if (l.front() == '#') return comment(trim(l.substr(1)));
     const auto cells = split(l);
-    if (!header) {
-      header = true;
-      header_line = lineno;
-      ncols = cells.size();
-      for (std::size_t c = 0; c < cells.size(); ++c) {
-        const std::string name(cells[c]);
-        int* slot = nullptr;
-        if (name == "t") slot = &it;
-        else if (name == "x") slot = &ix;
-        else if (name == "y") slot = &iy;
-        else if (name == "omega") slot = &iw;
-        for (std::size_t k = 0; k < kVoltageColumns.size(); ++k)
-          if (name == kVoltageColumns[k]) slot = &iv[k];
-        if (!slot) {
-          double dummy;
-          if (parse_double(name, dummy)) fail("expected a header row (t,x,y,...), found numbers");
-          r.warnings.push_back("column '" + name + "' ignored");
-          continue;
-        }
-        if (*slot >= 0) fail("column '" + name + "' appears twice");
-        *slot = static_cast<int>(c);
-      }
-      for (const auto& [slot, name] : {std::pair{it, "t"}, std::pair{ix, "x"}, std::pair{iy, "y"}})
-        if (slot < 0) fail("missing required column '" + std::string(name) + "'");
-      int nv = 0;
-      for (int v : iv) nv += v >= 0;
-      if (nv != 0 && nv != 8) fail("give all eight voltage columns vx1..vx4, vy1..vy4 or none");
-      continue;
+    if (!header_) return header(cells);
+    row(cells);
+  }
+
+  MeasuredRecord finish() {
+    if (!header_) throw RecordError(r_.source + ": no header row (t,x,y,...) and no data");
+    if (r_.t_s.empty())
+      throw RecordError(r_.source + ":" + std::to_string(header_line_) + ": header but no data rows");
+    return std::move(r_);
+  }
+
+ private:
+  [[noreturn]] void fail(const std::string& what) const {
+    throw RecordError(r_.source + ":" + std::to_string(lineno_) + ": " + what);
+  }
+
+  void comment(std::string_view body) {
+    if (header_) fail("comment after the header row (comments go first)");
+    const std::size_t eq = body.find('=');
+    const std::string key(eq == std::string_view::npos ? std::string_view() : trim(body.substr(0, eq)));
+    // key=value when the key is one word (free-text comments may contain '=' too).
+    if (key.empty() || key.find_first_of(" \t") != std::string::npos) return;
+    r_.metadata[key] = std::string(trim(body.substr(eq + 1)));
+    if (key == "sample_rate_hz" || key == "mass_kg" || key == "nominal_stiffness_N_per_m") {
+      double v = 0;
+      if (!parse_double(r_.metadata[key], v) || !std::isfinite(v) || !(v > 0))
+        fail("metadata " + key + ": '" + r_.metadata[key] + "' is not a positive number");
     }
-    if (cells.size() != ncols)
-      fail(std::to_string(cells.size()) + " cells, the header (line " + std::to_string(header_line) +
-           ") has " + std::to_string(ncols));
+  }
+
+  template <class Cells>
+  void header(const Cells& cells) {
+    header_ = true;
+    header_line_ = lineno_;
+    ncols_ = cells.size();
+    for (std::size_t c = 0; c < cells.size(); ++c) {
+      const std::string name(cells[c]);
+      int* slot = nullptr;
+      if (name == "t") slot = &it_;
+      else if (name == "x") slot = &ix_;
+      else if (name == "y") slot = &iy_;
+      else if (name == "omega") slot = &iw_;
+      for (std::size_t k = 0; k < kVoltageColumns.size(); ++k)
+        if (name == kVoltageColumns[k]) slot = &iv_[k];
+      if (!slot) {
+        double dummy;
+        if (parse_double(name, dummy)) fail("expected a header row (t,x,y,...), found numbers");
+        r_.warnings.push_back("column '" + name + "' ignored");
+        continue;
+      }
+      if (*slot >= 0) fail("column '" + name + "' appears twice");
+      *slot = static_cast<int>(c);
+    }
+    for (const auto& [slot, name] : {std::pair{it_, "t"}, std::pair{ix_, "x"}, std::pair{iy_, "y"}})
+      if (slot < 0) fail("missing required column '" + std::string(name) + "'");
+    int nv = 0;
+    for (int v : iv_) nv += v >= 0;
+    if (nv != 0 && nv != 8) fail("give all eight voltage columns vx1..vx4, vy1..vy4 or none");
+  }
+
+  template <class Cells>
+  void row(const Cells& cells) {
+    if (cells.size() != ncols_)
+      fail(std::to_string(cells.size()) + " cells, the header (line " + std::to_string(header_line_) +
+           ") has " + std::to_string(ncols_));
     const auto cell = [&](int c, const char* name) {
       double v = 0;
       const std::string_view s = cells[static_cast<std::size_t>(c)];
@@ -154,29 +165,41 @@ MeasuredRecord read_csv_record(std::istream& in, const std::string& source) {
       if (!std::isfinite(v)) fail("column '" + std::string(name) + "': " + std::string(s) + " is not finite");
       return v;
     };
-    const double t = cell(it, "t");
-    if (!r.t_s.empty() && !(t > r.t_s.back())) {
+    const double t = cell(it_, "t");
+    if (!r_.t_s.empty() && !(t > r_.t_s.back())) {
       std::ostringstream os;
-      os << std::setprecision(17) << "column 't': time " << t << " does not increase (previous " << r.t_s.back() << ")";
+      os << std::setprecision(17) << "column 't': time " << t << " does not increase (previous " << r_.t_s.back() << ")";
       fail(os.str());
     }
-    r.t_s.push_back(t);
-    r.x_m.push_back(cell(ix, "x"));
-    r.y_m.push_back(cell(iy, "y"));
-    if (iw >= 0) r.omega_rad_per_s.push_back(cell(iw, "omega"));
-    if (iv[0] >= 0) {
+    r_.t_s.push_back(t);
+    r_.x_m.push_back(cell(ix_, "x"));
+    r_.y_m.push_back(cell(iy_, "y"));
+    if (iw_ >= 0) r_.omega_rad_per_s.push_back(cell(iw_, "omega"));
+    if (iv_[0] >= 0) {
       ElectrodeVoltages V;
       for (int k = 0; k < 4; ++k) {
-        V.Vx[k] = cell(iv[k], kVoltageColumns[k]);
-        V.Vy[k] = cell(iv[k + 4], kVoltageColumns[k + 4]);
+        V.Vx[k] = cell(iv_[k], kVoltageColumns[k]);
+        V.Vy[k] = cell(iv_[k + 4], kVoltageColumns[k + 4]);
       }
-      r.V.push_back(V);
+      r_.V.push_back(V);
     }
   }
+
+  MeasuredRecord r_;
+  std::size_t lineno_ = 0, ncols_ = 0, header_line_ = 0;
+  bool header_ = false;
+  int it_ = -1, ix_ = -1, iy_ = -1, iw_ = -1;  // column of each quantity (-1: absent)
+  std::array<int, 8> iv_{-1, -1, -1, -1, -1, -1, -1, -1};
+};
+
+}  // namespace
+
+MeasuredRecord read_csv_record(std::istream& in, const std::string& source) {
+  CsvReader reader(source);
+  std::string line;
+  while (std::getline(in, line)) reader.line(trim(line));
   if (in.bad()) throw RecordError(source + ": read error");
-  if (!header) throw RecordError(source + ": no header row (t,x,y,...) and no data");
-  if (r.t_s.empty()) throw RecordError(source + ":" + std::to_string(header_line) + ": header but no data rows");
-  return r;
+  return reader.finish();
 }
 
 MeasuredRecord read_csv_record_file(const std::string& path) {
