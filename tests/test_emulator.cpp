@@ -529,20 +529,6 @@ TEST(EmulatorRealtime, TimeScaleSetsTheWallPeriod) {
   EXPECT_DOUBLE_EQ(o.period_wall_s(), 1e-4);
 }
 
-TEST(EmulatorLatency, MinAvgP99Max) {
-  LatencyStats l;
-  EXPECT_EQ(l.percentile_us(99), 0.0);
-  for (int i = 1; i <= 100; ++i) l.add(i - 0.5);
-  EXPECT_DOUBLE_EQ(l.min_us(), 0.5);
-  EXPECT_DOUBLE_EQ(l.max_us(), 99.5);
-  EXPECT_DOUBLE_EQ(l.avg_us(), 50.0);
-  EXPECT_DOUBLE_EQ(l.percentile_us(99), 99.0);  // upper edge of the 99th 1-us bin
-  EXPECT_DOUBLE_EQ(l.percentile_us(50), 50.0);
-  l.add(25000);  // beyond the histogram: the exact max
-  EXPECT_DOUBLE_EQ(l.percentile_us(100), 25000.0);
-  EXPECT_EQ(l.count(), 101u);
-}
-
 // --- commands ------------------------------------------------------------------------
 
 namespace {

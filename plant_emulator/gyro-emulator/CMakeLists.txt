@@ -1,6 +1,6 @@
 # gyro-emulator: the process, a thin loop over a Transport.
 add_executable(gyro-emulator main.cpp)
-target_link_libraries(gyro-emulator PRIVATE gyro_emulator gyro_records CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(gyro-emulator PRIVATE gyro_emulator gyro_process gyro_records CLI11::CLI11 nlohmann_json::nlohmann_json)
 
 # Command-line behaviour of gyro-emulator (ctest -R Emulator): bad configuration gets an
 # error naming file, line and field; the realtime loop runs N periods and reports them.

@@ -1,25 +1,24 @@
 // gyro-emulator: plays the MEMS device on the bus (docs/design.md §2, §4).
 //
 //   gyro-emulator --config FILE [--stats-json FILE] [--mode lockstep|realtime]
-//                 [--max-periods N] [--fifo PRIO]
+//                 [--max-periods N] [--fifo PRIO] [--progress-json FILE --progress-every N]
 //
-// A thin loop over a Transport around gyro::emu::Emulator (plant_emulator/include/gyro/
-// emulator.hpp), which holds the protocol.  Lockstep: wait for frames with a timeout up to
-// the emulator's next timer.  Realtime: absolute deadlines on CLOCK_MONOTONIC
-// (clock_nanosleep TIMER_ABSTIME, next += period), draining every pending frame each
-// tick, counting overruns and wake-up latency.  Exits on a Stop command, SIGINT/SIGTERM
-// or --max-periods, printing its statistics as JSON (and writing them to --stats-json).
-#include <sched.h>
-#include <sys/mman.h>
+// A thin loop over a Transport around gyro::emu::Emulator (gyro/emulator/emulator.hpp),
+// which holds the protocol; the process basics (scheduling, deadline pacing, latency
+// statistics, signals, the transport factory, the progress file) are gyro_process's.
+// Lockstep: wait for frames with a timeout up to the emulator's next timer.  Realtime:
+// absolute deadlines on CLOCK_MONOTONIC (process::Pacer, next += period), draining every
+// pending frame each tick, counting overruns and wake-up latency.  Exits on a Stop
+// command, SIGINT/SIGTERM or --max-periods, printing its statistics as JSON (and writing
+// them to --stats-json).  --progress-json: a JSON-lines file, one object every
+// --progress-every periods and a last one ("final": true) when the loop ends.
 #include <time.h>
 
 #include <CLI/CLI.hpp>
 #include <algorithm>
-#include <cerrno>
 #include <cmath>
 #include <csignal>
 #include <cstdio>
-#include <cstring>
 #include <fstream>
 #include <iostream>
 #include <memory>
@@ -27,65 +26,66 @@
 #include <sstream>
 #include <string>
 
-#include "gyro/bus/udp_bus.hpp"
 #include "gyro/emulator/emulator.hpp"
 #include "gyro/emulator/free_run.hpp"
+#include "gyro/process/progress.hpp"
+#include "gyro/process/realtime.hpp"
+#include "gyro/process/signals.hpp"
+#include "gyro/process/transport.hpp"
 #include "gyro/records/record_io.hpp"
-#if __has_include("gyro/bus/socketcan.hpp")
-#include "gyro/bus/socketcan.hpp"
-#define GYRO_HAVE_SOCKETCAN 1
-#endif
 
 using namespace gyro;
 using json = nlohmann::json;
 
 namespace {
 
-volatile std::sig_atomic_t g_signal = 0;
-void on_signal(int s) { g_signal = s; }
-
-std::int64_t mono_ns() {
-  timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1000000000LL + ts.tv_nsec;
-}
-double mono_s() { return 1e-9 * static_cast<double>(mono_ns()); }
-timespec to_timespec(std::int64_t ns) {
-  return timespec{static_cast<time_t>(ns / 1000000000LL), static_cast<long>(ns % 1000000000LL)};
-}
-
-// The one place the transport is chosen from BusConfig::transport.
-std::unique_ptr<bus::Transport> open_transport(const bus::BusConfig& cfg, std::size_t node,
-                                               std::string& error) {
-  if (cfg.transport == "udp") return bus::UdpBus::open(cfg, node, error);
-  if (cfg.transport == "socketcan") {
-#ifdef GYRO_HAVE_SOCKETCAN
-    // The emulator listens to drives and commands only.
-    return bus::SocketCanBus::open(cfg.interface, {cfg.ids.command, cfg.ids.drive}, error,
-                                   cfg.extended_ids);
-#else
-    error = "socketcan transport not built";
-    return nullptr;
-#endif
+// --progress-json lines: counters a supervisor follows while the run lasts.  Fixed
+// buffers and one write(2): real-time safe.
+class Progress {
+ public:
+  Progress(std::uint64_t every, double t0_s) : every_(every), t0_(t0_s) {}
+  bool open(const std::string& path, std::string& err) { return path.empty() || file_.open(path, err); }
+  void maybe(const emu::Emulator& e) {
+    if (file_.is_open() && every_.due(e.periods())) write(e, false);
   }
-  error = "unknown transport \"" + cfg.transport + "\"";
-  return nullptr;
-}
+  void final(const emu::Emulator& e) {
+    if (file_.is_open()) write(e, true);
+  }
+
+ private:
+  void write(const emu::Emulator& e, bool last) {
+    const emu::EmulatorStats& s = e.stats();
+    process::JsonLine j;
+    j.add("program", "gyro-emulator").add("t_s", process::mono_s() - t0_).add("periods", e.periods())
+        .add("device_time_s", e.device_time_s()).add("frames_received", s.frames_received)
+        .add("samples_produced", s.samples_produced).add("sample_resends", s.resends)
+        .add("drives_accepted", s.drives_accepted).add("drives_lost", s.drives_lost)
+        .add("stale_drives", s.stale_drives).add("bad_frames", s.bad_frames_total())
+        .add("deadline_trips", s.deadline_trips).add("final", last);
+    file_.write(j);
+  }
+  process::ProgressEvery every_;
+  double t0_;
+  process::ProgressFile file_;
+};
 
 struct Loop {
-  Loop(emu::Emulator& e, bus::Transport& t) : emu(e), tr(t) {}
+  Loop(emu::Emulator& e, bus::Transport& t, Progress& p)
+      : emu(e), tr(t), progress(p),
+        pacer(std::max<std::int64_t>(1000, std::llround(e.config().emulator.period_wall_s() * 1e9))) {}
   emu::Emulator& emu;
   bus::Transport& tr;
+  Progress& progress;
   std::uint64_t max_periods = 0;  // 0: no limit
   std::uint64_t send_errors = 0;
   std::uint64_t receive_errors = 0;
-  std::uint64_t overruns = 0;
-  std::uint64_t resyncs = 0;
-  emu::LatencyStats latency;     // realtime: wake-up latency
-  emu::LatencyStats turnaround;  // lockstep: sample sent -> its drive received
+  process::Pacer pacer;                   // realtime: deadlines, wake-up latency, overruns
+  process::LatencyStats turnaround;  // lockstep: sample sent -> its drive received
   std::string stop_reason = "none";
   std::string last_error;
 
+  // Real-time safe: the outbox is a ring and send() does not allocate (only the first
+  // error's text is kept).
   void flush(double now) {
     bus::CanFrame f;
     while (emu.pop_output(now, f)) {
@@ -95,8 +95,10 @@ struct Loop {
     }
   }
   bool done() {
+    progress.maybe(emu);
+    const int sig = process::stop_signal();
     if (emu.stop_requested()) stop_reason = "stop command";
-    else if (g_signal) stop_reason = g_signal == SIGINT ? "SIGINT" : "SIGTERM";
+    else if (sig) stop_reason = sig == SIGINT ? "SIGINT" : "SIGTERM";
     else if (max_periods && emu.periods() >= max_periods) stop_reason = "max periods";
     else return false;
     return true;
@@ -108,7 +110,7 @@ struct Loop {
   }
 
   void lockstep() {
-    double now = mono_s();
+    double now = process::mono_s();
     emu.start(now);
     double sent_at = now;
     std::uint64_t accepted = emu.stats().drives_accepted;
@@ -121,7 +123,7 @@ struct Loop {
       const double wait = std::clamp(emu.next_event_wall_s() - now, 0.0, 0.05);
       const bus::IoStatus st =
           tr.receive(f, std::chrono::nanoseconds(static_cast<std::int64_t>(wait * 1e9)));
-      now = mono_s();
+      now = process::mono_s();
       if (st == bus::IoStatus::Ok) {
         emu.on_frame(f, now);
         if (emu.stats().drives_accepted != accepted) {
@@ -135,47 +137,52 @@ struct Loop {
     }
   }
 
-  void realtime() {
-    const std::int64_t period = std::max<std::int64_t>(
-        1000, std::llround(emu.config().emulator.period_wall_s() * 1e9));
-    std::int64_t next = mono_ns();
-    emu.start(1e-9 * static_cast<double>(next));
-    flush(1e-9 * static_cast<double>(next));
+  void drain(double now) {  // everything that arrived during the period
     bus::CanFrame f;
+    for (;;) {
+      const bus::IoStatus st = tr.receive(f, std::chrono::nanoseconds(0));
+      if (st == bus::IoStatus::Ok) emu.on_frame(f, now);
+      else if (st == bus::IoStatus::Error) { receive_error(); break; }
+      else break;
+    }
+  }
+
+  void realtime() {
+    const std::int64_t t0 = process::mono_ns();
+    pacer.start(t0);
+    emu.start(1e-9 * static_cast<double>(t0));
+    flush(1e-9 * static_cast<double>(t0));
     while (!done()) {
-      next += period;
-      const timespec ts = to_timespec(next);
-      int rc;
-      while ((rc = clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr)) == EINTR &&
-             !g_signal) {
-      }
-      if (g_signal) continue;  // done() reports it
-      const std::int64_t wake = mono_ns();
-      latency.add(1e-3 * static_cast<double>(wake - next));
+      const std::int64_t wake = process::wait_next_period(pacer, [] { return process::stop_signal() != 0; });
+      if (wake < 0 || process::stop_signal()) continue;  // done() reports it
       const double now = 1e-9 * static_cast<double>(wake);
-      for (;;) {  // drain everything that arrived during the period
-        const bus::IoStatus st = tr.receive(f, std::chrono::nanoseconds(0));
-        if (st == bus::IoStatus::Ok) emu.on_frame(f, now);
-        else if (st == bus::IoStatus::Error) { receive_error(); break; }
-        else break;
-      }
+      drain(now);
       emu.tick(now);
       flush(now);
-      const std::int64_t end = mono_ns();
-      if (end > next + period) {
-        ++overruns;
-        if (end > next + 100 * period) {  // hopelessly behind: start afresh from now
-          next = end;
-          ++resyncs;
-        }
-      }
+      pacer.finished(process::mono_ns());
     }
+  }
+  void run() {
+    if (emu.config().emulator.mode == emu::Mode::Lockstep) lockstep();
+    else realtime();
+    progress.final(emu);
   }
 };
 
-json latency_json(const emu::LatencyStats& l) {
+json latency_json(const process::LatencyStats& l) {
   return {{"count", l.count()}, {"min", l.min_us()}, {"avg", l.avg_us()},
           {"p99", l.percentile_us(99)}, {"max", l.max_us()}};
+}
+
+// The device as configured (truth) and as it ended (truth_final: after perturbations).
+void add_truth(json& j, const DeviceParams& d0, const DeviceParams& d1) {
+  const double kn = d0.kn_N_per_m;
+  j["truth"] = {{"h_rel_pct", 100 * d0.h_N_per_m / kn}, {"alpha_deg", rad2deg(d0.alpha_rad)},
+                {"kn_N_per_m", kn}, {"Q", d0.Q()}, {"natural_frequency_Hz", d0.natural_frequency_Hz()}};
+  j["truth_final"] = {{"h_rel_pct", 100 * d1.h_N_per_m / kn}, {"alpha_deg", rad2deg(d1.alpha_rad)},
+                      {"kn_N_per_m", d1.kn_N_per_m},
+                      {"perturb_h_rel_pct", 100 * d1.perturb_h_N_per_m / kn},
+                      {"perturb_alpha_deg", rad2deg(d1.perturb_alpha_rad)}};
 }
 
 json stats_json(const emu::Emulator& emu, const bus::Transport& tr, const Loop& loop,
@@ -187,7 +194,6 @@ json stats_json(const emu::Emulator& emu, const bus::Transport& tr, const Loop& 
   for (std::size_t k = 1; k < s.bad_frames.size(); ++k)
     bad[std::string(bus::to_string(static_cast<bus::CodecStatus>(k)))] = s.bad_frames[k];
   const DeviceParams& d0 = c.model.device;
-  const DeviceParams& d1 = emu.plant().params();
   json j;
   j["mode"] = emu::to_string(c.emulator.mode);
   j["transport"] = c.bus.transport;
@@ -220,22 +226,16 @@ json stats_json(const emu::Emulator& emu, const bus::Transport& tr, const Loop& 
                           {"silenced", s.faults.silenced}};
   j["plant"] = {{"pull_ins", s.pull_ins}, {"integrator_errors", s.integrator_errors},
                 {"ideal_angle_rad", emu.ideal_angle_rad()}};
-  j["overruns"] = loop.overruns;
-  j["resyncs"] = loop.resyncs;
+  j["overruns"] = loop.pacer.overruns();
+  j["resyncs"] = loop.pacer.resyncs();
   j["sched"] = sched;
-  if (c.emulator.mode == emu::Mode::Realtime) j["latency_us"] = latency_json(loop.latency);
+  if (c.emulator.mode == emu::Mode::Realtime) j["latency_us"] = latency_json(loop.pacer.latency());
   else j["turnaround_us"] = latency_json(loop.turnaround);
   j["transport_stats"] = {{"frames_sent", ts.frames_sent}, {"frames_received", ts.frames_received},
                           {"send_errors", ts.send_errors}, {"receive_errors", ts.receive_errors},
                           {"bad_datagrams", ts.bad_datagrams}, {"datagrams_lost", ts.datagrams_lost},
                           {"rx_overflow", ts.rx_overflow}};
-  const double kn = d0.kn_N_per_m;
-  j["truth"] = {{"h_rel_pct", 100 * d0.h_N_per_m / kn}, {"alpha_deg", rad2deg(d0.alpha_rad)},
-                {"kn_N_per_m", kn}, {"Q", d0.Q()}, {"natural_frequency_Hz", d0.natural_frequency_Hz()}};
-  j["truth_final"] = {{"h_rel_pct", 100 * d1.h_N_per_m / kn}, {"alpha_deg", rad2deg(d1.alpha_rad)},
-                      {"kn_N_per_m", d1.kn_N_per_m},
-                      {"perturb_h_rel_pct", 100 * d1.perturb_h_N_per_m / kn},
-                      {"perturb_alpha_deg", rad2deg(d1.perturb_alpha_rad)}};
+  add_truth(j, d0, emu.plant().params());
   return j;
 }
 
@@ -273,100 +273,115 @@ int record_free_vibration(const std::string& config_path, const std::string& csv
   }
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  CLI::App app{"gyro-emulator: the MEMS whole-angle gyroscope on the bus"};
-  std::string config_path, stats_path, mode;
-  std::uint64_t max_periods = 0;
+struct Options {
+  std::string config_path, stats_path, mode, record_csv, progress_json;
+  std::uint64_t max_periods = 0, progress_every = 0;
   int fifo = 0;
-  app.add_option("--config", config_path, "TOML file: [device] [electrodes] [rotation] [bus] [emulator]")
-      ->required();
-  app.add_option("--stats-json", stats_path, "write the exit statistics to this file");
-  app.add_option("--mode", mode, "override emulator.mode")->check(CLI::IsMember({"lockstep", "realtime"}));
-  app.add_option("--max-periods", max_periods, "stop after N device periods (0: no limit)");
-  app.add_option("--fifo", fifo, "realtime: SCHED_FIFO priority 1..99 and mlockall, if permitted")
-      ->check(CLI::Range(0, 99));
-  std::string record_csv;
   double record_s = 0.1;
-  app.add_option("--record-csv", record_csv,
+};
+
+// The command line; false (with `rc` set) when CLI11 handled it (--help, an error).
+bool parse_cli(int argc, char** argv, Options& o, int& rc) {
+  CLI::App app{"gyro-emulator: the MEMS whole-angle gyroscope on the bus"};
+  app.add_option("--config", o.config_path, "TOML file: [device] [electrodes] [rotation] [bus] [emulator]")
+      ->required();
+  app.add_option("--stats-json", o.stats_path, "write the exit statistics to this file");
+  app.add_option("--mode", o.mode, "override emulator.mode")->check(CLI::IsMember({"lockstep", "realtime"}));
+  app.add_option("--max-periods", o.max_periods, "stop after N device periods (0: no limit)");
+  app.add_option("--fifo", o.fifo, "realtime: SCHED_FIFO priority 1..99 and mlockall, if permitted")
+      ->check(CLI::Range(0, 99));
+  app.add_option("--progress-json", o.progress_json, "append progress as JSON lines to this file (the last: \"final\": true)");
+  app.add_option("--progress-every", o.progress_every, "a --progress-json line every N periods (0: only the final one)");
+  app.add_option("--record-csv", o.record_csv,
                  "no bus: record a free ring-down from emulator.x0_m (every drive 0 V) as a CSV record "
                  "(t,x,y,omega through the codec and front end) and exit");
-  app.add_option("--record-s", record_s, "device seconds for --record-csv")->check(CLI::Range(1e-4, 100.0));
-  CLI11_PARSE(app, argc, argv);
-  if (!record_csv.empty()) return record_free_vibration(config_path, record_csv, record_s);
+  app.add_option("--record-s", o.record_s, "device seconds for --record-csv")->check(CLI::Range(1e-4, 100.0));
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    rc = app.exit(e);
+    return false;
+  }
+  return true;
+}
 
+// Scheduling for the realtime mode, and a warning for a period the kernel cannot hold.
+std::string enter_realtime(const emu::EmulatorConfig& cfg, int fifo) {
+  if (cfg.emulator.mode != emu::Mode::Realtime) return "other";
+  const process::RealtimeSetup rt = process::enter_realtime(fifo);
+  if (!rt.error.empty()) std::fprintf(stderr, "gyro-emulator: %s; running %s\n", rt.error.c_str(), rt.sched.c_str());
+  if (cfg.emulator.period_wall_s() < 20e-6)
+    std::fprintf(stderr,
+                 "gyro-emulator: warning: realtime period %.1f us (control_rate_Hz %.0f, "
+                 "time_scale %g) is below what a non-RT kernel holds; expect overruns\n",
+                 cfg.emulator.period_wall_s() * 1e6, cfg.emulator.control_rate_Hz, cfg.emulator.time_scale);
+  return rt.sched;
+}
+
+void print_banner(const emu::EmulatorConfig& cfg, const bus::Transport& tr) {
+  const DeviceParams& d = cfg.model.device;
+  const bool rt = cfg.emulator.mode == emu::Mode::Realtime;
+  std::fprintf(stderr,
+               "gyro-emulator: %s on %s; device f_n = %.1f Hz, h = %.3g %% at %.3g deg, Q = %.4g; "
+               "%.0f Hz control rate%s\n",
+               emu::to_string(cfg.emulator.mode), tr.describe().c_str(), d.natural_frequency_Hz(),
+               100 * d.h_N_per_m / d.kn_N_per_m, rad2deg(d.alpha_rad), d.Q(), cfg.emulator.control_rate_Hz,
+               rt ? (", time scale " + std::to_string(cfg.emulator.time_scale)).c_str() : "");
+}
+
+// Exit codes: 0 a clean stop, 2 a bad configuration, 3 no transport, 4 an output file
+// that cannot be written.
+int run_on_bus(const Options& o) {
   emu::EmulatorConfig cfg;
   try {
-    cfg = emu::load_emulator_config(config_path);
+    cfg = emu::load_emulator_config(o.config_path);
   } catch (const ConfigError& e) {
     std::fprintf(stderr, "gyro-emulator: error: %s\n", e.what());
     return 2;
   }
-  if (mode == "lockstep") cfg.emulator.mode = emu::Mode::Lockstep;
-  if (mode == "realtime") cfg.emulator.mode = emu::Mode::Realtime;
-
+  if (o.mode == "lockstep") cfg.emulator.mode = emu::Mode::Lockstep;
+  if (o.mode == "realtime") cfg.emulator.mode = emu::Mode::Realtime;
   std::string error;
-  auto tr = open_transport(cfg.bus, cfg.emulator.node, error);
+  // The emulator listens to drives and commands only (on SocketCAN the kernel filters the rest).
+  const auto tr = process::open_transport(cfg.bus, cfg.emulator.node, process::emulator_ids(cfg.bus), error);
   if (!tr) {
     std::fprintf(stderr, "gyro-emulator: error: %s\n", error.c_str());
     return 3;
   }
-
-  std::string sched = "other";
-  if (cfg.emulator.mode == emu::Mode::Realtime) {
-    if (fifo > 0) {
-      sched_param sp{};
-      sp.sched_priority = fifo;
-      if (sched_setscheduler(0, SCHED_FIFO, &sp) == 0) sched = "fifo " + std::to_string(fifo);
-      else std::fprintf(stderr, "gyro-emulator: SCHED_FIFO not permitted (%s); running SCHED_OTHER\n",
-                        std::strerror(errno));
-      if (mlockall(MCL_CURRENT | MCL_FUTURE) == 0) sched += ", mlockall";
-    }
-    if (cfg.emulator.period_wall_s() < 20e-6)
-      std::fprintf(stderr,
-                   "gyro-emulator: warning: realtime period %.1f us (control_rate_Hz %.0f, "
-                   "time_scale %g) is below what a non-RT kernel holds; expect overruns\n",
-                   cfg.emulator.period_wall_s() * 1e6, cfg.emulator.control_rate_Hz,
-                   cfg.emulator.time_scale);
-  }
-
-  std::signal(SIGINT, on_signal);
-  std::signal(SIGTERM, on_signal);
-
+  const std::string sched = enter_realtime(cfg, o.fifo);
+  process::install_stop_signals();
   emu::Emulator emulator(cfg);
   emulator.set_event_sink([&](const std::string& s) {
     std::fprintf(stderr, "gyro-emulator: t = %.6f s: %s\n", emulator.device_time_s(), s.c_str());
   });
-  const DeviceParams& d = cfg.model.device;
-  std::fprintf(stderr,
-               "gyro-emulator: %s on %s; device f_n = %.1f Hz, h = %.3g %% at %.3g deg, Q = %.4g; "
-               "%.0f Hz control rate%s\n",
-               emu::to_string(cfg.emulator.mode), tr->describe().c_str(), d.natural_frequency_Hz(),
-               100 * d.h_N_per_m / d.kn_N_per_m, rad2deg(d.alpha_rad), d.Q(),
-               cfg.emulator.control_rate_Hz,
-               cfg.emulator.mode == emu::Mode::Realtime
-                   ? (", time scale " + std::to_string(cfg.emulator.time_scale)).c_str()
-                   : "");
-
-  Loop loop(emulator, *tr);
-  loop.max_periods = max_periods;
-  const double t0 = mono_s();
-  if (cfg.emulator.mode == emu::Mode::Lockstep) loop.lockstep();
-  else loop.realtime();
-  const double wall = mono_s() - t0;
-
-  const json j = stats_json(emulator, *tr, loop, wall, sched);
+  print_banner(cfg, *tr);
+  Progress progress(o.progress_every, process::mono_s());
+  if (!progress.open(o.progress_json, error)) {
+    std::fprintf(stderr, "gyro-emulator: error: %s\n", error.c_str());
+    return 4;
+  }
+  Loop loop(emulator, *tr, progress);
+  loop.max_periods = o.max_periods;
+  const double t0 = process::mono_s();
+  loop.run();
+  const json j = stats_json(emulator, *tr, loop, process::mono_s() - t0, sched);
   std::cout << j.dump(2) << std::endl;
   if (!loop.last_error.empty())
     std::fprintf(stderr, "gyro-emulator: first transport error: %s\n", loop.last_error.c_str());
-  if (!stats_path.empty()) {
-    std::ofstream f(stats_path);
-    f << j.dump(2) << "\n";
-    if (!f) {
-      std::fprintf(stderr, "gyro-emulator: error: cannot write %s\n", stats_path.c_str());
-      return 4;
-    }
-  }
-  return 0;
+  if (o.stats_path.empty()) return 0;
+  std::ofstream f(o.stats_path);
+  f << j.dump(2) << "\n";
+  if (f) return 0;
+  std::fprintf(stderr, "gyro-emulator: error: cannot write %s\n", o.stats_path.c_str());
+  return 4;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Options o;
+  int rc = 0;
+  if (!parse_cli(argc, argv, o, rc)) return rc;
+  if (!o.record_csv.empty()) return record_free_vibration(o.config_path, o.record_csv, o.record_s);
+  return run_on_bus(o);
 }

@@ -1,53 +1,35 @@
 // gyro-rt: the HIL runner process.  A thin main: configuration, transport, and the pacing
-// policy around Runner::cycle().
+// policy around Runner::cycle() (the policy and the process basics are gyro_process's).
 //   lockstep (default): wait for the next frame (bounded by the sample deadline), cycle.
-//   realtime: absolute deadlines on CLOCK_MONOTONIC (clock_nanosleep TIMER_ABSTIME,
-//             next += period), wake-up latency and overruns measured.
+//   realtime: absolute deadlines on CLOCK_MONOTONIC (process::Pacer: next += period),
+//             wake-up latency and overruns measured.
 //   gyro-rt --config FILE [--mode lockstep|realtime] [--start] [--json FILE]
+//           [--max-periods N] [--progress-every N] [--progress-json FILE] [--fifo PRIO]
+// --progress-json: a JSON-lines file, one object every --progress-every samples and a
+// last one ("final": true) when the loop ends; gyro-hil soak follows it.
 #include <CLI/CLI.hpp>
-#include <sched.h>
-#include <sys/mman.h>
-#include <time.h>
 
-#include <cerrno>
 #include <cmath>
-#include <cstring>
 
 #include <algorithm>
-#include <atomic>
-#include <csignal>
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <toml++/toml.h>
 #include <vector>
 
-#include "gyro/bus/socketcan.hpp"
 #include "gyro/bus/bitrate.hpp"
-#include "gyro/bus/udp_bus.hpp"
 #include "gyro/model/config.hpp"
+#include "gyro/process/progress.hpp"
+#include "gyro/process/realtime.hpp"
+#include "gyro/process/signals.hpp"
+#include "gyro/process/transport.hpp"
 #include "gyro/runner/runner.hpp"
 
 using namespace gyro;
 using json = nlohmann::json;
 
 namespace {
-std::atomic<bool> g_stop{false};
-void on_signal(int) { g_stop = true; }
-
-double mono_s() {
-  timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
-}
-
-// One line gyro-hil soak reads (tools/gyro-hil/soak.cpp, read_progress).
-void print_progress(const RunnerCounters& c) {
-  std::fprintf(stderr, "gyro-rt: progress: samples %llu periods %llu lost %llu bad %llu stale %llu resends %llu\n",
-               static_cast<unsigned long long>(c.samples), static_cast<unsigned long long>(c.periods),
-               static_cast<unsigned long long>(c.samples_lost), static_cast<unsigned long long>(c.bad_frames),
-               static_cast<unsigned long long>(c.stale_samples), static_cast<unsigned long long>(c.drive_resends));
-}
 
 struct Loaded {
   RunnerConfig rc;
@@ -99,166 +81,233 @@ Loaded load(const std::string& path) {
   return L;
 }
 
-double percentile(std::vector<double> v, double p) {
-  if (v.empty()) return 0;
-  std::sort(v.begin(), v.end());
-  return v[std::min(v.size() - 1, static_cast<std::size_t>(p * static_cast<double>(v.size())))];
-}
-}  // namespace
-
-int main(int argc, char** argv) {
-  CLI::App app{"gyro-rt: the gyro-hil real-time runner"};
-  std::string cfg_path, json_path, mode;
+struct Options {
+  std::string cfg_path, json_path, mode, progress_json;
   bool start = false;
   long max_periods = 0, progress_every = 0;
   int fifo = 0;
-  app.add_option("--config", cfg_path, "TOML configuration")->required();
-  app.add_option("--mode", mode, "lockstep | realtime (overrides [runner].mode)");
-  app.add_flag("--start", start, "start a calibration at once (else wait for the command)");
-  app.add_option("--json", json_path, "write the statistics and results as JSON at exit");
-  app.add_option("--max-periods", max_periods, "stop after N periods with a sample (0: no limit)");
-  app.add_option("--progress-every", progress_every, "print a progress line to stderr every N samples (0: none)");
-  app.add_option("--fifo", fifo, "realtime: SCHED_FIFO priority 1..99 and mlockall, when permitted")
+};
+
+// The command line; false (with `rc` set) when CLI11 handled it (--help, an error).
+bool parse_cli(int argc, char** argv, Options& o, int& rc) {
+  CLI::App app{"gyro-rt: the gyro-hil real-time runner"};
+  app.add_option("--config", o.cfg_path, "TOML configuration")->required();
+  app.add_option("--mode", o.mode, "lockstep | realtime (overrides [runner].mode)")
+      ->check(CLI::IsMember({"lockstep", "realtime"}));
+  app.add_flag("--start", o.start, "start a calibration at once (else wait for the command)");
+  app.add_option("--json", o.json_path, "write the statistics and results as JSON at exit");
+  app.add_option("--max-periods", o.max_periods, "stop after N periods with a sample (0: no limit)");
+  app.add_option("--progress-every", o.progress_every, "a progress line (stderr, --progress-json) every N samples (0: none)");
+  app.add_option("--progress-json", o.progress_json, "append progress as JSON lines to this file (the last: \"final\": true)");
+  app.add_option("--fifo", o.fifo, "realtime: SCHED_FIFO priority 1..99 and mlockall, when permitted")
       ->check(CLI::Range(0, 99));
-  CLI11_PARSE(app, argc, argv);
-  std::signal(SIGINT, on_signal);
-  std::signal(SIGTERM, on_signal);
   try {
-    Loaded L = load(cfg_path);
-    if (!mode.empty()) L.mode = mode;
-    L.rc.lockstep = L.mode == "lockstep";
-    std::string err;
-    std::unique_ptr<bus::Transport> bus_;
-    if (L.bc.transport == "udp") {
-      bus_ = bus::UdpBus::open(L.bc, L.node, err);
-    } else if (L.bc.transport == "socketcan") {
-      // The runner listens to samples and commands only (the kernel filters the rest).
-      bus_ = bus::SocketCanBus::open(L.bc.interface, {L.bc.ids.sample, L.bc.ids.command}, err, L.bc.extended_ids);
-    } else {
-      err = "unknown transport \"" + L.bc.transport + "\" (udp | socketcan)";
-    }
-    if (!bus_) throw std::runtime_error(err);
-    const bus::FrameCodec codec(L.bc);
-    Runner run(L.rc, codec, *bus_);
-    // What a physical CAN FD bus would need: a sample and a drive frame every period.
-    const double frames_per_s = 2.0 * L.rc.control_rate_Hz * L.time_scale;
-    const double load = bus::canfd_bus_load(frames_per_s, bus::kSampleLen);
-    const double max_rate_Hz = 1.0 / (2.0 * bus::canfd_frame_time_s(bus::kSampleLen));
-    if (load > 0.7)
-      std::fprintf(stderr,
-                   "gyro-rt: warning: %.0f frames/s of 48 bytes need %.1fx a 1/8 Mbit/s CAN FD bus; only vcan or the "
-                   "UDP bus can carry this (a physical bus holds a control rate of at most %.0f Hz)\n",
-                   frames_per_s, load, 0.7 * max_rate_Hz);
-    std::string sched = "other";
-    if (fifo > 0 && !L.rc.lockstep) {
-      sched_param sp{};
-      sp.sched_priority = fifo;
-      if (sched_setscheduler(0, SCHED_FIFO, &sp) == 0) sched = "fifo:" + std::to_string(fifo);
-      else std::fprintf(stderr, "gyro-rt: SCHED_FIFO not permitted (%s); running SCHED_OTHER\n", std::strerror(errno));
-      if (mlockall(MCL_CURRENT | MCL_FUTURE) == 0) sched += "+mlockall";
-    }
-    if (start) run.command(bus::CommandCode::StartCalibration);
-    const double period = 1.0 / (L.rc.control_rate_Hz * L.time_scale);
-    std::vector<double> lat_us;
-    lat_us.reserve(1 << 20);
-    long overruns = 0, resyncs = 0;
-    const double t_start = mono_s();
-    timespec next;
-    clock_gettime(CLOCK_MONOTONIC, &next);
-    double t_first = -1;  // the loop's rate is counted from the first sample on
-    long next_progress = progress_every;
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    rc = app.exit(e);
+    return false;
+  }
+  return true;
+}
 
-    while (!g_stop && !run.stop_requested() &&
-           (max_periods == 0 || static_cast<long>(run.counters().samples) < max_periods)) {
-      if (t_first < 0 && run.counters().samples > 0) {
-        t_first = mono_s();
+// What a physical CAN FD bus would need: a sample and a drive frame every period.
+struct CanFdBudget {
+  double frames_per_s, load, max_rate_Hz;
+  json to_json() const {
+    return {{"frames_per_s", frames_per_s}, {"load_at_1_8_Mbit_s", load},
+            {"max_control_rate_Hz_at_70pct_load", 0.7 * max_rate_Hz},
+            {"bit_rate_needed_Mbit_s", frames_per_s * bus::canfd_frame_bits(bus::kSampleLen) * 1e-6}};
+  }
+};
 
-      }
-      if (progress_every > 0 && static_cast<long>(run.counters().samples) >= next_progress) {
-        print_progress(run.counters());
-        next_progress += progress_every;
-      }
-      if (L.rc.lockstep) {
-        // Lockstep pacing: the device time advances only when we answer, so wait (bounded,
-        // to stay responsive to signals and to the sample deadline) for the next frame.
-        run.cycle(mono_s(), std::chrono::milliseconds(2));
-      } else {
-        next.tv_nsec += static_cast<long>(period * 1e9);
-        while (next.tv_nsec >= 1'000'000'000) {
-          next.tv_nsec -= 1'000'000'000;
-          ++next.tv_sec;
-        }
-        if (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, nullptr) == EINTR) continue;  // a signal
-        timespec now;
-        clock_gettime(CLOCK_MONOTONIC, &now);
-        const double late = (now.tv_sec - next.tv_sec) * 1e6 + (now.tv_nsec - next.tv_nsec) * 1e-3;
-        if (lat_us.size() < lat_us.capacity()) lat_us.push_back(late);
-        if (late > period * 1e6) ++overruns;
-        run.cycle(mono_s());
-        if (late > 100 * period * 1e6) {  // hopelessly behind: start afresh from now
-          clock_gettime(CLOCK_MONOTONIC, &next);
-          ++resyncs;
-        }
-      }
+CanFdBudget can_fd_budget(const Loaded& L) {
+  CanFdBudget b;
+  b.frames_per_s = 2.0 * L.rc.control_rate_Hz * L.time_scale;
+  b.load = bus::canfd_bus_load(b.frames_per_s, bus::kSampleLen);
+  b.max_rate_Hz = 1.0 / (2.0 * bus::canfd_frame_time_s(bus::kSampleLen));
+  if (b.load > 0.7)
+    std::fprintf(stderr,
+                 "gyro-rt: warning: %.0f frames/s of 48 bytes need %.1fx a 1/8 Mbit/s CAN FD bus; only vcan or the "
+                 "UDP bus can carry this (a physical bus holds a control rate of at most %.0f Hz)\n",
+                 b.frames_per_s, b.load, 0.7 * b.max_rate_Hz);
+  return b;
+}
+
+// Progress: a human line on stderr (--progress-every) and a JSON line (--progress-json).
+// Fixed buffers and one write each: fit for the loop.  The final line marks the end of
+// the loop: what follows (reports, JSON) is shutdown, which gyro-hil soak leaves out of
+// its memory reading.
+class Progress {
+ public:
+  Progress(long every, double t0_s) : every_(static_cast<std::uint64_t>(std::max(0L, every))), lines_(every > 0), t0_(t0_s) {}
+  bool open(const std::string& path, std::string& err) { return path.empty() || file_.open(path, err); }
+  void maybe(const Runner& run) {  // real-time safe
+    if (every_.due(run.counters().samples)) write(run, false);
+  }
+  void final(const Runner& run) {
+    if (lines_ || file_.is_open()) write(run, true);
+  }
+
+ private:
+  void write(const Runner& run, bool last) {
+    const RunnerCounters& c = run.counters();
+    if (lines_)
+      std::fprintf(stderr, "gyro-rt: progress: samples %llu periods %llu lost %llu bad %llu stale %llu resends %llu\n",
+                   static_cast<unsigned long long>(c.samples), static_cast<unsigned long long>(c.periods),
+                   static_cast<unsigned long long>(c.samples_lost), static_cast<unsigned long long>(c.bad_frames),
+                   static_cast<unsigned long long>(c.stale_samples), static_cast<unsigned long long>(c.drive_resends));
+    process::JsonLine j;
+    j.add("program", "gyro-rt").add("t_s", process::mono_s() - t0_).add("samples", c.samples)
+        .add("periods", c.periods).add("samples_lost", c.samples_lost).add("bad_frames", c.bad_frames)
+        .add("stale_samples", c.stale_samples).add("sequence_errors", c.sequence_errors)
+        .add("drive_resends", c.drive_resends).add("faults", c.faults).add("fault", to_string(run.fault()))
+        .add("final", last);
+    file_.write(j);
+  }
+  process::ProgressEvery every_;
+  bool lines_;
+  double t0_;
+  process::ProgressFile file_;
+};
+
+// The pacing policy around cycle().  Lockstep: the device time advances only when we
+// answer, so wait (bounded, to stay responsive to signals and to the sample deadline) for
+// the next frame.  Realtime: one cycle per absolute deadline.  Real-time safe apart from
+// what cycle() itself does.
+struct Loop {
+  Runner& run;
+  Progress& progress;
+  bool lockstep;
+  long max_periods;
+  process::Pacer pacer;
+  double t_first = -1;  // the loop's rate is counted from the first sample on
+
+  bool more() const {
+    return process::stop_signal() == 0 && !run.stop_requested() &&
+           (max_periods == 0 || static_cast<long>(run.counters().samples) < max_periods);
+  }
+  void realtime_cycle() {
+    if (process::wait_next_period(pacer, [] { return process::stop_signal() != 0; }) < 0) return;  // a signal
+    run.cycle(process::mono_s());
+    pacer.finished(process::mono_ns());
+  }
+  // The wall time of the loop, from the first sample on (from the start without one).
+  double run_all() {
+    const double t_start = process::mono_s();
+    pacer.start(process::mono_ns());
+    while (more()) {
+      if (t_first < 0 && run.counters().samples > 0) t_first = process::mono_s();
+      progress.maybe(run);
+      if (lockstep) run.cycle(process::mono_s(), std::chrono::milliseconds(2));
+      else realtime_cycle();
     }
-    const double t_end = mono_s();
-    // The last progress line marks the end of the loop: what follows (reports, JSON) is
-    // shutdown, which gyro-hil soak leaves out of its memory reading.
-    if (progress_every > 0) print_progress(run.counters());
-    const double wall = t_end - t_start;
-    const double loop_wall = t_first > 0 ? t_end - t_first : wall;
-    (void)wall;
-    const auto& n = run.counters();
-    const auto& r = run.results();
-    json out;
-    json states = json::array();
-    for (auto s : r.states) states.push_back(std::string(bus::to_string(s)));
-    out["states"] = states;
-    out["fault"] = to_string(run.fault());
-    if (r.identified)
-      out["identified"] = {{"h_rel_pct", 100 * r.id.h_rel()}, {"alpha_deg", rad2deg(r.id.alpha_rad)},
-                           {"kn_N_per_m", r.id.kn_N_per_m}, {"Q", r.id.Q}};
-    if (r.trimmed)
-      out["trim"] = {{"vdc_V", r.trim.v.V_DC}, {"v_xx_V", r.trim.v.v_xx}, {"v_yy_V", r.trim.v.v_yy},
-                     {"v_q_V", r.trim.v.v_q}, {"k_tuned_N_per_m", r.trim.k_tuned_N_per_m},
-                     {"residual_h_rel_pct", 100 * r.verify.h_rel()}};
-    if (!r.record_x_m.empty())  // the identification record, for plots and re-analysis
-      out["identification_record"] = {{"fs_Hz", L.rc.control_rate_Hz}, {"x_m", r.record_x_m}, {"y_m", r.record_y_m}};
-    out["operate"] = {{"start_device_s", r.operate_start_device_s}, {"end_device_s", run.device_time_s()},
-                      {"phi_rad", r.phi_rad}, {"a_m", r.a_m}, {"b_m", r.b_m}};
-    const auto ts = bus_->stats();
-    out["bus"] = {{"frames_sent", ts.frames_sent}, {"frames_received", n.frames_received},
-                  {"frames_lost", n.samples_lost}, {"bad_frames", n.bad_frames},
-                  {"stale_samples", n.stale_samples}, {"foreign_frames", n.foreign_frames},
-                  {"commands", n.commands}, {"commands_refused", n.commands_refused},
-                  {"voltage_clamps", n.voltage_clamps}};
-    json bad_by = json::object();  // every RunnerCounters field, for the fault matrix
-    for (std::size_t k = 1; k < n.bad_by_status.size(); ++k)
-      bad_by[std::string(bus::to_string(static_cast<bus::CodecStatus>(k)))] = n.bad_by_status[k];
-    out["counters"] = {{"periods", n.periods}, {"samples", n.samples}, {"frames_received", n.frames_received},
-                       {"bad_frames", n.bad_frames}, {"bad_by_status", bad_by}, {"foreign_frames", n.foreign_frames},
-                       {"stale_samples", n.stale_samples}, {"sequence_errors", n.sequence_errors},
-                       {"samples_lost", n.samples_lost}, {"periods_without_sample", n.periods_without_sample},
-                       {"commands", n.commands}, {"commands_refused", n.commands_refused},
-                       {"error_frames", n.error_frames}, {"bus_off", n.bus_off}, {"drive_resends", n.drive_resends},
-                       {"voltage_clamps", n.voltage_clamps}, {"frames_sent", n.frames_sent},
-                       {"send_errors", n.send_errors}, {"faults", n.faults},
-                       {"transport_datagrams_lost", ts.datagrams_lost}, {"transport_rx_overflow", ts.rx_overflow}};
-    double avg = 0;
-    for (double v : lat_us) avg += v;
-    if (!lat_us.empty()) avg /= static_cast<double>(lat_us.size());
-    out["can_fd_bus"] = {{"frames_per_s", frames_per_s}, {"load_at_1_8_Mbit_s", load},
-                         {"max_control_rate_Hz_at_70pct_load", 0.7 * max_rate_Hz},
-                         {"bit_rate_needed_Mbit_s", frames_per_s * bus::canfd_frame_bits(bus::kSampleLen) * 1e-6}};
-    out["loop"] = {{"mode", L.mode}, {"sched", sched}, {"periods", n.periods}, {"periods_per_s", static_cast<double>(n.samples) / std::max(loop_wall, 1e-9)},  // answered samples
-                   {"samples", n.samples},
-                   {"overruns", overruns}, {"resyncs", resyncs},
-                   {"latency_us", {{"min", lat_us.empty() ? 0 : *std::min_element(lat_us.begin(), lat_us.end())},
-                                   {"avg", avg}, {"p99", percentile(lat_us, 0.99)},
-                                   {"max", lat_us.empty() ? 0 : *std::max_element(lat_us.begin(), lat_us.end())}}}};
-    std::printf("%s\n", out.dump(2).c_str());
-    if (!json_path.empty()) std::ofstream(json_path) << out.dump(2) << "\n";
-    return run.fault() == FaultCode::None ? 0 : 3;
+    const double t_end = process::mono_s();
+    progress.final(run);
+    return t_first > 0 ? t_end - t_first : t_end - t_start;
+  }
+};
+
+json latency_json(const process::LatencyStats& l) {
+  return {{"min", l.min_us()}, {"avg", l.avg_us()}, {"p99", l.percentile_us(99)}, {"max", l.max_us()},
+          {"count", l.count()}};
+}
+
+// What the runner found: states, fault, identification, trim, the record, OPERATE.
+json results_json(const Runner& run, const Loaded& L) {
+  const auto& r = run.results();
+  json out;
+  json states = json::array();
+  for (auto s : r.states) states.push_back(std::string(bus::to_string(s)));
+  out["states"] = states;
+  out["fault"] = to_string(run.fault());
+  if (r.identified)
+    out["identified"] = {{"h_rel_pct", 100 * r.id.h_rel()}, {"alpha_deg", rad2deg(r.id.alpha_rad)},
+                         {"kn_N_per_m", r.id.kn_N_per_m}, {"Q", r.id.Q}};
+  if (r.trimmed)
+    out["trim"] = {{"vdc_V", r.trim.v.V_DC}, {"v_xx_V", r.trim.v.v_xx}, {"v_yy_V", r.trim.v.v_yy},
+                   {"v_q_V", r.trim.v.v_q}, {"k_tuned_N_per_m", r.trim.k_tuned_N_per_m},
+                   {"residual_h_rel_pct", 100 * r.verify.h_rel()}};
+  if (!r.record_x_m.empty())  // the identification record, for plots and re-analysis
+    out["identification_record"] = {{"fs_Hz", L.rc.control_rate_Hz}, {"x_m", r.record_x_m}, {"y_m", r.record_y_m}};
+  out["operate"] = {{"start_device_s", r.operate_start_device_s}, {"end_device_s", run.device_time_s()},
+                    {"phi_rad", r.phi_rad}, {"a_m", r.a_m}, {"b_m", r.b_m}};
+  return out;
+}
+
+// Every RunnerCounters field (the fault matrix reads them) and the bus summary.
+void add_counters(json& out, const RunnerCounters& n, const bus::TransportStats& ts) {
+  out["bus"] = {{"frames_sent", ts.frames_sent}, {"frames_received", n.frames_received},
+                {"frames_lost", n.samples_lost}, {"bad_frames", n.bad_frames},
+                {"stale_samples", n.stale_samples}, {"foreign_frames", n.foreign_frames},
+                {"commands", n.commands}, {"commands_refused", n.commands_refused},
+                {"voltage_clamps", n.voltage_clamps}};
+  json bad_by = json::object();
+  for (std::size_t k = 1; k < n.bad_by_status.size(); ++k)
+    bad_by[std::string(bus::to_string(static_cast<bus::CodecStatus>(k)))] = n.bad_by_status[k];
+  out["counters"] = {{"periods", n.periods}, {"samples", n.samples}, {"frames_received", n.frames_received},
+                     {"bad_frames", n.bad_frames}, {"bad_by_status", bad_by}, {"foreign_frames", n.foreign_frames},
+                     {"stale_samples", n.stale_samples}, {"sequence_errors", n.sequence_errors},
+                     {"samples_lost", n.samples_lost}, {"periods_without_sample", n.periods_without_sample},
+                     {"commands", n.commands}, {"commands_refused", n.commands_refused},
+                     {"error_frames", n.error_frames}, {"bus_off", n.bus_off}, {"drive_resends", n.drive_resends},
+                     {"voltage_clamps", n.voltage_clamps}, {"frames_sent", n.frames_sent},
+                     {"send_errors", n.send_errors}, {"faults", n.faults},
+                     {"transport_datagrams_lost", ts.datagrams_lost}, {"transport_rx_overflow", ts.rx_overflow}};
+}
+
+json loop_json(const Loaded& L, const Loop& loop, double loop_wall_s, const std::string& sched) {
+  const auto& n = loop.run.counters();
+  return {{"mode", L.mode}, {"sched", sched}, {"periods", n.periods},
+          {"periods_per_s", static_cast<double>(n.samples) / std::max(loop_wall_s, 1e-9)},  // answered samples
+          {"samples", n.samples}, {"overruns", loop.pacer.overruns()}, {"resyncs", loop.pacer.resyncs()},
+          {"latency_us", latency_json(loop.pacer.latency())}};
+}
+
+// The process: open, loop, report.  Throws on a configuration or transport error.
+int run_process(const Options& o) {
+  Loaded L = load(o.cfg_path);
+  if (!o.mode.empty()) L.mode = o.mode;
+  L.rc.lockstep = L.mode == "lockstep";
+  std::string err;
+  // The runner listens to samples and commands only (on SocketCAN the kernel filters the rest).
+  const std::unique_ptr<bus::Transport> bus_ = process::open_transport(L.bc, L.node, process::runner_ids(L.bc), err);
+  if (!bus_) throw std::runtime_error(err);
+  const bus::FrameCodec codec(L.bc);
+  Runner run(L.rc, codec, *bus_);
+  const CanFdBudget budget = can_fd_budget(L);
+  const process::RealtimeSetup rt = L.rc.lockstep ? process::RealtimeSetup{} : process::enter_realtime(o.fifo);
+  if (!rt.error.empty()) std::fprintf(stderr, "gyro-rt: %s; running %s\n", rt.error.c_str(), rt.sched.c_str());
+  Progress progress(o.progress_every, process::mono_s());
+  if (!progress.open(o.progress_json, err)) throw std::runtime_error(err);
+  if (o.start) run.command(bus::CommandCode::StartCalibration);
+  const double period = 1.0 / (L.rc.control_rate_Hz * L.time_scale);
+  Loop loop{run, progress, L.rc.lockstep, o.max_periods, process::Pacer(std::llround(period * 1e9))};
+  const double loop_wall = loop.run_all();
+
+  json out = results_json(run, L);
+  add_counters(out, run.counters(), bus_->stats());
+  out["can_fd_bus"] = budget.to_json();
+  out["loop"] = loop_json(L, loop, loop_wall, rt.sched);
+  std::printf("%s\n", out.dump(2).c_str());
+  if (!o.json_path.empty()) {
+    std::ofstream f(o.json_path);
+    f << out.dump(2) << "\n";
+    if (!f) throw std::runtime_error(o.json_path + ": cannot write");
+  }
+  return run.fault() == FaultCode::None ? 0 : 3;
+}
+
+}  // namespace
+
+// Exit codes: 0 no fault latched at the end, 3 a fault latched, 2 a configuration,
+// transport or output error (CLI11's own codes for a bad command line).
+int main(int argc, char** argv) {
+  Options o;
+  int rc = 0;
+  if (!parse_cli(argc, argv, o, rc)) return rc;
+  process::install_stop_signals();
+  try {
+    return run_process(o);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "gyro-rt: error: %s\n", e.what());
     return 2;

@@ -55,25 +55,6 @@ namespace gyro::emu {
 inline constexpr std::uint16_t kSampleDriveDeadline = 0x0004;  // no valid drive: 0 V applied
 inline constexpr std::uint16_t kSamplePullIn = 0x0008;         // mass hit the electrode stop
 
-// Wake-up latency (or any non-negative duration in us): min/avg/max exact, percentiles
-// from a 1 us histogram up to 10 ms (beyond: the exact max).  Fixed size, no allocation.
-class LatencyStats {
- public:
-  void add(double us);
-  std::uint64_t count() const { return n_; }
-  double min_us() const { return n_ ? min_ : 0.0; }
-  double max_us() const { return n_ ? max_ : 0.0; }
-  double avg_us() const { return n_ ? sum_ / static_cast<double>(n_) : 0.0; }
-  double percentile_us(double p) const;  // p in [0, 100]; upper edge of the bin
-  void reset() { *this = LatencyStats{}; }
-
- private:
-  static constexpr std::size_t kBins = 10000;
-  std::array<std::uint32_t, kBins> bins_{};
-  std::uint64_t overflow_ = 0, n_ = 0;
-  double min_ = 0, max_ = 0, sum_ = 0;
-};
-
 struct FaultStats {
   std::uint64_t dropped = 0;     // samples not sent (drop fault)
   std::uint64_t corrupted = 0;   // samples sent with a flipped byte (bad CRC)
