@@ -4,6 +4,8 @@
 // The runner stays in IDLE (safe drive frames) while the emulated device rings from an
 // initial deflection, so each period is a full sample -> drive round trip with the
 // integrator, the codec and the runner's cycle() in it, and no identification stalls.
+// Passes (exit 0) when both processes and both ping-pongs exit 0 and the ratio to the
+// ping-pong is a positive number; else exit 1.
 #include <signal.h>
 
 #include <chrono>
@@ -13,7 +15,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
-#include "gyro/bus/udp_bus.hpp"
+#include "commands.hpp"
 #include "procs.hpp"
 
 namespace gyro::hil {
@@ -21,45 +23,80 @@ namespace gyro::hil {
 using json = nlohmann::json;
 namespace fs = std::filesystem;
 
-int cmd_bench(const std::string& cfg_tmpl, const std::string& transport, long periods,
-              const std::string& out_dir, const std::string& json_path) {
-  const fs::path out(out_dir);
-  fs::create_directories(out);
-  const std::string tmpl = two_node_template(cfg_tmpl);
-  if (transport != "udp")
-    throw std::runtime_error("bench: transport '" + transport +
-                             "' needs the runner and emulator on SocketCAN, which this build cannot open here "
-                             "(run it inside tools/vcan/run-in-vm.sh where vcan0 exists)");
-  // 1. The peer: bare UDP ping-pong, same machine, same run - once before and once after
-  // the loop, so that a change of machine load during the run shows (and averages out).
-  const long n_ping = std::min(periods, 200000L);
-  auto pingpong = [&](const char* tag) {
-    std::fprintf(stderr, "bench: UDP ping-pong (%s), %ld round trips ...\n", tag, n_ping);
-    const fs::path log = out / (std::string("pingpong-") + tag + ".json");
-    const pid_t p = spawn({(exe_dir() / "udp_pingpong").string(), std::to_string(n_ping)}, log);
-    const json j = wait_for(p, 300) == 0 ? last_json_line(log) : json(json::value_t::discarded);
-    if (j.is_discarded()) throw std::runtime_error("udp_pingpong failed: see " + log.string());
-    return j;
-  };
-  const json ping_before = pingpong("before");
-  // 2. Emulator and runner, lockstep, two nodes on free ports.
+namespace {
+
+// The bare UDP ping-pong, same machine, same run; its JSON (discarded when it failed).
+json pingpong(const fs::path& out, long n, const char* tag) {
+  std::fprintf(stderr, "bench: UDP ping-pong (%s), %ld round trips ...\n", tag, n);
+  const fs::path log = out / (std::string("pingpong-") + tag + ".json");
+  const pid_t p = spawn({(exe_dir() / "udp_pingpong").string(), std::to_string(n)}, log);
+  const int rc = wait_for(p, 300);
+  if (rc != 0) std::fprintf(stderr, "bench: udp_pingpong (%s) exit %d: see %s\n", tag, rc, log.c_str());
+  return rc == 0 ? last_json_line(log) : json(json::value_t::discarded);
+}
+
+double round_trips_per_s(const json& ping) {
+  return ping.is_object() ? ping.value("round_trips_per_s", NAN) : NAN;
+}
+
+struct Pair {
+  int rt_rc = -1, emu_rc = -1;
+};
+
+// Emulator and runner, lockstep, two nodes on free ports, for `periods` periods.
+Pair run_pair(const BenchOptions& o, const fs::path& out, std::string& where) {
   const std::vector<std::uint16_t> ports = free_udp_ports(2);
   const fs::path cfg = out / "bench-run.toml";
-  write_run_config(tmpl, cfg, ports);
-  std::fprintf(stderr, "bench: emulator + runner, %ld lockstep periods over udp ...\n", periods);
+  write_run_config(two_node_template(o.cfg_tmpl), cfg, ports);
+  where = "127.0.0.1:" + std::to_string(ports[0]) + "," + std::to_string(ports[1]);
+  std::fprintf(stderr, "bench: emulator + runner, %ld lockstep periods over udp ...\n", o.periods);
   const pid_t emu = spawn({emulator_binary().string(), "--config", cfg.string(), "--stats-json",
-                           (out / "emulator.json").string(), "--max-periods", std::to_string(periods + 1000)},
+                           (out / "emulator.json").string(), "--max-periods", std::to_string(o.periods + 1000)},
                           out / "emulator.out");
   const pid_t rt = spawn({runner_binary().string(), "--config", cfg.string(), "--json", (out / "runner.json").string(),
-                          "--max-periods", std::to_string(periods)},
+                          "--max-periods", std::to_string(o.periods)},
                          out / "runner.out");
-  const int rt_rc = wait_for(rt, 600);
-  kill(emu, SIGTERM);
-  const int emu_rc = wait_for(emu, 30);
-  const json ping_after = pingpong("after");
-  const double ping_rate = 0.5 * (ping_before.at("round_trips_per_s").get<double>() +
-                                  ping_after.at("round_trips_per_s").get<double>());
-  const json ping = ping_after;
+  Pair p;
+  p.rt_rc = wait_for(rt, 600);
+  p.emu_rc = stop_process(emu, SIGTERM, 30);  // it exits 0 on SIGTERM, after its JSON
+  return p;
+}
+
+void print_summary(const json& report, long periods) {
+  const json& bus = report["bus"];
+  const json& peer = report["peer"];
+  const json& lim = report["limit"];
+  std::printf("lockstep over udp: %.0f periods/s (%ld periods, lost %d, bad %d)\n",
+              report["loop"].value("periods_per_s", 0.0), periods, bus.value("frames_lost", -1),
+              bus.value("bad_frames", -1));
+  std::printf("bare UDP ping-pong: %.0f round trips/s (mean of %.0f before and %.0f after; p50 %.1f us)\n",
+              peer.value("round_trips_per_s", NAN), peer.value("before", NAN), peer.value("after", NAN),
+              peer.value("rtt_us", json::object()).value("p50", 0.0));
+  std::printf("ratio: %.2f x the ping-pong; a period costs %.1f us against %.1f us for the bare round trip:\n"
+              "  the round trip itself is the limit (each side makes the ping-pong's two syscalls per period,\n"
+              "  a blocking recvfrom and a sendto); the remaining %.1f us are the emulator's integration\n"
+              "  and codec plus the runner's cycle()\n",
+              report.value("ratio_to_peer", NAN), lim.value("period_us", NAN), lim.value("peer_round_trip_us", NAN),
+              lim.value("processing_us", NAN));
+}
+
+}  // namespace
+
+int cmd_bench(const BenchOptions& o) {
+  const fs::path out(o.out_dir);
+  fs::create_directories(out);
+  if (o.transport != "udp")
+    throw std::runtime_error("bench: transport '" + o.transport +
+                             "' needs the runner and emulator on SocketCAN, which this build cannot open here "
+                             "(run it inside tools/vcan/run-in-vm.sh where vcan0 exists)");
+  // The ping-pong once before and once after the loop, so that a change of machine load
+  // during the run shows (and averages out).
+  const long n_ping = std::min(o.periods, 200000L);
+  const json ping_before = pingpong(out, n_ping, "before");
+  std::string where;
+  const Pair pair = run_pair(o, out, where);
+  const json ping_after = pingpong(out, n_ping, "after");
+  const double ping_rate = 0.5 * (round_trips_per_s(ping_before) + round_trips_per_s(ping_after));
   const json rj = read_json(out / "runner.json");
   const json ej = read_json(out / "emulator.json");
   const json loop = rj.value("loop", json::object());
@@ -67,39 +104,32 @@ int cmd_bench(const std::string& cfg_tmpl, const std::string& transport, long pe
   const json bus_stats = rj.value("bus", json::object());
 
   json report;
-  report["transport"] = transport;
-  report["interface"] = "127.0.0.1:" + std::to_string(ports[0]) + "," + std::to_string(ports[1]);
+  report["transport"] = o.transport;
+  report["interface"] = where;
   report["bus"] = {{"frames_sent", bus_stats.value("frames_sent", 0)},
                    {"frames_received", bus_stats.value("frames_received", 0)},
                    {"frames_lost", bus_stats.value("frames_lost", 0)},
                    {"bad_frames", bus_stats.value("bad_frames", 0)}};
   report["loop"] = loop;
   report["peer"] = {{"name", "two-process UDP ping-pong, one 64-byte datagram each way"},
-                    {"round_trips_per_s", ping_rate},
-                    {"before", ping_before.at("round_trips_per_s")},
-                    {"after", ping_after.at("round_trips_per_s")},
-                    {"rtt_us", ping.value("rtt_us", json::object())}};
-  report["ratio_to_peer"] = rate / ping_rate;
+                    {"round_trips_per_s", ping_rate}, {"before", round_trips_per_s(ping_before)},
+                    {"after", round_trips_per_s(ping_after)},
+                    {"rtt_us", ping_after.is_object() ? ping_after.value("rtt_us", json::object()) : json::object()}};
+  const double ratio = rate / ping_rate;
+  report["ratio_to_peer"] = ratio;  // NaN is written as null
   const double per_period_us = rate > 0 ? 1e6 / rate : 0, per_rtt_us = 1e6 / ping_rate;
-  report["limit"] = {{"period_us", per_period_us},
-                     {"peer_round_trip_us", per_rtt_us},
-                     {"processing_us", per_period_us - per_rtt_us},
-                     {"emulator", ej.value("timing", json::object())}};
-  report["exit_codes"] = {{"runner", rt_rc}, {"emulator", emu_rc}};
-  std::printf("lockstep over udp: %.0f periods/s (%ld periods, lost %d, bad %d)\n", rate, periods,
-              bus_stats.value("frames_lost", -1), bus_stats.value("bad_frames", -1));
-  std::printf("bare UDP ping-pong: %.0f round trips/s (mean of %.0f before and %.0f after; p50 %.1f us)\n",
-              ping_rate, ping_before.at("round_trips_per_s").get<double>(),
-              ping_after.at("round_trips_per_s").get<double>(),
-              ping.value("rtt_us", json::object()).value("p50", 0.0));
-  std::printf("ratio: %.2f x the ping-pong; a period costs %.1f us against %.1f us for the bare round trip:\n"
-              "  the round trip itself is the limit (each side makes the ping-pong's two syscalls per period,\n"
-              "  a blocking recvfrom and a sendto); the remaining %.1f us are the emulator's integration\n"
-              "  and codec plus the runner's cycle()\n",
-              rate / ping_rate, per_period_us, per_rtt_us, per_period_us - per_rtt_us);
+  report["limit"] = {{"period_us", per_period_us}, {"peer_round_trip_us", per_rtt_us},
+                     {"processing_us", per_period_us - per_rtt_us}, {"emulator", ej.value("timing", json::object())}};
+  report["exit_codes"] = {{"runner", pair.rt_rc}, {"emulator", pair.emu_rc}};
+  print_summary(report, o.periods);
   std::ofstream(out / "report.json") << report.dump(2) << "\n";
-  if (!json_path.empty()) std::ofstream(json_path) << report.dump(2) << "\n";
-  return rt_rc == 0 || rt_rc == 3 ? 0 : 1;
+  if (!o.json_path.empty()) std::ofstream(o.json_path) << report.dump(2) << "\n";
+  const bool ratio_ok = std::isfinite(ratio) && ratio > 0;
+  const bool exit_ok = pair.rt_rc == 0 && pair.emu_rc == 0 && ping_before.is_object() && ping_after.is_object();
+  std::printf("bench: %s (ratio %s, exit codes runner %d, emulator %d, ping-pong %s)\n",
+              ratio_ok && exit_ok ? "PASS" : "FAIL", ratio_ok ? "ok" : "not a positive number", pair.rt_rc,
+              pair.emu_rc, ping_before.is_object() && ping_after.is_object() ? "0 0" : "failed");
+  return ratio_ok && exit_ok ? 0 : 1;
 }
 
 }  // namespace gyro::hil

@@ -26,6 +26,7 @@
 #include "gyro/bus/socketcan.hpp"
 #include "gyro/bus/udp_bus.hpp"
 #include "gyro/model/config.hpp"
+#include "commands.hpp"
 #include "procs.hpp"
 
 namespace gyro::hil {
@@ -160,214 +161,236 @@ int peek_kernel_fdf(int fd, int timeout_ms) {
   return (k.flags & CANFD_FDF) != 0 ? 1 : 0;
 }
 
-}  // namespace
-
-// record_s > 0: `gyro-hil record`: the same run, stopped once the device time reaches
-// record_s (the calibration's settle, deflection and ring-down), leaving bus.log.
-int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std::string& json_path,
-             double operate_s, const std::string& transport, const std::string& interface, double record_s) {
-  if (transport != "auto" && transport != "udp" && transport != "socketcan")
-    throw std::runtime_error("demo: --transport auto | udp | socketcan, not \"" + transport + "\"");
-  const fs::path out(out_dir);
-  fs::create_directories(out);
-  const fs::path run_cfg = out / "demo-run.toml";
-  std::string err;
+// This node on the bus, and the run's configuration written for it.
+struct Monitor {
   std::unique_ptr<bus::Transport> me;
   std::string use = "udp", where;
   bool own_echo = false;  // our sends come back through receive() (SocketCAN): log them there
   int sc_fd = -1;         // the monitor's SocketCAN socket, for peek_kernel_fdf
-  int kernel_fdf = -1;    // see BusLog
-  if (transport != "udp") {
+};
+
+// SocketCAN when asked for (or "auto" and the interface opens), else the UDP bus with
+// three free ports: 0 the runner, 1 the emulator, 2 this monitor.
+Monitor open_bus(const DemoOptions& o, const fs::path& run_cfg) {
+  Monitor m;
+  if (o.transport != "udp") {
     std::string why;
-    auto sc = open_monitor(interface, why);
+    auto sc = open_monitor(o.interface, why);
     if (sc) {
-      use = "socketcan";
-      where = interface;
-      own_echo = true;
-      sc_fd = sc->native_handle();
-      std::printf("gyro-hil demo: emulator and runner on SocketCAN %s; monitor: %s\n", interface.c_str(),
+      m.use = "socketcan";
+      m.where = o.interface;
+      m.own_echo = true;
+      m.sc_fd = sc->native_handle();
+      std::printf("gyro-hil demo: emulator and runner on SocketCAN %s; monitor: %s\n", o.interface.c_str(),
                   sc->describe().c_str());
-      me = std::move(sc);
-      if (std::ifstream(cfg_tmpl)) fs::copy_file(cfg_tmpl, run_cfg, fs::copy_options::overwrite_existing);
-      else throw std::runtime_error(cfg_tmpl + ": cannot open");
-      set_bus_strings(run_cfg, {{"transport", "socketcan"}, {"interface", interface}});
-    } else if (transport == "socketcan") {
-      throw std::runtime_error("demo: --transport socketcan: " + why);
-    } else {
-      std::printf("gyro-hil demo: no SocketCAN (%s): using the UDP bus\n", why.c_str());
+      m.me = std::move(sc);
+      if (std::ifstream(o.cfg_tmpl)) fs::copy_file(o.cfg_tmpl, run_cfg, fs::copy_options::overwrite_existing);
+      else throw std::runtime_error(o.cfg_tmpl + ": cannot open");
+      set_bus_strings(run_cfg, {{"transport", "socketcan"}, {"interface", o.interface}});
+      return m;
     }
+    if (o.transport == "socketcan") throw std::runtime_error("demo: --transport socketcan: " + why);
+    std::printf("gyro-hil demo: no SocketCAN (%s): using the UDP bus\n", why.c_str());
   }
-  std::vector<std::uint16_t> ports;
-  if (use == "udp") {
-    // Three nodes: 0 the runner, 1 the emulator, 2 this monitor.  Take free ports, keep ours.
-    auto group = bus::UdpBus::open_group(3, err);
-    if (group.size() != 3) throw std::runtime_error(err);
-    ports = {group[0]->local_port(), group[1]->local_port(), group[2]->local_port()};
-    me = std::move(group[2]);
-    group.clear();  // free ports 0 and 1 for the children
-    write_run_config(cfg_tmpl, run_cfg, ports);
-    set_bus_strings(run_cfg, {{"transport", "udp"}});
-    where = "127.0.0.1:" + std::to_string(ports[0]) + "," + std::to_string(ports[1]);
-    std::printf("gyro-hil demo: emulator and runner on the UDP bus (cannelloni v2 framing) at %s; "
-                "monitor at :%u\n", where.c_str(), ports[2]);
+  std::string err;
+  auto group = bus::UdpBus::open_group(3, err);
+  if (group.size() != 3) throw std::runtime_error(err);
+  const std::vector<std::uint16_t> ports = {group[0]->local_port(), group[1]->local_port(), group[2]->local_port()};
+  m.me = std::move(group[2]);
+  group.clear();  // free ports 0 and 1 for the children
+  write_run_config(o.cfg_tmpl, run_cfg, ports);
+  set_bus_strings(run_cfg, {{"transport", "udp"}});
+  m.where = "127.0.0.1:" + std::to_string(ports[0]) + "," + std::to_string(ports[1]);
+  std::printf("gyro-hil demo: emulator and runner on the UDP bus (cannelloni v2 framing) at %s; monitor at :%u\n",
+              m.where.c_str(), ports[2]);
+  return m;
+}
+
+// The run as this node follows it: commands sent, frames seen, the angle written.
+class Session {
+ public:
+  Session(const DemoOptions& o, const Monitor& m, const bus::FrameCodec& codec, const ModelConfig& mc,
+          const std::string& log_iface, const fs::path& out)
+      : o_(o), m_(m), codec_(codec), mc_(mc), log_iface_(log_iface), logf_(out / "bus.log"), log_(logf_),
+        angle_csv_(out / "angle.csv") {
+    angle_csv_ << "t_s,phi_rad,ideal_rad,a_m,b_m\n";  // ideal: -int Omega dt since the first angle frame
   }
-  const ModelConfig mc = load_model_config(run_cfg.string(), {"bus", "emulator", "runner", "demo"});
-  const bus::BusConfig bc = bus::load_bus_config(run_cfg.string());
-  if (bc.transport != use || (use == "socketcan" && bc.interface != interface))
-    throw std::runtime_error(run_cfg.string() + ": [bus] transport/interface not as written");
-  // The log names the interface as candump does; on UDP the configured name.
-  const std::string log_iface = use == "socketcan" ? interface : bc.interface;
-  const bus::FrameCodec codec(bc);
+  // Until OPERATE has lasted operate_s (or record_s of device time, a FAULT, the time limit).
+  void run();
+  void send(bus::CommandCode c, double a0 = 0, double a1 = 0);
+  void drain_tail();  // the tail of the run still queued for us (our Stop on SocketCAN, the last frames)
+  void close() {
+    log_.flush();
+    angle_csv_.close();  // complete before the plots read it
+  }
 
-  const fs::path emu_bin = emulator_binary();
-  const fs::path rt_bin = runner_binary();
-  std::printf("device: h/kn = %.1f %%, alpha = %.1f deg, Q = %.0f; rotation %.0f rad/s; log %s\n",
-              100 * mc.device.h_N_per_m / mc.device.kn_N_per_m, rad2deg(mc.device.alpha_rad), mc.device.Q(),
-              mc.rotation.rate(0), (out / "bus.log").c_str());
-  const pid_t emu = spawn({emu_bin.string(), "--config", run_cfg.string(), "--stats-json", (out / "emulator.json").string()},
-                          out / "emulator.out");
-  const pid_t rt = spawn({rt_bin.string(), "--config", run_cfg.string(), "--json", (out / "runner.json").string()},
-                         out / "runner.out");
-
-  std::ofstream logf(out / "bus.log");
-  BusLog log(logf);
-  std::ofstream angle_csv(out / "angle.csv");
-  angle_csv << "t_s,phi_rad,ideal_rad,a_m,b_m\n";  // ideal: -int Omega dt since the first angle frame
   std::vector<std::string> states;
-  bus::RunState state = bus::RunState::Idle;
-  bool started = false, perturbed = false, stopping = false;
-  double t_op0 = -1, t_dev = 0, angle_phi0 = 0, t_perturb = -1;
-  std::uint8_t cmd_seq = 0;
-  auto send_cmd = [&](bus::CommandCode c, double a0 = 0, double a1 = 0) {
-    bus::Command cmd;
-    cmd.seq = cmd_seq++;
-    cmd.code = c;
-    cmd.arg = {a0, a1, 0};
-    bus::CanFrame f;
-    codec.encode(cmd, f);
-    if (me->send(f) != bus::IoStatus::Ok)
-      std::fprintf(stderr, "demo: sending a command failed: %s\n", me->last_error().c_str());
-    if (own_echo) return;  // logged when it comes back, with the kernel's timestamp
-    const auto now = std::chrono::system_clock::now().time_since_epoch();
-    log.write(std::chrono::duration_cast<std::chrono::microseconds>(now).count(), log_iface, f);
-  };
-  json params_first, params_verified;
-  std::uint64_t frames = 0;
+  double t_dev = 0, t_perturb = -1;
+  bool perturbed = false;
+  int kernel_fdf = -1;  // see BusLog
+  std::size_t log_lines() const { return log_.lines(); }
+
+ private:
+  bool receive_one();
+  void on_message(const bus::Message& m);
+  void on_angle(const bus::AngleOutput& a);
+  bool step_commands();  // true: stop
+
+  const DemoOptions& o_;
+  const Monitor& m_;
+  const bus::FrameCodec& codec_;
+  const ModelConfig& mc_;
+  std::string log_iface_;
+  std::ofstream logf_;
+  BusLog log_;
+  std::ofstream angle_csv_;
+  bus::RunState state_ = bus::RunState::Idle;
+  bool started_ = false, stopping_ = false;
+  double t_op0_ = -1, angle_phi0_ = 0;
+  std::uint8_t cmd_seq_ = 0;
+  std::uint64_t frames_ = 0;
+  Clock::time_point last_start_ = Clock::now();
+};
+
+void Session::send(bus::CommandCode c, double a0, double a1) {
+  bus::Command cmd;
+  cmd.seq = cmd_seq_++;
+  cmd.code = c;
+  cmd.arg = {a0, a1, 0};
+  bus::CanFrame f;
+  codec_.encode(cmd, f);
+  if (m_.me->send(f) != bus::IoStatus::Ok)
+    std::fprintf(stderr, "demo: sending a command failed: %s\n", m_.me->last_error().c_str());
+  if (m_.own_echo) return;  // logged when it comes back, with the kernel's timestamp
+  const auto now = std::chrono::system_clock::now().time_since_epoch();
+  log_.write(std::chrono::duration_cast<std::chrono::microseconds>(now).count(), log_iface_, f);
+}
+
+void Session::on_angle(const bus::AngleOutput& a) {
+  const double t = static_cast<double>(a.device_time_ns) * 1e-9;
+  if (t_op0_ < 0) {
+    t_op0_ = t;
+    angle_phi0_ = a.phi_rad;
+  }
+  angle_csv_ << t << "," << a.phi_rad << "," << angle_phi0_ - (mc_.rotation.integral(t) - mc_.rotation.integral(t_op0_))
+             << "," << a.a_m << "," << a.b_m << "\n";
+}
+
+void Session::on_message(const bus::Message& m) {
+  if (const auto* s = std::get_if<bus::StatusReport>(&m)) {
+    if (states.empty() || s->state != state_) states.push_back(std::string(bus::to_string(s->state)));
+    state_ = s->state;
+    if (state_ == bus::RunState::Fault) {
+      std::fprintf(stderr, "runner reports FAULT (code %u)\n", s->fault_code);
+      stopping_ = true;
+    }
+  } else if (const auto* a = std::get_if<bus::AngleOutput>(&m)) {
+    on_angle(*a);
+  } else if (const auto* c = std::get_if<bus::CapacitanceSample>(&m)) {
+    t_dev = static_cast<double>(c->device_time_ns) * 1e-9;
+  }
+}
+
+// One receive (20 ms at most); logs and decodes what came.  false: nothing came.
+bool Session::receive_one() {
+  bus::CanFrame f;
+  std::int64_t rx_ns = 0;
+  bool may_receive = true;
+  if (kernel_fdf < 0 && m_.sc_fd >= 0) {  // until the first FD frame: look before taking
+    const int k = peek_kernel_fdf(m_.sc_fd, 20);
+    if (k >= 0) log_.set_fdf((kernel_fdf = k) == 1);
+    may_receive = k != -2;  // nothing there yet: look again next time round
+  }
+  if (!may_receive || m_.me->receive(f, std::chrono::milliseconds(20), &rx_ns) != bus::IoStatus::Ok) return false;
+  ++frames_;
+  log_.write(rx_ns / 1000, log_iface_, f);
+  bus::Message msg;
+  if (codec_.decode(f, msg) == bus::CodecStatus::Ok) on_message(msg);
+  return true;
+}
+
+bool Session::step_commands() {
+  // Start once the runner is on the bus (its first Status frame), and again if a
+  // command got lost while it was still binding.
+  if (!states.empty() && state_ == bus::RunState::Idle &&
+      (!started_ || Clock::now() - last_start_ > std::chrono::seconds(1))) {
+    send(bus::CommandCode::StartCalibration);
+    started_ = true;
+    last_start_ = Clock::now();
+  }
+  if (t_op0_ >= 0 && !perturbed && t_dev >= t_op0_ + 0.5 * o_.operate_s) {
+    send(bus::CommandCode::AddPerturbation, 0.01, deg2rad(30));  // the paper's further 1 %
+    t_perturb = t_dev;
+    perturbed = true;
+  }
+  if (t_op0_ >= 0 && t_dev >= t_op0_ + o_.operate_s) stopping_ = true;
+  if (o_.record_s > 0 && t_dev >= o_.record_s) stopping_ = true;
+  return stopping_;
+}
+
+void Session::run() {
   const auto t_begin = Clock::now();
   const double limit_s = 600;
   auto last_progress = Clock::now();
-  auto last_start = Clock::now();
-  while (true) {
-    bus::CanFrame f;
-    std::int64_t rx_ns = 0;
-    bool may_receive = true;
-    if (kernel_fdf < 0 && sc_fd >= 0) {  // until the first FD frame: look before taking
-      const int k = peek_kernel_fdf(sc_fd, 20);
-      if (k >= 0) log.set_fdf((kernel_fdf = k) == 1);
-      may_receive = k != -2;  // nothing there yet: look again next time round
-    }
-    const auto st = may_receive ? me->receive(f, std::chrono::milliseconds(20), &rx_ns) : bus::IoStatus::Timeout;
-    const double wall = std::chrono::duration<double>(Clock::now() - t_begin).count();
-    if (st == bus::IoStatus::Ok) {
-      ++frames;
-      log.write(rx_ns / 1000, log_iface, f);
-      bus::Message m;
-      if (codec.decode(f, m) == bus::CodecStatus::Ok) {
-        if (const auto* s = std::get_if<bus::StatusReport>(&m)) {
-          if (states.empty() || s->state != state) states.push_back(std::string(bus::to_string(s->state)));
-          state = s->state;
-          if (state == bus::RunState::Fault) {
-            std::fprintf(stderr, "runner reports FAULT (code %u)\n", s->fault_code);
-            stopping = true;
-          }
-        } else if (const auto* a = std::get_if<bus::AngleOutput>(&m)) {
-          const double t = static_cast<double>(a->device_time_ns) * 1e-9;
-          if (t_op0 < 0) {
-            t_op0 = t;
-            angle_phi0 = a->phi_rad;
-          }
-          angle_csv << t << "," << a->phi_rad << ","
-                    << angle_phi0 - (mc.rotation.integral(t) - mc.rotation.integral(t_op0)) << ","
-                    << a->a_m << "," << a->b_m << "\n";
-        } else if (const auto* s = std::get_if<bus::CapacitanceSample>(&m)) {
-          t_dev = static_cast<double>(s->device_time_ns) * 1e-9;
-        } else if (const auto* p = std::get_if<bus::IdentifiedParams>(&m)) {
-          json j = {{"h_rel_pct", 100 * p->h_N_per_m / p->kn_N_per_m}, {"alpha_deg", rad2deg(p->alpha_rad)},
-                    {"kn_N_per_m", p->kn_N_per_m}};
-          (p->flags & bus::kParamsVerified ? params_verified : params_first) = j;
-        }
-      }
-    }
-    // Start once the runner is on the bus (its first Status frame), and again if a
-    // command got lost while it was still binding.
-    if (!states.empty() && state == bus::RunState::Idle &&
-        (!started || Clock::now() - last_start > std::chrono::seconds(1))) {
-      send_cmd(bus::CommandCode::StartCalibration);
-      started = true;
-      last_start = Clock::now();
-    }
-    if (t_op0 >= 0 && !perturbed && t_dev >= t_op0 + 0.5 * operate_s) {
-      send_cmd(bus::CommandCode::AddPerturbation, 0.01, deg2rad(30));  // the paper's further 1 %
-      t_perturb = t_dev;
-      perturbed = true;
-    }
-    if (!stopping && t_op0 >= 0 && t_dev >= t_op0 + operate_s) stopping = true;
-    if (record_s > 0 && t_dev >= record_s) stopping = true;
-    if (stopping) break;
+  for (;;) {
+    receive_one();
+    if (step_commands()) return;
     if (Clock::now() - last_progress > std::chrono::seconds(2)) {
       std::fprintf(stderr, "  device time %.1f ms, state %s, %llu frames\n", 1e3 * t_dev,
-                   bus::to_string(state).data(), static_cast<unsigned long long>(frames));
+                   bus::to_string(state_).data(), static_cast<unsigned long long>(frames_));
       last_progress = Clock::now();
     }
-    if (wall > limit_s) {
+    if (std::chrono::duration<double>(Clock::now() - t_begin).count() > limit_s) {
       std::fprintf(stderr, "demo: no OPERATE within %.0f s\n", limit_s);
-      break;
+      return;
     }
   }
-  send_cmd(bus::CommandCode::Stop);
-  const int rt_rc = wait_for(rt, 30), emu_rc = wait_for(emu, 30);
-  {  // the tail of the run still queued for us (our Stop on SocketCAN, the last frames)
-    bus::CanFrame f;
-    std::int64_t rx_ns = 0;
-    while (me->receive(f, std::chrono::milliseconds(0), &rx_ns) == bus::IoStatus::Ok) log.write(rx_ns / 1000, log_iface, f);
-  }
-  log.flush();
-  if (record_s > 0) {
-    std::printf("recorded %llu frames up to device time %.4f s (states:", static_cast<unsigned long long>(log.lines()),
-                t_dev);
-    for (const auto& s : states) std::printf(" %s", s.c_str());
-    std::printf(") in %s; runner exit %d, emulator exit %d\n", (out / "bus.log").c_str(), rt_rc, emu_rc);
-    return (rt_rc == 0 && emu_rc == 0 && t_dev >= record_s) ? 0 : 1;
-  }
-  const json rj = read_json(out / "runner.json"), ej = read_json(out / "emulator.json");
+}
 
+void Session::drain_tail() {
+  bus::CanFrame f;
+  std::int64_t rx_ns = 0;
+  while (m_.me->receive(f, std::chrono::milliseconds(0), &rx_ns) == bus::IoStatus::Ok)
+    log_.write(rx_ns / 1000, log_iface_, f);
+}
+
+struct Codes {
+  int rt = -1, emu = -1;  // -1: did not exit within its timeout (a hang)
+};
+
+// The report from both processes' JSON and what this node saw.
+json report_json(const Monitor& m, const Session& s, const ModelConfig& mc, const Codes& rc, const json& rj,
+                 const json& ej) {
   json report;
-  report["transport"] = use;
-  report["interface"] = where;
+  report["transport"] = m.use;
+  report["interface"] = m.where;
   report["states"] = rj.value("states", json::array());
   report["identified"] = rj.value("identified", json::object());
   report["truth"] = {{"h_rel_pct", 100 * mc.device.h_N_per_m / mc.device.kn_N_per_m},
-                     {"alpha_deg", rad2deg(mc.device.alpha_rad)},
-                     {"kn_N_per_m", mc.device.kn_N_per_m}};
+                     {"alpha_deg", rad2deg(mc.device.alpha_rad)}, {"kn_N_per_m", mc.device.kn_N_per_m}};
   report["trim"] = rj.value("trim", json::object());
   const json op = rj.value("operate", json::object());
   const double t0 = op.value("start_device_s", -1.0), t1 = op.value("end_device_s", 0.0);
   const double ideal = -(mc.rotation.integral(t1) - mc.rotation.integral(t0));
   const double phi = op.value("phi_rad", 0.0);
-  report["operate"] = {{"duration_s", t1 - t0}, {"ideal_angle_deg", rad2deg(ideal)},
-                       {"angle_deg", rad2deg(phi)}, {"angle_error_deg", rad2deg(phi - ideal)},
+  report["operate"] = {{"duration_s", t1 - t0}, {"ideal_angle_deg", rad2deg(ideal)}, {"angle_deg", rad2deg(phi)},
+                       {"angle_error_deg", rad2deg(phi - ideal)},
                        {"angle_error_rel", ideal != 0 ? (phi - ideal) / ideal : 0.0},
-                       {"perturbation_added", perturbed}, {"perturbation_device_s", t_perturb},
+                       {"perturbation_added", s.perturbed}, {"perturbation_device_s", s.t_perturb},
                        {"start_device_s", t0}};
   const json rb = rj.value("bus", json::object());
+  const char* fd_flags = m.use == "socketcan" && s.kernel_fdf == 1 ? "kernel sets FDF" : "BRS/ESI";
   report["bus"] = {{"frames_sent", rb.value("frames_sent", 0)}, {"frames_received", rb.value("frames_received", 0)},
                    {"frames_lost", rb.value("frames_lost", 0)}, {"bad_frames", rb.value("bad_frames", 0)},
-                   {"log_lines", log.lines()}, {"monitor_dropped", me->stats().rx_overflow},
-                   {"log_fd_flags", use == "socketcan" ? (kernel_fdf == 1 ? "kernel sets FDF" : "BRS/ESI") : "BRS/ESI"}};
+                   {"log_lines", s.log_lines()}, {"monitor_dropped", m.me->stats().rx_overflow},
+                   {"log_fd_flags", fd_flags}};
   report["loop"] = rj.value("loop", json::object());
   report["emulator"] = ej;
-  report["exit_codes"] = {{"runner", rt_rc}, {"emulator", emu_rc}};
+  report["exit_codes"] = {{"runner", rc.rt}, {"emulator", rc.emu}};
+  return report;
+}
 
+void print_report(const json& report, const Monitor& m) {
   std::printf("\nstates: ");
   for (const auto& s : report["states"]) std::printf("%s ", s.get<std::string>().c_str());
   std::printf("\n%-12s %12s %12s %14s\n", "", "h/kn (%)", "alpha (deg)", "kn (N/m)");
@@ -381,40 +404,99 @@ int cmd_demo(const std::string& cfg_tmpl, const std::string& out_dir, const std:
   std::printf("trim: V_DC %.3f V, v_xx %.3f V, v_yy %.3f V, v_q %.3f V, residual h/k %.4f %%\n",
               tr.value("vdc_V", NAN), tr.value("v_xx_V", NAN), tr.value("v_yy_V", NAN), tr.value("v_q_V", NAN),
               tr.value("residual_h_rel_pct", NAN));
+  const json& op = report["operate"];
   std::printf("operate: %.1f ms, angle %.2f deg against -int Omega dt = %.2f deg: error %.3f %% "
               "(1 %% perturbation added half way)\n",
-              1e3 * (t1 - t0), rad2deg(phi), rad2deg(ideal), 100 * report["operate"]["angle_error_rel"].get<double>());
+              1e3 * op["duration_s"].get<double>(), op["angle_deg"].get<double>(),
+              op["ideal_angle_deg"].get<double>(), 100 * op["angle_error_rel"].get<double>());
+  const json& rb = report["bus"];
   std::printf("bus: %llu frames logged, lost %d, bad %d; loop %.0f periods/s\n",
-              static_cast<unsigned long long>(log.lines()), rb.value("frames_lost", -1), rb.value("bad_frames", -1),
-              report["loop"].value("periods_per_s", 0.0));
-  if (use == "socketcan")
+              static_cast<unsigned long long>(rb["log_lines"].get<std::size_t>()), rb.value("frames_lost", -1),
+              rb.value("bad_frames", -1), report["loop"].value("periods_per_s", 0.0));
+  if (m.use == "socketcan")
     std::printf("monitor: %llu frames dropped by the kernel (receive queue full)\n",
-                static_cast<unsigned long long>(me->stats().rx_overflow));
-  // The pass criteria of the issue: h within 0.05 % (of k_n) and alpha within 0.05 deg of
-  // the truth, the angle within 1 % of -int Omega dt, the runner exiting cleanly.
+                static_cast<unsigned long long>(m.me->stats().rx_overflow));
+}
+
+void run_plots(const fs::path& out) {
+  const std::string cmd = "/usr/bin/python3 '" + (fs::path(GYRO_HIL_SOURCE_DIR) / "tools/plots/demo_plots.py").string() +
+                          "' '" + out.string() + "'";
+  if (std::system(cmd.c_str()) != 0)
+    std::fprintf(stderr, "warning: plotting failed (%s); the data is in %s\n", cmd.c_str(), out.c_str());
+  else
+    std::printf("plots: %s/demo_identification.png, demo_voltages.png, demo_angle.png\n", out.c_str());
+}
+
+// The pass criteria of the issue: h within 0.05 % (of k_n) and alpha within 0.05 deg of
+// the truth, the angle within 1 % of -int Omega dt, both processes exiting 0.
+int judge(json& report, const Codes& rc) {
   const json& idj = report["identified"];
   const double dh = idj.value("h_rel_pct", NAN) - report["truth"]["h_rel_pct"].get<double>();
   const double da = idj.value("alpha_deg", NAN) - report["truth"]["alpha_deg"].get<double>();
   const double rel = report["operate"]["angle_error_rel"].get<double>();
   const bool id_ok = std::abs(dh) <= 0.05 && std::abs(da) <= 0.05;
-  const bool angle_ok = t0 > 0 && std::abs(rel) < 0.01;
-  report["pass"] = {{"identified", id_ok}, {"angle", angle_ok}, {"runner_exit", rt_rc == 0}};
-  std::ofstream(out / "report.json") << report.dump(2) << "\n";
-  angle_csv.close();  // complete before the plots read it
-  {
-    const std::string cmd = "/usr/bin/python3 '" + (fs::path(GYRO_HIL_SOURCE_DIR) / "tools/plots/demo_plots.py").string() +
-                            "' '" + out.string() + "'";
-    if (std::system(cmd.c_str()) != 0)
-      std::fprintf(stderr, "warning: plotting failed (%s); the data is in %s\n", cmd.c_str(), out.c_str());
-    else
-      std::printf("plots: %s/demo_identification.png, demo_voltages.png, demo_angle.png\n", out.c_str());
-  }
-  if (!json_path.empty()) std::ofstream(json_path) << report.dump(2) << "\n";
-  const bool ok = rt_rc == 0 && id_ok && angle_ok;
+  const bool angle_ok = report["operate"]["start_device_s"].get<double>() > 0 && std::abs(rel) < 0.01;
+  const bool exit_ok = rc.rt == 0 && rc.emu == 0;
+  report["pass"] = {{"identified", id_ok}, {"angle", angle_ok}, {"runner_exit", rc.rt == 0},
+                    {"emulator_exit", rc.emu == 0}};
+  const bool ok = exit_ok && id_ok && angle_ok;
   std::printf("%s: identification %s (h %+.4f %%, alpha %+.4f deg; limits 0.05), angle %s (%.3f %%; limit 1 %%), "
-              "runner exit %d\n", ok ? "PASS" : "FAIL", id_ok ? "ok" : "OUT", dh, da, angle_ok ? "ok" : "OUT",
-              100 * rel, rt_rc);
+              "runner exit %d, emulator exit %d\n", ok ? "PASS" : "FAIL", id_ok ? "ok" : "OUT", dh, da,
+              angle_ok ? "ok" : "OUT", 100 * rel, rc.rt, rc.emu);
   return ok ? 0 : 1;
+}
+
+// `gyro-hil record`: pass when both exit 0 and the log reaches record_s of device time.
+int record_verdict(const DemoOptions& o, const Session& s, const Codes& rc, const fs::path& out) {
+  std::printf("recorded %llu frames up to device time %.4f s (states:", static_cast<unsigned long long>(s.log_lines()),
+              s.t_dev);
+  for (const auto& st : s.states) std::printf(" %s", st.c_str());
+  std::printf(") in %s; runner exit %d, emulator exit %d\n", (out / "bus.log").c_str(), rc.rt, rc.emu);
+  return (rc.rt == 0 && rc.emu == 0 && s.t_dev >= o.record_s) ? 0 : 1;
+}
+
+}  // namespace
+
+// o.record_s > 0: `gyro-hil record`: the same run, stopped once the device time reaches
+// record_s (the calibration's settle, deflection and ring-down), leaving bus.log.
+int cmd_demo(const DemoOptions& o) {
+  if (o.transport != "auto" && o.transport != "udp" && o.transport != "socketcan")
+    throw std::runtime_error("demo: --transport auto | udp | socketcan, not \"" + o.transport + "\"");
+  const fs::path out(o.out_dir);
+  fs::create_directories(out);
+  const fs::path run_cfg = out / "demo-run.toml";
+  const Monitor m = open_bus(o, run_cfg);
+  const ModelConfig mc = load_model_config(run_cfg.string(), {"bus", "emulator", "runner", "demo"});
+  const bus::BusConfig bc = bus::load_bus_config(run_cfg.string());
+  if (bc.transport != m.use || (m.use == "socketcan" && bc.interface != o.interface))
+    throw std::runtime_error(run_cfg.string() + ": [bus] transport/interface not as written");
+  const bus::FrameCodec codec(bc);
+  std::printf("device: h/kn = %.1f %%, alpha = %.1f deg, Q = %.0f; rotation %.0f rad/s; log %s\n",
+              100 * mc.device.h_N_per_m / mc.device.kn_N_per_m, rad2deg(mc.device.alpha_rad), mc.device.Q(),
+              mc.rotation.rate(0), (out / "bus.log").c_str());
+  const pid_t emu = spawn({emulator_binary().string(), "--config", run_cfg.string(), "--stats-json",
+                           (out / "emulator.json").string()},
+                          out / "emulator.out");
+  const pid_t rt = spawn({runner_binary().string(), "--config", run_cfg.string(), "--json",
+                          (out / "runner.json").string()},
+                         out / "runner.out");
+  // The log names the interface as candump does; on UDP the configured name.
+  Session s(o, m, codec, mc, m.use == "socketcan" ? o.interface : bc.interface, out);
+  s.run();
+  s.send(bus::CommandCode::Stop);
+  Codes rc;
+  rc.rt = wait_for(rt, 30);
+  rc.emu = wait_for(emu, 30);
+  s.drain_tail();
+  s.close();
+  if (o.record_s > 0) return record_verdict(o, s, rc, out);
+  json report = report_json(m, s, mc, rc, read_json(out / "runner.json"), read_json(out / "emulator.json"));
+  print_report(report, m);
+  const int verdict = judge(report, rc);
+  std::ofstream(out / "report.json") << report.dump(2) << "\n";
+  run_plots(out);
+  if (!o.json_path.empty()) std::ofstream(o.json_path) << report.dump(2) << "\n";
+  return verdict;
 }
 
 }  // namespace gyro::hil

@@ -14,7 +14,7 @@
 #include <sstream>
 #include <thread>
 
-#include "gyro/bus/udp_bus.hpp"
+#include "commands.hpp"
 #include "procs.hpp"
 
 namespace gyro::hil {
@@ -33,73 +33,95 @@ void set_key(const fs::path& file, const std::string& key, const std::string& va
   const std::string out = std::regex_replace(text, re, "$1" + key + " = " + value);
   std::ofstream(file) << out;
 }
-}  // namespace
 
-int cmd_latency(const std::string& cfg_tmpl, double period_us, double seconds, const std::string& out_dir,
-                const std::string& json_path) {
-  const fs::path out(out_dir);
-  fs::create_directories(out);
-  const std::string tmpl = two_node_template(cfg_tmpl);
+struct Codes {
+  int rt = -1, emu = -1, ct = -1;
+};
+
+// Emulator and runner in realtime mode at the period, side by side, for o.seconds.
+void run_pair(const LatencyOptions& o, const fs::path& out, Codes& rc) {
   const std::vector<std::uint16_t> ports = free_udp_ports(2);
   const fs::path cfg = out / "latency-run.toml";
-  write_run_config(tmpl, cfg, ports);
+  write_run_config(two_node_template(o.cfg_tmpl), cfg, ports);
   // device seconds per wall second: one 5 us control period per wall period
   const double rate_Hz = 200000.0;
-  const double scale = 1.0 / (rate_Hz * period_us * 1e-6);
+  const double scale = 1.0 / (rate_Hz * o.period_us * 1e-6);
   set_key(cfg, "mode", "\"realtime\"");  // both [emulator] and [runner]
   set_key(cfg, "time_scale", std::to_string(scale));
   std::fprintf(stderr, "latency: emulator + runner in realtime at %.0f us (time scale %.3g) for %.1f s ...\n",
-               period_us, scale, seconds);
+               o.period_us, scale, o.seconds);
   const pid_t emu = spawn({emulator_binary().string(), "--config", cfg.string(), "--stats-json",
                            (out / "emulator.json").string(), "--fifo", "80"},
                           out / "emulator.out");
   const pid_t rt = spawn({runner_binary().string(), "--config", cfg.string(), "--json", (out / "runner.json").string(),
                           "--start", "--fifo", "80"},
                          out / "runner.out");
-  std::this_thread::sleep_for(std::chrono::duration<double>(seconds));
-  kill(rt, SIGTERM);
-  const int rt_rc = wait_for(rt, 30);
-  kill(emu, SIGTERM);
-  const int emu_rc = wait_for(emu, 30);
-  std::fprintf(stderr, "latency: cyclictest at %.0f us for %.1f s ...\n", period_us, seconds);
+  std::this_thread::sleep_for(std::chrono::duration<double>(o.seconds));
+  rc.rt = stop_process(rt, SIGTERM, 30);
+  rc.emu = stop_process(emu, SIGTERM, 30);
+}
+
+// Debian's cyclictest at the same period; its JSON (empty when it could not run).
+json run_cyclictest(const LatencyOptions& o, const fs::path& out, Codes& rc) {
+  std::fprintf(stderr, "latency: cyclictest at %.0f us for %.1f s ...\n", o.period_us, o.seconds);
   const fs::path ct_log = out / "cyclictest.json";
   const pid_t ct = spawn({"/bin/bash", (fs::path(GYRO_HIL_SOURCE_DIR) / "tools/latency/run-cyclictest.sh").string(),
-                          "-i", std::to_string(static_cast<int>(period_us)), "-d", std::to_string(seconds)},
+                          "-i", std::to_string(static_cast<int>(o.period_us)), "-d", std::to_string(o.seconds)},
                          ct_log);
-  const int ct_rc = wait_for(ct, seconds + 60);
+  rc.ct = wait_for(ct, o.seconds + 60);
   json ctj = last_json_line(ct_log);
-  if (ctj.is_discarded()) ctj = json::object();  // cyclictest could not run: reported empty
+  return ctj.is_discarded() ? json::object() : ctj;  // could not run: reported empty
+}
+
+void print_table(const json& report, const json& ctj) {
+  auto row = [](const char* name, const json& l, const std::string& extra) {
+    std::printf("%-12s %8.1f %8.1f %8.1f %9.1f   %s\n", name, l.value("min", NAN), l.value("avg", NAN),
+                l.value("p99", NAN), l.value("max", NAN), extra.c_str());
+  };
+  std::printf("wake-up latency at a %.0f us period (us)\n%-12s %8s %8s %8s %9s\n",
+              report["period_us"].get<double>(), "", "min", "avg", "p99", "max");
+  for (const char* who : {"runner", "emulator"}) {
+    const json& r = report[who];
+    row(who == std::string("runner") ? "gyro-rt" : "gyro-emulator", r["latency_us"],
+        std::to_string(r["overruns"].get<long>()) + " overruns, " + r["sched"].get<std::string>());
+  }
+  const json lat = ctj.value("latency_us", json::object());
+  row("cyclictest", lat.is_object() ? lat : json::object(),
+      ctj.value("rt_priority", json()).is_number() ? "SCHED_FIFO " + std::to_string(ctj.value("rt_priority", 0)) : "");
+}
+
+}  // namespace
+
+// Exit 0 when the runner ends cleanly (0, or 3: a fault latched -- the realtime run is
+// for latency, and a deadline fault on a loaded machine is what it measures), the
+// emulator exits 0 and cyclictest ran or was not permitted here (3); else 1.
+int cmd_latency(const LatencyOptions& o) {
+  const fs::path out(o.out_dir);
+  fs::create_directories(out);
+  Codes rc;
+  run_pair(o, out, rc);
+  const json ctj = run_cyclictest(o, out, rc);
   const json rj = read_json(out / "runner.json"), ej = read_json(out / "emulator.json");
   const json rl = rj.value("loop", json::object());
   json report;
-  report["period_us"] = period_us;
-  report["time_scale"] = scale;
-  report["duration_s"] = seconds;
+  report["period_us"] = o.period_us;
+  report["time_scale"] = 1.0 / (200000.0 * o.period_us * 1e-6);
+  report["duration_s"] = o.seconds;
   report["runner"] = {{"latency_us", rl.value("latency_us", json::object())}, {"overruns", rl.value("overruns", 0)},
                       {"periods", rl.value("periods", 0)}, {"sched", rl.value("sched", "")},
                       {"states", rj.value("states", json::array())}};
   report["emulator"] = {{"latency_us", ej.value("latency_us", json::object())}, {"overruns", ej.value("overruns", 0)},
                         {"periods", ej.value("periods", 0)}, {"sched", ej.value("sched", "")}};
   report["cyclictest"] = ctj;
-  report["exit_codes"] = {{"runner", rt_rc}, {"emulator", emu_rc}, {"cyclictest", ct_rc}};
-  auto row = [](const char* name, const json& l, const std::string& extra) {
-    std::printf("%-12s %8.1f %8.1f %8.1f %9.1f   %s\n", name, l.value("min", NAN), l.value("avg", NAN),
-                l.value("p99", NAN), l.value("max", NAN), extra.c_str());
-  };
-  std::printf("wake-up latency at a %.0f us period (us)\n%-12s %8s %8s %8s %9s\n", period_us, "", "min", "avg",
-              "p99", "max");
-  row("gyro-rt", report["runner"]["latency_us"],
-      std::to_string(report["runner"]["overruns"].get<long>()) + " overruns, " +
-          report["runner"]["sched"].get<std::string>());
-  row("gyro-emulator", report["emulator"]["latency_us"],
-      std::to_string(report["emulator"]["overruns"].get<long>()) + " overruns, " +
-          report["emulator"]["sched"].get<std::string>());
-  row("cyclictest", ctj.value("latency_us", json::object()), ctj.is_object() && ctj.value("rt_priority", 0) > 0
-                                                                   ? "SCHED_FIFO " + std::to_string(ctj.value("rt_priority", 0))
-                                                                   : "");
+  report["exit_codes"] = {{"runner", rc.rt}, {"emulator", rc.emu}, {"cyclictest", rc.ct}};
+  print_table(report, ctj);
   std::ofstream(out / "report.json") << report.dump(2) << "\n";
-  if (!json_path.empty()) std::ofstream(json_path) << report.dump(2) << "\n";
-  return (rt_rc == 0 || rt_rc == 3) && emu_rc == 0 ? 0 : 1;
+  if (!o.json_path.empty()) std::ofstream(o.json_path) << report.dump(2) << "\n";
+  const bool ok = (rc.rt == 0 || rc.rt == 3) && rc.emu == 0 && (rc.ct == 0 || rc.ct == 3) &&
+                  rl.value("periods", 0L) > 0 && ej.value("periods", 0L) > 0;
+  std::printf("latency: %s (exit codes runner %d, emulator %d, cyclictest %d)\n", ok ? "PASS" : "FAIL", rc.rt,
+              rc.emu, rc.ct);
+  return ok ? 0 : 1;
 }
 
 }  // namespace gyro::hil

@@ -8,6 +8,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstring>
 #include <fstream>
@@ -39,26 +40,52 @@ pid_t spawn(const std::vector<std::string>& args, const fs::path& log) {
   return pid;
 }
 
+int exit_code(int st) { return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st); }
+
+bool try_wait(pid_t pid, int& rc) {
+  int st = 0;
+  if (waitpid(pid, &st, WNOHANG) != pid) return false;
+  rc = exit_code(st);
+  return true;
+}
+
 int wait_for(pid_t pid, double timeout_s) {
   const auto end = Clock::now() + std::chrono::duration<double>(timeout_s);
-  int st = 0;
+  int rc = -1;
   while (Clock::now() < end) {
-    if (waitpid(pid, &st, WNOHANG) == pid) return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+    if (try_wait(pid, rc)) return rc;
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
   kill(pid, SIGKILL);
+  int st = 0;
   waitpid(pid, &st, 0);
   return -1;
 }
 
+int stop_process(pid_t pid, int sig, double timeout_s) {
+  kill(pid, sig);
+  return wait_for(pid, timeout_s);
+}
+
+json last_json_object(const fs::path& file, std::size_t tail_bytes) {
+  std::ifstream f(file);
+  if (!f) return json(json::value_t::discarded);
+  f.seekg(0, std::ios::end);
+  const auto size = static_cast<long long>(f.tellg());
+  f.seekg(std::max(0LL, size - static_cast<long long>(tail_bytes)));
+  json last(json::value_t::discarded);
+  for (std::string line; std::getline(f, line);) {
+    json j = json::parse(line, nullptr, false);
+    if (!j.is_discarded() && j.is_object()) last = std::move(j);
+  }
+  return last;
+}
+
 json read_json(const fs::path& p) {
   std::ifstream f(p);
-  if (!f) return json();
-  try {
-    return json::parse(f);
-  } catch (...) {
-    return json();
-  }
+  if (!f) return json::object();
+  json j = json::parse(f, nullptr, false);
+  return j.is_object() ? j : json::object();
 }
 
 fs::path exe_dir() { return fs::canonical("/proc/self/exe").parent_path(); }

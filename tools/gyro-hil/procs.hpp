@@ -14,8 +14,16 @@ namespace gyro::hil {
 
 // posix_spawn with stdout and stderr to `log`.  Throws on failure.
 pid_t spawn(const std::vector<std::string>& args, const std::filesystem::path& log);
-// Exit code, 128+signal, or -1 after killing it at the timeout.
+// Exit code, 128+signal, or -1 after killing it at the timeout (a hang).
 int wait_for(pid_t pid, double timeout_s);
+// The exit code of a waitpid status: the code, or 128+signal.
+int exit_code(int wait_status);
+// Without blocking: true (and `rc`, as exit_code) once `pid` has ended.
+bool try_wait(pid_t pid, int& rc);
+// Sends `sig` and waits as wait_for: the exit code, or -1 when it had to be killed.
+int stop_process(pid_t pid, int sig, double timeout_s);
+// A JSON object file; an empty object when it is missing or not an object (so .value()
+// lookups give their defaults and the verdicts fail on them).
 nlohmann::json read_json(const std::filesystem::path& p);
 std::filesystem::path exe_dir();
 // Binaries of the build tree, next to this one.
@@ -28,6 +36,10 @@ std::string two_node_template(const std::string& cfg);
 // The last line of a tool's output that is a JSON object; discarded (is_discarded()) when
 // there is none or it does not parse.
 nlohmann::json last_json_line(const std::filesystem::path& log);
+// The last complete line of a JSON-lines file that parses as an object, from its last
+// `tail_bytes` (a progress file grows all run long); discarded when there is none.  A
+// line being written as we read does not parse and is skipped.
+nlohmann::json last_json_object(const std::filesystem::path& file, std::size_t tail_bytes = 8192);
 // The template with [bus] udp_ports replaced by `ports`.
 void write_run_config(const std::filesystem::path& tmpl, const std::filesystem::path& out,
                       const std::vector<std::uint16_t>& ports);
