@@ -3,7 +3,27 @@ include(GoogleTest)
 function(gyro_test name)
   add_executable(${name} ${name}.cpp)
   target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest_main)
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit TIMEOUT 120)
+endfunction()
+
+# Process and CLI tests run through tests/cli/expect.py, which checks the exit code of
+# what it starts *and* its output (PASS_REGULAR_EXPRESSION alone drops the exit code:
+# a crashed program whose output matched would pass), with a timeout of its own.
+set(EXPECT /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/expect.py)
+
+# A case list written once, in the script that runs the cases: `SCRIPT BUILD SOURCE
+# --list` prints one name a line and needs no build (run at configure time; CMake
+# re-runs when the script changes).
+function(gyro_case_list script out)
+  execute_process(COMMAND /usr/bin/python3 ${script} ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR} --list
+                  OUTPUT_VARIABLE text RESULT_VARIABLE rc ERROR_VARIABLE err)
+  string(STRIP "${text}" text)
+  if(NOT rc EQUAL 0 OR text STREQUAL "")
+    message(FATAL_ERROR "${script} --list failed (${rc}): ${err}")
+  endif()
+  string(REPLACE "\n" ";" cases "${text}")
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${script})
+  set(${out} ${cases} PARENT_SCOPE)
 endfunction()
 
 gyro_test(test_model gyro_model)
@@ -54,22 +74,26 @@ add_test(NAME dbc COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/diag/test
 add_test(NAME diag_tools COMMAND /usr/bin/python3
          ${CMAKE_CURRENT_SOURCE_DIR}/diag/test_diag_tools.py $<TARGET_FILE:codec_vectors>)
 set_tests_properties(dbc diag_tools PROPERTIES LABELS unit TIMEOUT 180)
-add_test(NAME udp_pingpong_smoke COMMAND udp_pingpong 2000)
-set_tests_properties(udp_pingpong_smoke PROPERTIES LABELS unit
-  PASS_REGULAR_EXPRESSION "\"round_trips_per_s\": [0-9]")
+add_test(NAME udp_pingpong_smoke COMMAND ${EXPECT} --timeout 50 --stdout "\"round_trips_per_s\": [0-9]*[1-9]"
+         -- $<TARGET_FILE:udp_pingpong> 2000)
+set_tests_properties(udp_pingpong_smoke PROPERTIES LABELS unit TIMEOUT 60)
 # Process tier: emulator and runner as two processes over the UDP bus, calibrate -> trim
 # -> operate with the 1 % perturbation; exits non-zero unless the angle is within 1 %.
-add_test(NAME demo_udp COMMAND gyro-hil demo --out ${CMAKE_CURRENT_BINARY_DIR}/demo_udp)
+add_test(NAME demo_udp COMMAND ${EXPECT} --timeout 590 --stdout "^PASS: identification ok.*runner exit 0, emulator exit 0"
+         -- $<TARGET_FILE:gyro-hil> demo --out ${CMAKE_CURRENT_BINARY_DIR}/demo_udp)
 set_tests_properties(demo_udp PROPERTIES LABELS process TIMEOUT 600)
-add_test(NAME bench_udp_smoke COMMAND gyro-hil bench --transport udp --periods 20000
-         --out ${CMAKE_CURRENT_BINARY_DIR}/bench_udp)
-set_tests_properties(bench_udp_smoke PROPERTIES LABELS process TIMEOUT 300
-  PASS_REGULAR_EXPRESSION "ratio: [0-9.]+ x the ping-pong")
+# The ratio must be a positive number (not 0.00, nan or inf) and every process exit 0.
+add_test(NAME bench_udp_smoke COMMAND ${EXPECT} --timeout 290
+         --stdout "ratio: ([1-9][0-9]*\\.[0-9]+|0\\.[0-9]*[1-9][0-9]*) x the ping-pong"
+         --stdout "bench: PASS \\(ratio ok, exit codes runner 0, emulator 0, ping-pong 0 0\\)"
+         -- $<TARGET_FILE:gyro-hil> bench --transport udp --periods 20000 --out ${CMAKE_CURRENT_BINARY_DIR}/bench_udp)
+set_tests_properties(bench_udp_smoke PROPERTIES LABELS process TIMEOUT 300)
 # Realtime mode: both processes paced on CLOCK_MONOTONIC beside cyclictest (short run).
-add_test(NAME latency_smoke COMMAND gyro-hil latency --period-us 200 --seconds 1
-         --out ${CMAKE_CURRENT_BINARY_DIR}/latency)
-set_tests_properties(latency_smoke PROPERTIES LABELS latency TIMEOUT 120
-  PASS_REGULAR_EXPRESSION "gyro-rt +[0-9.]+ +[0-9.]+ +[0-9.]+")
+add_test(NAME latency_smoke COMMAND ${EXPECT} --timeout 110
+         --stdout "gyro-rt +[0-9.]+ +[0-9.]+ +[0-9.]+" --stdout "gyro-emulator +[0-9.]+ +[0-9.]+ +[0-9.]+"
+         --stdout "latency: PASS"
+         -- $<TARGET_FILE:gyro-hil> latency --period-us 200 --seconds 1 --out ${CMAKE_CURRENT_BINARY_DIR}/latency)
+set_tests_properties(latency_smoke PROPERTIES LABELS latency TIMEOUT 120)
 # Reliability: libFuzzer targets and the sanitized re-run of the unit and process
 # tests, each in its own nested build tree (the nested builds do not add these two tests).
 add_subdirectory(fuzz)
@@ -77,28 +101,40 @@ add_subdirectory(sanitize)
 # Reliability: the fault-injection matrix over the UDP bus, one test per case
 # (tests/process/fault_matrix.py --list; table in README "Reliability: fault matrix and
 # soak"), and a short soak (the 10^7-period one: gyro-hil soak --periods 10000000).
-foreach(case emulator_killed_operate emulator_killed_calibrate emulator_restarted runner_killed drop_1pct drop_10pct
-        drop_burst_100 silence_beyond_deadline delayed duplicate_reorder corrupted wrong_length
-        unknown_ids nan_out_of_range voltage_limit trim_margin command_states
-        error_frames_bus_off flood_third_node)
+# Each case checks every process's exit code and fails on a hang (fault_matrix.py).
+gyro_case_list(${CMAKE_CURRENT_SOURCE_DIR}/process/fault_matrix.py FAULT_CASES)
+foreach(case ${FAULT_CASES})
   add_test(NAME fault_${case} COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/process/fault_matrix.py
            ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR} --case ${case} --out ${CMAKE_CURRENT_BINARY_DIR}/fault_matrix)
   set_tests_properties(fault_${case} PROPERTIES LABELS process TIMEOUT 240)
 endforeach()
-add_test(NAME soak_udp_short COMMAND gyro-hil soak --periods 200000 --progress-s 2
-         --out ${CMAKE_CURRENT_BINARY_DIR}/soak_short)
+add_test(NAME soak_udp_short COMMAND ${EXPECT} --timeout 290 --stdout "^soak: PASS"
+         -- $<TARGET_FILE:gyro-hil> soak --periods 200000 --progress-s 2 --out ${CMAKE_CURRENT_BINARY_DIR}/soak_short)
 set_tests_properties(soak_udp_short PROPERTIES LABELS process TIMEOUT 300)
 # Discrepancy analysis: hidden effects in emulator records, as CSV
 # (gyro-emulator --record-csv) and as candump logs of a calibration over the UDP bus
 # (gyro-hil record), analysed by gyro-analyze and checked against the truth; bad input;
 # and the 0.2 s / 200 kHz benchmark record.
-foreach(case csv_none csv_anisodamping csv_cubic csv_drift csv_nldamping csv_aniso_cubic
-        csv_drift_nldamping bus_none bus_anisodamping bus_cubic_drift bench_0p2s)
+# The bus_* cases run the two processes (process label), the others the emulator alone.
+gyro_case_list(${CMAKE_CURRENT_SOURCE_DIR}/analyze/discrepancy_cli.py ANALYZE_CASES)
+foreach(case ${ANALYZE_CASES})
   add_test(NAME analyze_${case} COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/analyze/discrepancy_cli.py
            ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR} --case ${case} --out ${CMAKE_CURRENT_BINARY_DIR}/analyze)
   set_tests_properties(analyze_${case} PROPERTIES LABELS cli TIMEOUT 300)
+  if(case MATCHES "^bus_")
+    set_tests_properties(analyze_${case} PROPERTIES LABELS process)
+  endif()
 endforeach()
-set_tests_properties(analyze_bus_none analyze_bus_anisodamping analyze_bus_cubic_drift PROPERTIES LABELS process)
 add_test(NAME analyze_bad_input COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/analyze/bad_input.py
          ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/analyze_bad_input)
 set_tests_properties(analyze_bad_input PROPERTIES LABELS cli TIMEOUT 300)
+
+# A hang fails every test: any test defined here without a TIMEOUT gets one (the
+# subdirectories set their own; gtest cases get theirs in gyro_test).
+get_property(_gyro_tests DIRECTORY PROPERTY TESTS)
+foreach(t ${_gyro_tests})
+  get_test_property(${t} TIMEOUT _gyro_timeout)
+  if(NOT _gyro_timeout)
+    set_tests_properties(${t} PROPERTIES TIMEOUT 120)
+  endif()
+endforeach()

@@ -9,15 +9,19 @@ file(WRITE ${EMU_CLI}/bad_mode.toml "[emulator]\nmode = \"fast\"\n")
 file(WRITE ${EMU_CLI}/unknown_key.toml "[emulator]\ncontrol_rate_Hz = 200000\ncontrol_rate = 1\n")
 file(WRITE ${EMU_CLI}/realtime.toml
   "[bus]\nudp_ports = [47190, 47191]\n[emulator]\nmode = \"realtime\"\ntime_scale = 0.05\n")
+# Through tests/cli/expect.py: the exit code is checked as well as the output (2 for a
+# bad configuration, 0 for a clean stop), with a timeout of its own.
+set(EMU_EXPECT /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/cli/expect.py --timeout 25)
 foreach(case "bad_mode|2: emulator.mode: must be" "unknown_key|3: emulator.control_rate: unknown key")
   string(REPLACE "|" ";" parts "${case}")
   list(GET parts 0 file)
   list(GET parts 1 what)
-  add_test(NAME EmulatorCli.${file} COMMAND gyro-emulator --config ${EMU_CLI}/${file}.toml)
-  set_tests_properties(EmulatorCli.${file} PROPERTIES LABELS cli
-    PASS_REGULAR_EXPRESSION "gyro-emulator: error: .*${file}.toml:${what}")
+  add_test(NAME EmulatorCli.${file} COMMAND ${EMU_EXPECT} --rc 2
+           --stderr "gyro-emulator: error: .*${file}.toml:${what}"
+           -- $<TARGET_FILE:gyro-emulator> --config ${EMU_CLI}/${file}.toml)
+  set_tests_properties(EmulatorCli.${file} PROPERTIES LABELS cli TIMEOUT 30)
 endforeach()
 add_test(NAME EmulatorCli.realtime_max_periods
-  COMMAND gyro-emulator --config ${EMU_CLI}/realtime.toml --max-periods 500)
-set_tests_properties(EmulatorCli.realtime_max_periods PROPERTIES LABELS cli TIMEOUT 30
-  PASS_REGULAR_EXPRESSION "\"periods\": 500,.*\"stop_reason\": \"max periods\"")
+  COMMAND ${EMU_EXPECT} --rc 0 --stdout "\"periods\": 500,.*\"stop_reason\": \"max periods\""
+          -- $<TARGET_FILE:gyro-emulator> --config ${EMU_CLI}/realtime.toml --max-periods 500)
+set_tests_properties(EmulatorCli.realtime_max_periods PROPERTIES LABELS cli TIMEOUT 30)

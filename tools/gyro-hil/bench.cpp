@@ -50,6 +50,7 @@ Pair run_pair(const BenchOptions& o, const fs::path& out, std::string& where) {
   write_run_config(two_node_template(o.cfg_tmpl), cfg, ports);
   where = "127.0.0.1:" + std::to_string(ports[0]) + "," + std::to_string(ports[1]);
   std::fprintf(stderr, "bench: emulator + runner, %ld lockstep periods over udp ...\n", o.periods);
+  remove_stale_reports(out);  // a run that writes none must not read an earlier one
   const pid_t emu = spawn({emulator_binary().string(), "--config", cfg.string(), "--stats-json",
                            (out / "emulator.json").string(), "--max-periods", std::to_string(o.periods + 1000)},
                           out / "emulator.out");

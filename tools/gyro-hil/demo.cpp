@@ -474,6 +474,7 @@ int cmd_demo(const DemoOptions& o) {
   std::printf("device: h/kn = %.1f %%, alpha = %.1f deg, Q = %.0f; rotation %.0f rad/s; log %s\n",
               100 * mc.device.h_N_per_m / mc.device.kn_N_per_m, rad2deg(mc.device.alpha_rad), mc.device.Q(),
               mc.rotation.rate(0), (out / "bus.log").c_str());
+  remove_stale_reports(out);  // a run that writes none must not read an earlier one
   const pid_t emu = spawn({emulator_binary().string(), "--config", run_cfg.string(), "--stats-json",
                            (out / "emulator.json").string()},
                           out / "emulator.out");

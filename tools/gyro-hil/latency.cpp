@@ -50,6 +50,7 @@ void run_pair(const LatencyOptions& o, const fs::path& out, Codes& rc) {
   set_key(cfg, "time_scale", std::to_string(scale));
   std::fprintf(stderr, "latency: emulator + runner in realtime at %.0f us (time scale %.3g) for %.1f s ...\n",
                o.period_us, scale, o.seconds);
+  remove_stale_reports(out);  // a run that writes none must not read an earlier one
   const pid_t emu = spawn({emulator_binary().string(), "--config", cfg.string(), "--stats-json",
                            (out / "emulator.json").string(), "--fifo", "80"},
                           out / "emulator.out");

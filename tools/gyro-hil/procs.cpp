@@ -128,6 +128,10 @@ json last_json_line(const fs::path& log) {
   return json::parse(last, nullptr, false);
 }
 
+void remove_stale_reports(const fs::path& out) {
+  for (const char* f : {"runner.json", "emulator.json"}) fs::remove(out / f);
+}
+
 fs::path emulator_binary() { return exe_dir() / "gyro-emulator"; }
 fs::path runner_binary() { return exe_dir() / "gyro-rt"; }
 

@@ -40,6 +40,8 @@ nlohmann::json last_json_line(const std::filesystem::path& log);
 // `tail_bytes` (a progress file grows all run long); discarded when there is none.  A
 // line being written as we read does not parse and is skipped.
 nlohmann::json last_json_object(const std::filesystem::path& file, std::size_t tail_bytes = 8192);
+// Removes runner.json and emulator.json from `out` (before a run writes its own).
+void remove_stale_reports(const std::filesystem::path& out);
 // The template with [bus] udp_ports replaced by `ports`.
 void write_run_config(const std::filesystem::path& tmpl, const std::filesystem::path& out,
                       const std::vector<std::uint16_t>& ports);

@@ -91,6 +91,10 @@ Run start(const SoakOptions& o) {
   write_run_config(two_node_template(o.cfg_tmpl), r.cfg, r.ports);
   r.rt_progress = r.out / "runner.progress.jsonl";
   r.emu_progress = r.out / "emulator.progress.jsonl";
+  // An earlier run's files would read as this run's progress before the children
+  // truncate them (and start the memory reading before they have even run).
+  for (const auto& f : {r.rt_progress, r.emu_progress}) fs::remove(f);
+  remove_stale_reports(r.out);
   const std::string every = std::to_string(std::max(1000L, std::min(o.periods / 20, 200000L)));
   std::fprintf(stderr, "soak: emulator + runner, %ld lockstep periods over udp 127.0.0.1:%u,%u\n", o.periods,
                r.ports[0], r.ports[1]);
