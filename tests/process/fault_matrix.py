@@ -8,7 +8,9 @@ wrong-length, unknown-ID, non-finite, error frames, a flood), records what it se
 checks the *defined reaction* of each case (counters in both processes' JSON, the state
 sequence, the FAULT code, safe output), plus the safety limits that hold under every
 case: no drive frame beyond the runner's voltage limit, Safe drive frames carry 0 V, the
-emulator never had to clamp, and FAULT stays latched until an explicit Rearm.
+emulator never had to clamp, and FAULT stays latched until an explicit Rearm.  Every
+process a case starts must exit with the code the case expects (EXIT_CODES; a process the
+case kills, -SIGKILL), within its timeout: a process that does not exit fails the case.
 
 usage: fault_matrix.py BUILD_DIR SOURCE_DIR --case NAME [--out DIR]
        fault_matrix.py BUILD_DIR SOURCE_DIR --list
@@ -134,6 +136,8 @@ class Rig:
         self.sample_log = []      # payloads of recent samples (for replays)
         self.emu = self.rt = None
         self.n_emu = self.n_rt = 0
+        self.procs = []           # every process started: {"name", "kind", "p", "killed"}
+        self.hangs = []           # names of those that did not exit within their timeout
 
     # -- processes -----------------------------------------------------------------
     def start_emulator(self):
@@ -143,6 +147,7 @@ class Rig:
             [str(self.build / "bin" / "gyro-emulator"), "--config", str(self.cfg),
              "--stats-json", str(self.emu_json)],
             stdout=subprocess.DEVNULL, stderr=open(self.work / ("emulator%d.err" % self.n_emu), "w"))
+        self.procs.append({"name": "emulator%d" % self.n_emu, "kind": "emulator", "p": self.emu, "killed": False})
 
     def start_runner(self, *extra):
         self.n_rt += 1
@@ -150,16 +155,48 @@ class Rig:
         self.rt = subprocess.Popen(
             [str(self.build / "bin" / "gyro-rt"), "--config", str(self.cfg), "--json", str(self.rt_json), *extra],
             stdout=subprocess.DEVNULL, stderr=open(self.work / ("runner%d.err" % self.n_rt), "w"))
+        self.procs.append({"name": "runner%d" % self.n_rt, "kind": "runner", "p": self.rt, "killed": False})
 
     def kill(self, p):
+        """The case's own kill: that process is expected to end by SIGKILL."""
+        for e in self.procs:
+            if e["p"] is p:
+                e["killed"] = True
         p.send_signal(signal.SIGKILL)
         p.wait()
 
+    def wait(self, p, name, timeout):
+        """p's exit code; None (and a hang recorded) when it does not exit within timeout."""
+        try:
+            return p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.hangs.append(name)
+            p.kill()
+            p.wait()
+            return None
+
+    def check_exits(self, check, expected, timeout=30):
+        """Every process started: exited within `timeout`, with the code expected for its
+        kind (`expected`, e.g. {"runner": 3}; 0 unless given), or -SIGKILL when the case
+        killed it.  Processes still running (a case that failed before its Stop) are ended
+        and reported."""
+        for e in self.procs:
+            p, name = e["p"], e["name"]
+            if p.poll() is None and name not in self.hangs:
+                rc = self.wait(p, name, timeout)
+            else:
+                rc = p.returncode
+            want = -signal.SIGKILL if e["killed"] else expected.get(e["kind"], 0)
+            if name in self.hangs:
+                check(False, f"{name} exits within {timeout} s (it did not: a hang, killed)")
+            else:
+                check(rc == want, f"{name} exit code {rc} (expected {want})")
+
     def close(self):
-        for p in (self.rt, self.emu):
-            if p is not None and p.poll() is None:
-                p.kill()
-                p.wait()
+        for e in self.procs:
+            if e["p"].poll() is None:
+                e["p"].kill()
+                e["p"].wait()
 
     # -- bus -----------------------------------------------------------------------
     def raw(self, can_id, data, to=(0, 1), fd=True):
@@ -216,11 +253,8 @@ class Rig:
         for name, p in (("runner", self.rt), ("emulator", self.emu)):
             if p is None:
                 continue
-            try:
-                rc[name] = p.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                rc[name] = None
+            n = next(e["name"] for e in self.procs if e["p"] is p)
+            rc[name] = self.wait(p, n, timeout)  # None: a hang (recorded; check_exits fails it)
         rj = json.loads(self.rt_json.read_text()) if self.rt_json.exists() else {}
         ej = json.loads(self.emu_json.read_text()) if self.emu is not None and self.emu_json.exists() else {}
         return rc, rj, ej
@@ -738,10 +772,14 @@ def case_trim_margin(check, rig):
     text = rig.cfg.read_text()
     bad = rig.work / "bad-margin.toml"
     bad.write_text(set_key(text, "runner", "trim_margin_N_per_m", "-0.1"))
-    r = subprocess.run([str(rig.build / "bin" / "gyro-rt"), "--config", str(bad)], capture_output=True, text=True,
-                       timeout=30)
-    check(r.returncode == 2 and "trim_margin_N_per_m" in r.stderr,
-          f"trim_margin_N_per_m = -0.1 refused at start: exit {r.returncode}, {r.stderr.strip()!r}")
+    try:
+        r = subprocess.run([str(rig.build / "bin" / "gyro-rt"), "--config", str(bad)], capture_output=True,
+                           text=True, timeout=30)
+        rc, err = r.returncode, r.stderr.strip()
+    except subprocess.TimeoutExpired:
+        rc, err = None, "did not exit within 30 s (a hang)"
+    check(rc == 2 and "trim_margin_N_per_m" in err,
+          f"trim_margin_N_per_m = -0.1 refused at start: exit {rc}, {err!r}")
 
 
 def case_command_states(check, rig):
@@ -856,6 +894,16 @@ CASES = {
 }
 
 
+# The exit codes of each case's last runner and emulator (0 unless listed): gyro-rt exits
+# 3 when a fault is still latched at the Stop.  A process the case killed: -SIGKILL.
+EXIT_CODES = {
+    "emulator_killed_operate": {"runner": 3},
+    "delayed": {"runner": 3},
+    "voltage_limit": {"runner": 3},
+    "trim_margin": {"runner": 3},
+}
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("build")
@@ -884,7 +932,10 @@ def main():
     except Fail:
         pass
     finally:
-        rig.close()
+        try:
+            rig.check_exits(check, EXIT_CODES.get(a.case, {}))
+        finally:
+            rig.close()
     print(f"case {a.case}: {len(check.fails)} failed, {time.time() - t0:.1f} s (logs in {work})")
     return 1 if check.fails else 0
 
