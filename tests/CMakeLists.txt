@@ -29,7 +29,7 @@ endfunction()
 gyro_test(test_model gyro_model)
 gyro_test(test_identification gyro_studies)
 gyro_test(test_trim_control gyro_studies)
-gyro_test(test_drivers gyro_bus)
+add_subdirectory(bus)
 gyro_test(test_estimator gyro_studies)
 gyro_test(test_runner gyro_runner)
 gyro_test(test_emulator gyro_emulator)
@@ -66,7 +66,6 @@ add_test(NAME cli_paper_report
 set_tests_properties(cli_paper_report PROPERTIES LABELS cli TIMEOUT 600)
 add_subdirectory(bench)
 add_subdirectory(vcan)
-gyro_test(test_socketcan gyro_bus)
 
 # DBC and diagnostics tools against the C++ codec; the bare UDP ping-pong peer.
 add_test(NAME dbc COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/diag/test_dbc.py
