@@ -1,6 +1,6 @@
 // plant_emulator/emulator/src/emulator.cpp: the device on the bus stepped in process with
 // fake wall time: the lockstep protocol (answers, repeats, stale drives, bad frames,
-// re-sends), the deadline in both modes, realtime ticks, and the latency statistics.
+// re-sends), the deadline in both modes, realtime ticks (the latency statistics: tests/process_helper).
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -435,18 +435,4 @@ TEST(EmulatorRealtime, TimeScaleSetsTheWallPeriod) {
   o.control_rate_Hz = 200000;
   o.time_scale = 0.05;  // 10 kHz wall loop for a 200 kHz device-time rate
   EXPECT_DOUBLE_EQ(o.period_wall_s(), 1e-4);
-}
-
-TEST(EmulatorLatency, MinAvgP99Max) {
-  LatencyStats l;
-  EXPECT_EQ(l.percentile_us(99), 0.0);
-  for (int i = 1; i <= 100; ++i) l.add(i - 0.5);
-  EXPECT_DOUBLE_EQ(l.min_us(), 0.5);
-  EXPECT_DOUBLE_EQ(l.max_us(), 99.5);
-  EXPECT_DOUBLE_EQ(l.avg_us(), 50.0);
-  EXPECT_DOUBLE_EQ(l.percentile_us(99), 99.0);  // upper edge of the 99th 1-us bin
-  EXPECT_DOUBLE_EQ(l.percentile_us(50), 50.0);
-  l.add(25000);  // beyond the histogram: the exact max
-  EXPECT_DOUBLE_EQ(l.percentile_us(100), 25000.0);
-  EXPECT_EQ(l.count(), 101u);
 }
