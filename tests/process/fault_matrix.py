@@ -456,7 +456,11 @@ def case_runner_killed(check, rig):
     check(ej["drives"]["safe"] > 0, f"the emulator got safe drives ({ej['drives']['safe']})")
     check(ej["samples"]["resends"] >= 3, f"emulator re-sends {ej['samples']['resends']}")
     nominal_sequence(check, rj)
-    identified_ok(check, rj)
+    # The new runner calibrates a device that still rings from the killed runner's OPERATE
+    # (0.1 um, Q = 10^4: a decay time of about 0.3 s of device time, against a 0.5 ms
+    # settle), so its ring-down record starts from a moving state, not from rest: seen up to
+    # 0.06 deg off in alpha (under ASan and load).  The bound here is for that start.
+    identified_ok(check, rj, tol_h=0.05, tol_a=0.2)
     safety(check, rig, rj, ej)
 
 
