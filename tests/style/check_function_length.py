@@ -69,7 +69,6 @@ def functions(path):
                 m = re.search(r"([~\w:]+(?:operator\s*\S+)?)\s*\(", head)
                 if m and m.group(1) not in ("if", "for", "while", "switch", "catch", "return"):
                     kind, name = "fn", m.group(1)
-            start = line - head.rstrip().count("\n") + (len(head) - len(head.lstrip())) * 0
             first = head.lstrip("\n \t")
             start = line - head[len(head) - len(first):].count("\n") if first else line
             stack.append((kind, start, name))
