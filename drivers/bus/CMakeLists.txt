@@ -12,7 +12,8 @@ add_library(gyro_bus
   src/cannelloni.cpp
   src/udp_bus.cpp
   src/socketcan.cpp
-  src/isotp.cpp)
+  src/isotp.cpp
+  src/record_transfer.cpp)
 target_include_directories(gyro_bus PUBLIC include)
 target_link_libraries(gyro_bus
   PUBLIC gyro_params Boost::headers

@@ -5,7 +5,7 @@
 add_executable(test_bus
   test_can_frame.cpp test_codec.cpp test_bus_config.cpp test_sequence.cpp
   test_candump.cpp test_cannelloni.cpp test_udp_bus.cpp test_bitrate.cpp test_lockstep.cpp
-  test_isotp.cpp)
+  test_isotp.cpp test_record_transfer.cpp)
 target_link_libraries(test_bus PRIVATE gyro_bus GTest::gtest_main)
 gtest_discover_tests(test_bus DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit TIMEOUT 120)
 gyro_test(test_socketcan gyro_bus)
