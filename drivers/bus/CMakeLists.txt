@@ -13,7 +13,9 @@ add_library(gyro_bus
   src/udp_bus.cpp
   src/socketcan.cpp
   src/isotp.cpp
-  src/record_transfer.cpp)
+  src/record_transfer.cpp
+  src/message_channel.cpp
+  src/isotp_socket.cpp)
 target_include_directories(gyro_bus PUBLIC include)
 target_link_libraries(gyro_bus
   PUBLIC gyro_params Boost::headers
