@@ -1,5 +1,5 @@
 # The real SocketCAN tier (label vcan, docs/design.md §7): SocketCanBus, candump and cansend
-# on vcan0.  Natively where the host kernel can make vcan, else inside the QEMU VM of
+# on vcan0, and the kernel's ISO-TP (KernelIsoTpChannel, isotpdump).  Natively where the host kernel can make vcan, else inside the QEMU VM of
 # tools/vcan/run-in-vm.sh (Debian's own kernel, plain emulation without KVM).  All
 # checks run in ONE VM boot (the test vcan_tier).  It must not skip in CI: when vcan can
 # be had neither way the test FAILS, unless REQUIRE_VCAN=0 (then it reports skipped).
@@ -7,6 +7,8 @@
 #   ctest -L vcan --output-on-failure       # logs: build/tests/vcan/out/
 add_executable(test_socketcan_vcan test_socketcan_vcan.cpp)
 target_link_libraries(test_socketcan_vcan PRIVATE gyro_bus GTest::gtest_main)
+add_executable(test_isotp_vcan test_isotp_vcan.cpp)
+target_link_libraries(test_isotp_vcan PRIVATE gyro_bus GTest::gtest_main)
 
 set(GYRO_VCAN_OUT ${CMAKE_CURRENT_BINARY_DIR}/out)
 set(GYRO_RUN_IN_VM ${PROJECT_SOURCE_DIR}/tools/vcan/run-in-vm.sh)
@@ -19,6 +21,10 @@ set(GYRO_VCAN_CHECKS
   # SocketCanBus on vcan0, cansend -> SocketCanBus with a frame from an independent
   # encoder, SocketCanBus -> candump -L -> read_candump_file.
   "socketcan_vcan::GYRO_VCAN_CANSEND_FRAME=$(/usr/bin/python3 ${MKFRAME} 42 1 1 0.5 -2.0 1000.0) GYRO_VCAN_CLASSIC_IFACE=vcan1 $<TARGET_FILE:test_socketcan_vcan> --gtest_output=xml:\$GYRO_VCAN_OUTDIR/test_socketcan_vcan.xml"
+  # ISO-TP (docs/frontend.md §6): a 32000-byte record between two kernel CAN_ISOTP
+  # sockets (the can-isotp module) with a re-request, the user-space ISO-TP against the
+  # kernel's both ways, the kernel's wrong-sequence report, and isotpdump reading it.
+  "isotp_vcan::$<TARGET_FILE:test_isotp_vcan> --gtest_output=xml:\$GYRO_VCAN_OUTDIR/test_isotp_vcan.xml"
   # gyro-hil demo --transport socketcan: emulator, runner and monitor on vcan0, with
   # candump -L recording beside it; the log decodes (python3-can) without CRC failures
   # and the demo's bus.log has candump's own lines.

@@ -131,6 +131,9 @@ fi
 # --- VM: the kernel, downloaded once into the cache -----------------------------------
 modules=(virtio_ring virtio virtio_pci_modern_dev virtio_pci_legacy_dev virtio_pci netfs
          fscache 9pnet 9pnet_virtio 9p can can-raw can-dev vcan)
+# Loaded when the kernel package has them (the ISO-TP checks need can-isotp, the
+# kernel's CAN_ISOTP sockets); a missing one is noted, not fatal.
+optional_modules=(can-isotp)
 mkdir -p "$cache" || die "cannot create the cache $cache"
 exec 9> "$cache/.lock"
 flock 9
@@ -151,34 +154,69 @@ if [[ -z $kpkg ]]; then
     die "apt-cache depends linux-image-amd64 names no linux-image-6.1.*-amd64 (run apt-get update) and the cache $cache has none"
 fi
 kdir="$cache/$kpkg"
+# Unpacks the kernel package into $cache/tmp/x and sets mroot (its /lib/modules/VERSION).
+# Returns 1 (and says why) when it cannot.
+fetch_kernel_pkg() {
+  rm -rf "$cache/tmp"
+  mkdir -p "$cache/tmp/x"
+  ( cd "$cache/tmp" && apt-get download "$kpkg" ) >&2 || { note "apt-get download $kpkg failed"; return 1; }
+  dpkg -x "$cache"/tmp/"$kpkg"_*.deb "$cache/tmp/x" || { note "dpkg -x of $kpkg failed"; return 1; }
+  mroot=$(ls -d "$cache"/tmp/x/lib/modules/* | head -n 1)
+}
+# Copies module $1 from $mroot into $kdir/modules/$1.ko, uncompressed; returns 0 when
+# copied or built in, 1 when the package does not have it.
+copy_module() {
+  local m=$1 pat f
+  # Module files use '-' or '_' interchangeably with the names above.
+  pat=$(echo "$m" | sed 's/[-_]/[-_]/g')
+  f=$(find "$mroot/kernel" -regextype posix-extended -regex ".*/${pat}\.ko(\.xz|\.zst|\.gz)?" | head -n 1)
+  if [[ -z $f ]]; then
+    grep -Eq "/${pat}\.ko$" "$kdir/modules.builtin" && { note "$m is built in"; return 0; }
+    return 1
+  fi
+  case $f in
+    *.ko.xz) xz -dc "$f" > "$kdir/modules/$m.ko" ;;
+    *.ko.zst) zstd -dqc "$f" > "$kdir/modules/$m.ko" ;;
+    *.ko.gz) gzip -dc "$f" > "$kdir/modules/$m.ko" ;;
+    *) cp "$f" "$kdir/modules/$m.ko" ;;
+  esac
+}
+copy_optional_modules() {
+  local m
+  for m in "${optional_modules[@]}"; do
+    copy_module "$m" || note "optional module $m is not in $kpkg (its checks will fail)"
+  done
+  printf '%s\n' "${optional_modules[@]}" > "$kdir/optional.checked"
+}
+# Every optional module was looked for in this cache's kernel.
+optional_checked() {
+  local m
+  [[ -f $kdir/optional.checked ]] || return 1
+  for m in "${optional_modules[@]}"; do grep -qx -- "$m" "$kdir/optional.checked" || return 1; done
+}
 if [[ ! -f $kdir/ready ]]; then
   note "fetching $kpkg into $cache (once)"
-  rm -rf "$kdir" "$cache/tmp"
-  mkdir -p "$cache/tmp/x" "$kdir/modules"
-  ( cd "$cache/tmp" && apt-get download "$kpkg" ) >&2 || die "apt-get download $kpkg failed"
-  dpkg -x "$cache"/tmp/"$kpkg"_*.deb "$cache/tmp/x" || die "dpkg -x of $kpkg failed"
+  rm -rf "$kdir"
+  mkdir -p "$kdir/modules"
+  fetch_kernel_pkg || die "cannot fetch $kpkg"
   cp "$cache"/tmp/x/boot/vmlinuz-* "$kdir/vmlinuz" || die "$kpkg has no /boot/vmlinuz-*"
-  mroot=$(ls -d "$cache"/tmp/x/lib/modules/* | head -n 1)
   cp "$mroot/modules.builtin" "$kdir/" 2>/dev/null || : > "$kdir/modules.builtin"
   for m in "${modules[@]}"; do
-    # Module files use '-' or '_' interchangeably with the names above.
-    pat=$(echo "$m" | sed 's/[-_]/[-_]/g')
-    f=$(find "$mroot/kernel" -regextype posix-extended -regex ".*/${pat}\.ko(\.xz|\.zst|\.gz)?" | head -n 1)
-    if [[ -z $f ]]; then
-      grep -Eq "/${pat}\.ko$" "$kdir/modules.builtin" && { note "$m is built in"; continue; }
-      die "module $m not found in $kpkg"
-    fi
-    case $f in
-      *.ko.xz) xz -dc "$f" > "$kdir/modules/$m.ko" ;;
-      *.ko.zst) zstd -dqc "$f" > "$kdir/modules/$m.ko" ;;
-      *.ko.gz) gzip -dc "$f" > "$kdir/modules/$m.ko" ;;
-      *) cp "$f" "$kdir/modules/$m.ko" ;;
-    esac
+    copy_module "$m" || die "module $m not found in $kpkg"
   done
+  copy_optional_modules
   rm -rf "$cache/tmp"
   echo "$kpkg" > "$kdir/ready"
+elif ! optional_checked; then
+  # A cache made before the optional modules: add them, leaving the rest as it is.
+  note "adding ${optional_modules[*]} to the cached $kpkg (once)"
+  if fetch_kernel_pkg; then
+    copy_optional_modules
+  else
+    note "running without ${optional_modules[*]} (offline?); the next run tries again"
+  fi
+  rm -rf "$cache/tmp"
 fi
-flock -u 9
 
 # --- VM: the initramfs ------------------------------------------------------------------
 work=$(mktemp -d)
@@ -187,11 +225,19 @@ ird="$work/initrd"
 mkdir -p "$ird"/{bin,dev,proc,sys,mnt,out,lib/modules}
 cp /bin/busybox "$ird/bin/busybox"
 : > "$ird/modules.list"
+: > "$ird/modules.optional"
 for m in "${modules[@]}"; do
   [[ -f $kdir/modules/$m.ko ]] || continue  # built in
   cp "$kdir/modules/$m.ko" "$ird/lib/modules/"
   echo "$m" >> "$ird/modules.list"
 done
+for m in "${optional_modules[@]}"; do
+  [[ -f $kdir/modules/$m.ko ]] || continue  # built in or not in the package
+  cp "$kdir/modules/$m.ko" "$ird/lib/modules/"
+  echo "$m" >> "$ird/modules.optional"
+done
+# The module files are copied: another run may now update the cache.
+flock -u 9
 cat > "$ird/init" <<'INIT'
 #!/bin/busybox sh
 /bin/busybox --install -s /bin
@@ -208,8 +254,12 @@ fail() {
 for m in $(cat /modules.list); do
   insmod "/lib/modules/$m.ko" || fail "insmod $m"
 done
+for m in $(cat /modules.optional); do
+  insmod "/lib/modules/$m.ko" || echo "insmod $m failed" >> /optional-failed
+done
 o9p=trans=virtio,version=9p2000.L,msize=262144
 mount -t 9p -o "$o9p" out /out || fail "cannot mount the out share"
+[ -f /optional-failed ] && cp /optional-failed /out/.gyro-vm/optional-failed
 mount -t 9p -o "$o9p,ro,cache=loose" hostroot /mnt || fail "cannot mount the host root"
 . /out/.gyro-vm/vm.env
 m=/mnt
