@@ -11,6 +11,8 @@
 #include <new>
 
 #include "gyro/bus/memory_bus.hpp"
+#include "gyro/bus/message_channel.hpp"
+#include "gyro/bus/record_transfer.hpp"
 #include "gyro/emulator/emulator.hpp"
 #include "gyro/runner/runner.hpp"
 
@@ -117,4 +119,35 @@ TEST(RealTime, OperateCycleAndEmulatorPeriodDoNotAllocate) {
   EXPECT_EQ(l.run->counters().periods - periods0, 20000u);
   EXPECT_EQ(l.run->counters().samples - samples0, 20000u);
   EXPECT_EQ(allocations, 0u) << "heap allocations in 20000 OPERATE periods (runner + emulator)";
+}
+
+// The front end's record transfer in user space (FrameIsoTpChannel: IsoTpSender and
+// IsoTpReceiver over a transport) allocates only at construction: a block encoded into a
+// fixed buffer, sent, received and popped into another, with none counted.
+TEST(RealTime, IsoTpChannelsDoNotAllocateAfterConstruction) {
+  bus::MemoryBus mb{2};
+  bus::IsoTpConfig fe_cfg, runner_cfg;
+  fe_cfg.tx_id = runner_cfg.rx_id = 0x700;
+  fe_cfg.rx_id = runner_cfg.tx_id = 0x701;
+  bus::FrameIsoTpChannel fe(mb.node(0), fe_cfg), runner(mb.node(1), runner_cfg);
+  std::vector<std::uint8_t> payload(2048, 0x5A), block(4096), got(65535);
+  auto transfer = [&](double t0) {
+    const std::size_t n = bus::encode_block_into(block, 3, 1, 17, payload);
+    if (n == 0 || fe.send_message(std::span(block).first(n)) != bus::MsgStatus::Ok) return false;
+    for (double t = t0; t < t0 + 1.0; t += 50e-6) {
+      fe.poll(t);
+      runner.poll(t);
+      if (runner.receive_message_into(got) == n) return true;
+    }
+    return false;
+  };
+  ASSERT_TRUE(transfer(0.0));  // warms the memory bus's queues up
+  std::uint64_t allocations = 0;
+  {
+    CountAllocations c;
+    for (int i = 1; i <= 3; ++i) ASSERT_TRUE(transfer(i * 2.0));
+    allocations = c.count();
+  }
+  EXPECT_EQ(allocations, 0u) << "heap allocations in three 2060-byte ISO-TP messages";
+  EXPECT_EQ(runner.stats().messages_received, 4u);
 }
