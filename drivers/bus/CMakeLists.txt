@@ -5,6 +5,7 @@ find_package(Threads REQUIRED)
 add_library(gyro_bus
   src/codec.cpp
   src/bus_config.cpp
+  src/bitrate.cpp
   src/sequence.cpp
   src/lockstep.cpp
   src/candump.cpp

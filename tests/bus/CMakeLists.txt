@@ -3,7 +3,7 @@
 # drivers/bus/src/lockstep.cpp); test_socketcan stays its own (the vcan tier runs it
 # inside the VM, tests/vcan/CMakeLists.txt: $<TARGET_FILE:test_socketcan>).
 add_executable(test_bus
-  test_can_frame.cpp test_codec.cpp test_bus_config.cpp test_sequence.cpp
+  test_can_frame.cpp test_codec.cpp test_codec_frontend.cpp test_bus_config.cpp test_sequence.cpp
   test_candump.cpp test_cannelloni.cpp test_udp_bus.cpp test_bitrate.cpp test_lockstep.cpp)
 target_link_libraries(test_bus PRIVATE gyro_bus GTest::gtest_main)
 gtest_discover_tests(test_bus DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit TIMEOUT 120)

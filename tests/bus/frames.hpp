@@ -57,6 +57,58 @@ inline Command command() {
   return c;
 }
 
+// front-end mode (docs/frontend.md §4)
+inline FeCommand fe_command() {
+  FeCommand c;
+  c.seq = 200;
+  c.code = FeCommandCode::SetEnergyLoop;
+  c.arg_u8 = 0;
+  c.arg = {1e-7, 2.5e6, 1.25e9};
+  return c;
+}
+inline FeTelemetry telemetry() {
+  FeTelemetry t;
+  t.seq = 65535;
+  t.status = kFePllLocked | kFeRecordReady;
+  t.device_time_ns = 0x0011223344556677ull;
+  t.Cx_m = 9.5e-8;
+  t.Sx_m = -1.5e-9;
+  t.Cy_m = 3.1e-8;
+  t.Sy_m = 2.5e-9;
+  t.omega_rad_s = 61512.5;
+  t.u_E_V = 0.0125;
+  t.u_Q_V_per_m = -3.5e4;
+  t.mode = FeMode::Run;
+  t.capture = CapturePhase::Transfer;
+  t.record_id = 3;
+  return t;
+}
+inline DcVoltages dc() {
+  DcVoltages d;
+  d.seq = 513;
+  for (int k = 0; k < 8; ++k) d.V[k] = 4.2 + 0.01 * k * (k % 2 ? -1 : 1);
+  return d;
+}
+inline AngleRate angle_rate() {
+  AngleRate a;
+  a.seq = 17;
+  a.flags = kAngleRateValid | kAngleRateRetrim;
+  a.answers_seq = 65535;
+  a.phi_rad = -2.75;
+  a.rate_rad_s = 299.5;
+  return a;
+}
+inline DeviceTruth truth() {
+  DeviceTruth t;
+  t.seq = 250;
+  t.device_time_ns = 10'000'000'123ull;
+  t.theta_true_rad = -3.0;
+  t.ideal_rad = -3.001;
+  t.Omega_rad_s = 300.0;
+  t.a_m = 1e-7;
+  return t;
+}
+
 // Rewrites one byte of a frame and re-seals its CRC (to reach the checks behind it).
 inline CanFrame poke(CanFrame f, std::size_t at, std::uint8_t v) {
   f.data[at] = v;

@@ -28,7 +28,8 @@ namespace {
 BusConfig alternate_config() {
   BusConfig c;
   c.extended_ids = true;
-  c.ids = {0x18DA0050, 0x18DA0110, 0x18DA0120, 0x18DA0200, 0x18DA0210, 0x18DA0220};
+  c.ids = {0x18DA0050, 0x18DA0110, 0x18DA0120, 0x18DA0200, 0x18DA0210, 0x18DA0220,
+           0x18DA0060, 0x18DA0130, 0x18DA0140, 0x18DA0222, 0x18DA0230, 0x18DA0700, 0x18DA0701};
   c.capacitance_lsb_fF = 3.0517578125e-5;
   c.capacitance_offset_fF = 1000.0;
   c.voltage_lsb_V = 1e-3;
@@ -48,7 +49,7 @@ void round_trip(const FrameCodec& codec, const CanFrame& f, CodecStatus s_any,
   if (s != CodecStatus::Ok) return;
   CanFrame g;
   const CodecStatus e = codec.encode(m, g);
-  if constexpr (std::is_same_v<T, DriveVoltages>) {
+  if constexpr (std::is_same_v<T, DriveVoltages> || std::is_same_v<T, DcVoltages>) {
     if (e == CodecStatus::OutOfRange) return;  // inside the decoder's half-LSB slack
   }
   FUZZ_CHECK(e == CodecStatus::Ok);
@@ -89,5 +90,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   round_trip<IdentifiedParams>(codec, f, s_any, any);
   round_trip<AngleOutput>(codec, f, s_any, any);
   round_trip<Command>(codec, f, s_any, any);
+  round_trip<FeCommand>(codec, f, s_any, any);
+  round_trip<FeTelemetry>(codec, f, s_any, any);
+  round_trip<DcVoltages>(codec, f, s_any, any);
+  round_trip<AngleRate>(codec, f, s_any, any);
+  round_trip<DeviceTruth>(codec, f, s_any, any);
   return 0;
 }

@@ -39,7 +39,10 @@ void check_bus(const bus::BusConfig& c) {
   const std::pair<std::uint32_t, bus::FrameKind> ids[] = {
       {c.ids.sample, bus::FrameKind::Sample}, {c.ids.drive, bus::FrameKind::Drive},
       {c.ids.status, bus::FrameKind::Status}, {c.ids.params, bus::FrameKind::Params},
-      {c.ids.angle, bus::FrameKind::Angle},   {c.ids.command, bus::FrameKind::Command}};
+      {c.ids.angle, bus::FrameKind::Angle},   {c.ids.command, bus::FrameKind::Command},
+      {c.ids.fe_command, bus::FrameKind::FeCommand}, {c.ids.telemetry, bus::FrameKind::Telemetry},
+      {c.ids.dc, bus::FrameKind::DcVoltages}, {c.ids.angle_rate, bus::FrameKind::AngleRate},
+      {c.ids.truth, bus::FrameKind::Truth}};
   for (const auto& [id, kind] : ids) {
     bus::CanFrame f;
     f.id = id;

@@ -238,5 +238,9 @@ TEST(Params, TheOneConfigurationServesEveryProgram) {
   EXPECT_EQ(e.emulator.node, 1u);
   EXPECT_EQ(r.runner.control_rate_Hz, e.emulator.control_rate_Hz);  // one [loop] for both
   EXPECT_EQ(r.bus.udp_ports.size(), 3u);
-  EXPECT_NO_THROW(load_model_config(path, {"bus", "loop", "emulator", "runner", "demo"}));
+  // [frontend] is read by both (docs/frontend.md), and skipped by gyro-sim (its list)
+  EXPECT_EQ(r.frontend.loop_rate_Hz, e.frontend.loop_rate_Hz);
+  EXPECT_EQ(r.frontend.st_min_us, 600u);
+  EXPECT_FALSE(r.loop.frontend());
+  EXPECT_NO_THROW(load_model_config(path, {"bus", "loop", "frontend", "emulator", "runner", "demo", "analyze"}));
 }

@@ -335,7 +335,7 @@ int cmd_paper(const PaperOptions& po) {
 int cmd_scenario(const std::string& cfg_path, const std::vector<std::string>& sets, const std::string& case_s,
                  const std::string& json_path) {
   // The one configuration file serves every program: the tables of the others are theirs.
-  const ModelConfig cfg = load_model_config(cfg_path, {"bus", "loop", "emulator", "runner", "demo", "analyze"},
+  const ModelConfig cfg = load_model_config(cfg_path, {"bus", "loop", "frontend", "emulator", "runner", "demo", "analyze"},
                                             params::parse_overrides(sets));
   sim::PaperSetup ps;
   ps.h_rel = cfg.device.h_N_per_m / cfg.device.kn_N_per_m;

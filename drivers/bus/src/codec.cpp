@@ -46,6 +46,53 @@ std::string_view to_string(CommandCode c) {
   return "?";
 }
 
+std::string_view to_string(FeCommandCode c) {
+  switch (c) {
+    case FeCommandCode::SetMode: return "set_mode";
+    case FeCommandCode::SetEnergyLoop: return "set_energy_loop";
+    case FeCommandCode::SetQuadLoop: return "set_quad_loop";
+    case FeCommandCode::SetPll: return "set_pll";
+    case FeCommandCode::SetCaptureTiming: return "set_capture_timing";
+    case FeCommandCode::StartCapture: return "start_capture";
+    case FeCommandCode::RequestBlocks: return "request_blocks";
+  }
+  return "?";
+}
+
+std::string_view to_string(FeMode m) {
+  switch (m) {
+    case FeMode::Safe: return "safe";
+    case FeMode::Hold: return "hold";
+    case FeMode::Run: return "run";
+    case FeMode::Capture: return "capture";
+  }
+  return "?";
+}
+
+std::string_view to_string(CapturePhase p) {
+  switch (p) {
+    case CapturePhase::Idle: return "idle";
+    case CapturePhase::Settle: return "settle";
+    case CapturePhase::Ramp: return "ramp";
+    case CapturePhase::Hold: return "hold";
+    case CapturePhase::Record: return "record";
+    case CapturePhase::Transfer: return "transfer";
+  }
+  return "?";
+}
+
+AveragedVariables averaged_variables(const FeTelemetry& t) {
+  const double cx = t.Cx_m, sx = t.Sx_m, cy = t.Cy_m, sy = t.Sy_m;
+  AveragedVariables v;
+  v.E = cx * cx + sx * sx + cy * cy + sy * sy;
+  v.Q = 2 * (cx * sy - cy * sx);
+  v.R = cx * cx + sx * sx - cy * cy - sy * sy;
+  v.S = 2 * (cx * cy + sx * sy);
+  v.L = 2 * (cx * sx + cy * sy);
+  v.theta_rad = 0.5 * std::atan2(v.S, v.R);
+  return v;
+}
+
 namespace {
 
 constexpr std::array<std::uint16_t, 256> make_crc_table() {
@@ -147,6 +194,11 @@ FrameKind FrameCodec::kind(const CanFrame& f) const {
   if (f.id == i.params) return FrameKind::Params;
   if (f.id == i.angle) return FrameKind::Angle;
   if (f.id == i.command) return FrameKind::Command;
+  if (f.id == i.fe_command) return FrameKind::FeCommand;
+  if (f.id == i.telemetry) return FrameKind::Telemetry;
+  if (f.id == i.dc) return FrameKind::DcVoltages;
+  if (f.id == i.angle_rate) return FrameKind::AngleRate;
+  if (f.id == i.truth) return FrameKind::Truth;
   return FrameKind::None;
 }
 
@@ -205,6 +257,32 @@ CodecStatus FrameCodec::decode(const CanFrame& f, CapacitanceSample& out) const 
   return CodecStatus::Ok;
 }
 
+// --- the eight voltages (DriveVoltages, DcVoltages) --------------------------------------
+
+CodecStatus FrameCodec::put_voltages(const std::array<double, 8>& V, std::uint8_t* data) const {
+  Writer w{data};
+  for (std::size_t k = 0; k < 8; ++k) {
+    const double v = V[cfg_.drive_map[k]];
+    std::int32_t raw;
+    if (std::abs(v) > cfg_.voltage_limit_V || !to_counts(v, cfg_.voltage_lsb_V, 0.0, raw))
+      return CodecStatus::OutOfRange;
+    w.i32(8 + 4 * k, raw);
+  }
+  return CodecStatus::Ok;
+}
+
+CodecStatus FrameCodec::get_voltages(const std::uint8_t* data, std::array<double, 8>& V) const {
+  Reader r{data};
+  for (std::size_t k = 0; k < 8; ++k) {
+    const double v = r.i32(8 + 4 * k) * cfg_.voltage_lsb_V;
+    // half an LSB of slack so that a value encoded at the limit decodes
+    if (std::abs(v) > cfg_.voltage_limit_V + 0.5 * cfg_.voltage_lsb_V)
+      return CodecStatus::OutOfRange;
+    V[cfg_.drive_map[k]] = v;
+  }
+  return CodecStatus::Ok;
+}
+
 // --- DriveVoltages -------------------------------------------------------------------
 
 CodecStatus FrameCodec::encode(const DriveVoltages& m, CanFrame& out) const {
@@ -215,13 +293,7 @@ CodecStatus FrameCodec::encode(const DriveVoltages& m, CanFrame& out) const {
   w.u16(0, m.seq);
   w.u16(2, m.answers_seq);
   w.u8(4, static_cast<std::uint8_t>(m.mode));
-  for (std::size_t k = 0; k < 8; ++k) {
-    const double v = m.V[cfg_.drive_map[k]];
-    std::int32_t raw;
-    if (std::abs(v) > cfg_.voltage_limit_V || !to_counts(v, cfg_.voltage_lsb_V, 0.0, raw))
-      return CodecStatus::OutOfRange;
-    w.i32(8 + 4 * k, raw);
-  }
+  if (auto s = put_voltages(m.V, f.data.data()); s != CodecStatus::Ok) return s;
   seal(f);
   out = f;
   return CodecStatus::Ok;
@@ -236,13 +308,7 @@ CodecStatus FrameCodec::decode(const CanFrame& f, DriveVoltages& out) const {
   const std::uint8_t mode = r.u8(4);
   if (mode >= kDriveModeCount) return CodecStatus::OutOfRange;
   m.mode = static_cast<DriveMode>(mode);
-  for (std::size_t k = 0; k < 8; ++k) {
-    const double v = r.i32(8 + 4 * k) * cfg_.voltage_lsb_V;
-    // half an LSB of slack so that a value encoded at the limit decodes
-    if (std::abs(v) > cfg_.voltage_limit_V + 0.5 * cfg_.voltage_lsb_V)
-      return CodecStatus::OutOfRange;
-    m.V[cfg_.drive_map[k]] = v;
-  }
+  if (auto s = get_voltages(f.data.data(), m.V); s != CodecStatus::Ok) return s;
   out = m;
   return CodecStatus::Ok;
 }
@@ -397,6 +463,185 @@ CodecStatus FrameCodec::decode(const CanFrame& f, Command& out) const {
   return CodecStatus::Ok;
 }
 
+// --- FeCommand -------------------------------------------------------------------------
+
+CodecStatus FrameCodec::encode(const FeCommand& m, CanFrame& out) const {
+  const auto code = static_cast<std::uint8_t>(m.code);
+  if (code < 1 || code > kFeCommandCodeMax) return CodecStatus::OutOfRange;
+  float v[3];
+  for (int k = 0; k < 3; ++k)
+    if (!to_f32(m.arg[k], v[k])) return CodecStatus::NonFinite;
+  CanFrame f = blank(cfg_.ids.fe_command, kFeCommandLen);
+  Writer w{f.data.data()};
+  w.u8(0, m.seq);
+  w.u8(1, code);
+  w.u8(2, m.arg_u8);
+  for (int k = 0; k < 3; ++k) w.f32(4 + 4 * k, v[k]);
+  seal(f);
+  out = f;
+  return CodecStatus::Ok;
+}
+
+CodecStatus FrameCodec::decode(const CanFrame& f, FeCommand& out) const {
+  if (auto s = check(f, FrameKind::FeCommand, kFeCommandLen); s != CodecStatus::Ok) return s;
+  Reader r{f.data.data()};
+  const std::uint8_t code = r.u8(1);
+  if (code < 1 || code > kFeCommandCodeMax) return CodecStatus::OutOfRange;
+  FeCommand m;
+  for (int k = 0; k < 3; ++k) {
+    const float v = r.f32(4 + 4 * k);
+    if (!std::isfinite(v)) return CodecStatus::NonFinite;
+    m.arg[k] = v;
+  }
+  m.seq = r.u8(0);
+  m.code = static_cast<FeCommandCode>(code);
+  m.arg_u8 = r.u8(2);
+  out = m;
+  return CodecStatus::Ok;
+}
+
+// --- FeTelemetry -----------------------------------------------------------------------
+
+CodecStatus FrameCodec::encode(const FeTelemetry& m, CanFrame& out) const {
+  const double in[7] = {m.Cx_m, m.Sx_m, m.Cy_m, m.Sy_m, m.omega_rad_s, m.u_E_V, m.u_Q_V_per_m};
+  float v[7];
+  for (int k = 0; k < 7; ++k)
+    if (!to_f32(in[k], v[k])) return CodecStatus::NonFinite;
+  if (static_cast<std::uint8_t>(m.mode) >= kFeModeCount ||
+      static_cast<std::uint8_t>(m.capture) >= kCapturePhaseCount)
+    return CodecStatus::OutOfRange;
+  CanFrame f = blank(cfg_.ids.telemetry, kTelemetryLen);
+  Writer w{f.data.data()};
+  w.u16(0, m.seq);
+  w.u16(2, m.status);
+  w.u64(4, m.device_time_ns);
+  for (int k = 0; k < 7; ++k) w.f32(12 + 4 * k, v[k]);
+  w.u8(40, static_cast<std::uint8_t>(m.mode));
+  w.u8(41, static_cast<std::uint8_t>(m.capture));
+  w.u8(42, m.record_id);
+  seal(f);
+  out = f;
+  return CodecStatus::Ok;
+}
+
+CodecStatus FrameCodec::decode(const CanFrame& f, FeTelemetry& out) const {
+  if (auto s = check(f, FrameKind::Telemetry, kTelemetryLen); s != CodecStatus::Ok) return s;
+  Reader r{f.data.data()};
+  double v[7];
+  for (int k = 0; k < 7; ++k) {
+    const float x = r.f32(12 + 4 * k);
+    if (!std::isfinite(x)) return CodecStatus::NonFinite;
+    v[k] = x;
+  }
+  const std::uint8_t mode = r.u8(40), capture = r.u8(41);
+  if (mode >= kFeModeCount || capture >= kCapturePhaseCount) return CodecStatus::OutOfRange;
+  FeTelemetry m;
+  m.seq = r.u16(0);
+  m.status = r.u16(2);
+  m.device_time_ns = r.u64(4);
+  m.Cx_m = v[0];
+  m.Sx_m = v[1];
+  m.Cy_m = v[2];
+  m.Sy_m = v[3];
+  m.omega_rad_s = v[4];
+  m.u_E_V = v[5];
+  m.u_Q_V_per_m = v[6];
+  m.mode = static_cast<FeMode>(mode);
+  m.capture = static_cast<CapturePhase>(capture);
+  m.record_id = r.u8(42);
+  out = m;
+  return CodecStatus::Ok;
+}
+
+// --- DcVoltages ------------------------------------------------------------------------
+
+CodecStatus FrameCodec::encode(const DcVoltages& m, CanFrame& out) const {
+  if (!all_finite(m.V)) return CodecStatus::NonFinite;
+  CanFrame f = blank(cfg_.ids.dc, kDcVoltagesLen);
+  Writer{f.data.data()}.u16(0, m.seq);
+  if (auto s = put_voltages(m.V, f.data.data()); s != CodecStatus::Ok) return s;
+  seal(f);
+  out = f;
+  return CodecStatus::Ok;
+}
+
+CodecStatus FrameCodec::decode(const CanFrame& f, DcVoltages& out) const {
+  if (auto s = check(f, FrameKind::DcVoltages, kDcVoltagesLen); s != CodecStatus::Ok) return s;
+  DcVoltages m;
+  m.seq = Reader{f.data.data()}.u16(0);
+  if (auto s = get_voltages(f.data.data(), m.V); s != CodecStatus::Ok) return s;
+  out = m;
+  return CodecStatus::Ok;
+}
+
+// --- AngleRate -------------------------------------------------------------------------
+
+CodecStatus FrameCodec::encode(const AngleRate& m, CanFrame& out) const {
+  float phi, rate;
+  if (!to_f32(m.phi_rad, phi) || !to_f32(m.rate_rad_s, rate)) return CodecStatus::NonFinite;
+  CanFrame f = blank(cfg_.ids.angle_rate, kAngleRateLen);
+  Writer w{f.data.data()};
+  w.u8(0, m.seq);
+  w.u8(1, m.flags);
+  w.u16(2, m.answers_seq);
+  w.f32(4, phi);
+  w.f32(8, rate);
+  seal(f);
+  out = f;
+  return CodecStatus::Ok;
+}
+
+CodecStatus FrameCodec::decode(const CanFrame& f, AngleRate& out) const {
+  if (auto s = check(f, FrameKind::AngleRate, kAngleRateLen); s != CodecStatus::Ok) return s;
+  Reader r{f.data.data()};
+  const float phi = r.f32(4), rate = r.f32(8);
+  if (!std::isfinite(phi) || !std::isfinite(rate)) return CodecStatus::NonFinite;
+  AngleRate m;
+  m.seq = r.u8(0);
+  m.flags = r.u8(1);
+  m.answers_seq = r.u16(2);
+  m.phi_rad = phi;
+  m.rate_rad_s = rate;
+  out = m;
+  return CodecStatus::Ok;
+}
+
+// --- DeviceTruth -----------------------------------------------------------------------
+
+CodecStatus FrameCodec::encode(const DeviceTruth& m, CanFrame& out) const {
+  float v[4];
+  if (!to_f32(m.theta_true_rad, v[0]) || !to_f32(m.ideal_rad, v[1]) || !to_f32(m.Omega_rad_s, v[2]) ||
+      !to_f32(m.a_m, v[3]))
+    return CodecStatus::NonFinite;
+  CanFrame f = blank(cfg_.ids.truth, kTruthLen);
+  Writer w{f.data.data()};
+  w.u8(0, m.seq);
+  w.u64(4, m.device_time_ns);
+  for (int k = 0; k < 4; ++k) w.f32(12 + 4 * k, v[k]);
+  seal(f);
+  out = f;
+  return CodecStatus::Ok;
+}
+
+CodecStatus FrameCodec::decode(const CanFrame& f, DeviceTruth& out) const {
+  if (auto s = check(f, FrameKind::Truth, kTruthLen); s != CodecStatus::Ok) return s;
+  Reader r{f.data.data()};
+  float v[4];
+  for (int k = 0; k < 4; ++k) {
+    v[k] = r.f32(12 + 4 * k);
+    if (!std::isfinite(v[k])) return CodecStatus::NonFinite;
+  }
+  DeviceTruth m;
+  m.seq = r.u8(0);
+  m.device_time_ns = r.u64(4);
+  m.theta_true_rad = v[0];
+  m.ideal_rad = v[1];
+  m.Omega_rad_s = v[2];
+  m.a_m = v[3];
+  out = m;
+  return CodecStatus::Ok;
+}
+
 // --- by variant ------------------------------------------------------------------------
 
 CodecStatus FrameCodec::encode(const Message& m, CanFrame& out) const {
@@ -422,6 +667,11 @@ CodecStatus FrameCodec::decode(const CanFrame& f, Message& out) const {
     case FrameKind::Params: return decode_as<IdentifiedParams>(*this, f, out);
     case FrameKind::Angle: return decode_as<AngleOutput>(*this, f, out);
     case FrameKind::Command: return decode_as<Command>(*this, f, out);
+    case FrameKind::FeCommand: return decode_as<FeCommand>(*this, f, out);
+    case FrameKind::Telemetry: return decode_as<FeTelemetry>(*this, f, out);
+    case FrameKind::DcVoltages: return decode_as<DcVoltages>(*this, f, out);
+    case FrameKind::AngleRate: return decode_as<AngleRate>(*this, f, out);
+    case FrameKind::Truth: return decode_as<DeviceTruth>(*this, f, out);
     case FrameKind::None: break;
   }
   return CodecStatus::UnknownId;

@@ -238,6 +238,12 @@ void Emulator::on_frame(const bus::CanFrame& f, double wall_s) {
     case bus::FrameKind::Status:
     case bus::FrameKind::Params:
     case bus::FrameKind::Angle:
+    // front-end mode's frames (docs/frontend.md): not for the sample-mode emulator
+    case bus::FrameKind::FeCommand:
+    case bus::FrameKind::Telemetry:
+    case bus::FrameKind::DcVoltages:
+    case bus::FrameKind::AngleRate:
+    case bus::FrameKind::Truth:
       ++stats_.ignored_frames;
       return;
     case bus::FrameKind::None:

@@ -29,6 +29,7 @@ std::vector<const params::TableBase*> emulator_tables() {
   auto t = model_tables();
   t.push_back(&bus::bus_table());
   t.push_back(&bus::loop_table());
+  t.push_back(&bus::frontend_table());
   t.push_back(&emulator_table());
   return t;
 }
@@ -38,6 +39,7 @@ EmulatorConfig read_emulator_config(const params::Document& doc) {
   c.model = read_model_config(doc);
   c.bus = bus::read_bus_config(doc);
   const bus::LoopConfig loop = bus::read_loop_config(doc);
+  c.frontend = bus::read_frontend_config(doc);
   EmulatorOptions& o = c.emulator;
   doc.read(emulator_table(), o);
   o.mode = loop.lockstep() ? Mode::Lockstep : Mode::Realtime;

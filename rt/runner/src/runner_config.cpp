@@ -61,6 +61,7 @@ std::vector<const params::TableBase*> runner_tables() {
   auto t = model_tables();
   t.push_back(&bus::bus_table());
   t.push_back(&bus::loop_table());
+  t.push_back(&bus::frontend_table());
   t.push_back(&runner_table());
   return t;
 }
@@ -76,6 +77,7 @@ RunnerSetup read_runner_setup(const params::Document& doc) {
   rc.nominal.perturb_h_N_per_m = 0;
   s.bus = bus::read_bus_config(doc);
   s.loop = bus::read_loop_config(doc);
+  s.frontend = bus::read_frontend_config(doc);
   rc.control_rate_Hz = s.loop.control_rate_Hz;
   rc.lockstep = s.loop.lockstep();
   doc.read(runner_table(), rc);  // after the loop: its rules use the control rate

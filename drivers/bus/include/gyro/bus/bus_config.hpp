@@ -23,6 +23,14 @@ struct FrameIds {
   std::uint32_t status = 0x200;
   std::uint32_t params = 0x210;
   std::uint32_t angle = 0x220;
+  // front-end mode (docs/frontend.md §4)
+  std::uint32_t fe_command = 0x060;
+  std::uint32_t telemetry = 0x130;
+  std::uint32_t dc = 0x140;
+  std::uint32_t angle_rate = 0x222;
+  std::uint32_t truth = 0x230;
+  std::uint32_t isotp_data = 0x700;  // ISO-TP record transfer, front end -> runner
+  std::uint32_t isotp_fc = 0x701;    // its flow control, runner -> front end
 };
 
 struct BusConfig {
@@ -39,6 +47,10 @@ struct BusConfig {
   double voltage_limit_V = 50.0;
   std::array<std::uint8_t, 8> sense_map{0, 1, 2, 3, 4, 5, 6, 7};
   std::array<std::uint8_t, 8> drive_map{0, 1, 2, 3, 4, 5, 6, 7};
+  // A physical bus's bit rates and the load gyro-rt accepts (docs/frontend.md §7).
+  double nominal_bitrate_bps = 1e6;
+  double data_bitrate_bps = 5e6;
+  double max_load = 0.5;
 };
 
 // The `[loop]` table: how the two processes on the bus keep time.  Both the runner and the
@@ -47,14 +59,29 @@ struct LoopConfig {
   std::string mode = "lockstep";   // "lockstep" | "realtime"
   double control_rate_Hz = 200e3;  // one sample and one drive frame per period
   double time_scale = 1.0;         // realtime: device seconds per wall second
+  std::string link = "sample";     // "sample" | "frontend" (docs/frontend.md)
   bool lockstep() const { return mode == "lockstep"; }
+  bool frontend() const { return link == "frontend"; }
+};
+
+// The `[frontend]` table: the front-end link's rates and record transfer
+// (docs/frontend.md §6, §7).  Read by the runner and the emulator alike.
+struct FrontEndLinkConfig {
+  double loop_rate_Hz = 2000;          // ticks: one telemetry and one AngleRate each
+  double inner_rate_Hz = 200000;       // the front end's inner samples (and the record's)
+  std::uint32_t block_bytes = 2048;    // record payload per ISO-TP block (256 samples)
+  std::uint32_t st_min_us = 600;       // ISO-TP STmin between data frames
+  std::uint32_t transfer_telemetry_every = 10;  // ticks per telemetry during a transfer
+  double retrim_rate_Hz = 10;          // DcVoltages at most this often in OPERATE
 };
 
 const params::Table<BusConfig>& bus_table();
 const params::Table<LoopConfig>& loop_table();
-// Reads [bus] / [loop] of a document (absent: the defaults).  Throws gyro::ConfigError.
+const params::Table<FrontEndLinkConfig>& frontend_table();
+// Reads [bus] / [loop] / [frontend] of a document (absent: the defaults).  Throws gyro::ConfigError.
 BusConfig read_bus_config(const params::Document& doc);
 LoopConfig read_loop_config(const params::Document& doc);
+FrontEndLinkConfig read_frontend_config(const params::Document& doc);
 
 // Reads the `[bus]` table of a TOML document (other tables are left to their owners);
 // no `[bus]` table gives the defaults.  Throws gyro::ConfigError.

@@ -25,6 +25,22 @@
 //                                12:f32 phi_rad 16:f32 ideal_rad 20:f32 a_m 24:f32 b_m
 //                                28:u16 rsv 30:u16 crc
 //
+// Front-end mode (docs/frontend.md §4):
+//  FeCommand          0x060  20  as Command (code: FeCommandCode)
+//  FeTelemetry        0x130  48  0:u16 seq 2:u16 status bits 4:u64 device_time_ns
+//                                12:f32 Cx_m 16:f32 Sx_m 20:f32 Cy_m 24:f32 Sy_m
+//                                28:f32 omega_rad_s 32:f32 u_E_V 36:f32 u_Q_V_per_m
+//                                40:u8 mode 41:u8 capture phase 42:u8 record_id 43:3 rsv
+//                                46:u16 crc
+//  DcVoltages         0x140  48  0:u16 seq 2:6 rsv 8:i32 V[8] (voltage_lsb_V) 40:6 rsv
+//                                46:u16 crc
+//  AngleRate          0x222  16  0:u8 seq 1:u8 flags 2:u16 answers_seq 4:f32 phi_rad
+//                                8:f32 rate_rad_s 12:u16 rsv 14:u16 crc
+//  DeviceTruth        0x230  32  0:u8 seq 1:3 rsv 4:u64 device_time_ns 12:f32 theta_true_rad
+//                                16:f32 ideal_rad 20:f32 Omega_rad_s 24:f32 a_m 28:u16 rsv
+//                                30:u16 crc
+// The ISO-TP record transfer (0x700 / 0x701) is not a codec frame: kind() gives None.
+//
 // Electrode order in the value types: 0..3 = x1..x4, 4..7 = y1..y4; the wire order is
 // BusConfig::sense_map / drive_map (wire slot k carries electrode map[k]).
 //
@@ -146,10 +162,103 @@ struct Command {
   std::array<double, 3> arg{};  // float32 on the wire
 };
 
-using Message = std::variant<CapacitanceSample, DriveVoltages, StatusReport, IdentifiedParams,
-                             AngleOutput, Command>;
+// --- front-end mode (docs/frontend.md) -------------------------------------------------
 
-enum class FrameKind : std::uint8_t { None, Sample, Drive, Status, Params, Angle, Command };
+// FeCommand codes; the arguments of each are in docs/frontend.md §4.  The codec checks
+// the code and that the arguments are finite; the front end judges the rest.
+enum class FeCommandCode : std::uint8_t {
+  SetMode = 1,
+  SetEnergyLoop = 2,
+  SetQuadLoop = 3,
+  SetPll = 4,
+  SetCaptureTiming = 5,
+  StartCapture = 6,
+  RequestBlocks = 7,
+};
+inline constexpr std::uint8_t kFeCommandCodeMax = 7;
+std::string_view to_string(FeCommandCode c);
+
+struct FeCommand {
+  std::uint8_t seq = 0;
+  FeCommandCode code = FeCommandCode::SetMode;
+  std::uint8_t arg_u8 = 0;
+  std::array<double, 3> arg{};  // float32 on the wire
+};
+
+enum class FeMode : std::uint8_t { Safe = 0, Hold = 1, Run = 2, Capture = 3 };
+inline constexpr std::uint8_t kFeModeCount = 4;
+std::string_view to_string(FeMode m);
+
+enum class CapturePhase : std::uint8_t { Idle = 0, Settle = 1, Ramp = 2, Hold = 3, Record = 4, Transfer = 5 };
+inline constexpr std::uint8_t kCapturePhaseCount = 6;
+std::string_view to_string(CapturePhase p);
+
+// FeTelemetry::status bits (0x0002 is free: the sample mode's "stale").
+inline constexpr std::uint16_t kFeOverrange = 0x0001;        // a read-out channel clipped
+inline constexpr std::uint16_t kFeDeadline = 0x0004;         // no runner frame: electrodes at 0 V
+inline constexpr std::uint16_t kFePullIn = 0x0008;           // the mass hit the stop
+inline constexpr std::uint16_t kFePllLocked = 0x0010;
+inline constexpr std::uint16_t kFeEnergySaturated = 0x0020;
+inline constexpr std::uint16_t kFeQuadSaturated = 0x0040;
+inline constexpr std::uint16_t kFeCommandRefused = 0x0080;   // for one tick
+inline constexpr std::uint16_t kFeRecordReady = 0x0100;
+inline constexpr std::uint16_t kFeFaultInjected = 0x8000;    // emulator test mode
+
+// One tick of the front end: the demodulated x and y (x ~ Cx cos psi + Sx sin psi) and
+// the loops' state.  Floats are float32 on the wire.
+struct FeTelemetry {
+  std::uint16_t seq = 0, status = 0;
+  std::uint64_t device_time_ns = 0;  // end of the tick
+  double Cx_m = 0, Sx_m = 0, Cy_m = 0, Sy_m = 0;
+  double omega_rad_s = 0;   // the PLL's frequency
+  double u_E_V = 0;         // the energy loop's effort
+  double u_Q_V_per_m = 0;   // the quadrature loop's effort
+  FeMode mode = FeMode::Safe;
+  CapturePhase capture = CapturePhase::Idle;
+  std::uint8_t record_id = 0;  // of the last capture
+};
+
+// The eight DC electrode voltages (the trim), scaled and limited like DriveVoltages.
+struct DcVoltages {
+  std::uint16_t seq = 0;
+  std::array<double, 8> V{};  // electrode order 0..7 = x1..x4, y1..y4; V
+};
+
+inline constexpr std::uint8_t kAngleRateValid = 0x01;   // OPERATE
+inline constexpr std::uint8_t kAngleRateRetrim = 0x02;  // re-trim active
+
+struct AngleRate {
+  std::uint8_t seq = 0, flags = 0;
+  std::uint16_t answers_seq = 0;  // the FeTelemetry it answers
+  double phi_rad = 0;     // pattern angle since OPERATE, unwrapped
+  double rate_rad_s = 0;  // the estimate of Omega
+};
+
+// The emulator's truth (a real board does not send it).
+struct DeviceTruth {
+  std::uint8_t seq = 0;
+  std::uint64_t device_time_ns = 0;
+  double theta_true_rad = 0;  // the plant's pattern angle, unwrapped
+  double ideal_rad = 0;       // -integral of Omega dt
+  double Omega_rad_s = 0;
+  double a_m = 0;
+};
+
+// The averaged variables of docs/frontend.md §3 from one telemetry frame.  Pure, real-time
+// safe.  theta_rad = 0.5 atan2(S, R), in (-pi/2, pi/2].
+struct AveragedVariables {
+  double E, Q, R, S, L, theta_rad;
+};
+AveragedVariables averaged_variables(const FeTelemetry& t);
+
+using Message = std::variant<CapacitanceSample, DriveVoltages, StatusReport, IdentifiedParams,
+                             AngleOutput, Command, FeCommand, FeTelemetry, DcVoltages, AngleRate,
+                             DeviceTruth>;
+
+enum class FrameKind : std::uint8_t {
+  None, Sample, Drive, Status, Params, Angle, Command,
+  FeCommand, Telemetry, DcVoltages, AngleRate, Truth,
+};
 
 // Payload lengths (all valid CAN FD lengths).
 inline constexpr std::uint8_t kSampleLen = 48;
@@ -158,6 +267,11 @@ inline constexpr std::uint8_t kStatusLen = 32;
 inline constexpr std::uint8_t kParamsLen = 24;
 inline constexpr std::uint8_t kAngleLen = 32;
 inline constexpr std::uint8_t kCommandLen = 20;
+inline constexpr std::uint8_t kFeCommandLen = 20;
+inline constexpr std::uint8_t kTelemetryLen = 48;
+inline constexpr std::uint8_t kDcVoltagesLen = 48;
+inline constexpr std::uint8_t kAngleRateLen = 16;
+inline constexpr std::uint8_t kTruthLen = 32;
 
 class FrameCodec {
  public:
@@ -173,6 +287,11 @@ class FrameCodec {
   CodecStatus encode(const IdentifiedParams& m, CanFrame& out) const;
   CodecStatus encode(const AngleOutput& m, CanFrame& out) const;
   CodecStatus encode(const Command& m, CanFrame& out) const;
+  CodecStatus encode(const FeCommand& m, CanFrame& out) const;
+  CodecStatus encode(const FeTelemetry& m, CanFrame& out) const;
+  CodecStatus encode(const DcVoltages& m, CanFrame& out) const;
+  CodecStatus encode(const AngleRate& m, CanFrame& out) const;
+  CodecStatus encode(const DeviceTruth& m, CanFrame& out) const;
   CodecStatus encode(const Message& m, CanFrame& out) const;
 
   // Typed decoders: UnknownId when the frame is not of that type.  `out` is written only
@@ -183,12 +302,20 @@ class FrameCodec {
   CodecStatus decode(const CanFrame& f, IdentifiedParams& out) const;
   CodecStatus decode(const CanFrame& f, AngleOutput& out) const;
   CodecStatus decode(const CanFrame& f, Command& out) const;
+  CodecStatus decode(const CanFrame& f, FeCommand& out) const;
+  CodecStatus decode(const CanFrame& f, FeTelemetry& out) const;
+  CodecStatus decode(const CanFrame& f, DcVoltages& out) const;
+  CodecStatus decode(const CanFrame& f, AngleRate& out) const;
+  CodecStatus decode(const CanFrame& f, DeviceTruth& out) const;
   // Any of the above by ID.
   CodecStatus decode(const CanFrame& f, Message& out) const;
 
  private:
   CodecStatus check(const CanFrame& f, FrameKind want, std::uint8_t len) const;
   CanFrame blank(std::uint32_t id, std::uint8_t len) const;
+  // The eight voltages of DriveVoltages / DcVoltages at byte 8, in drive_map order.
+  CodecStatus put_voltages(const std::array<double, 8>& V, std::uint8_t* data) const;
+  CodecStatus get_voltages(const std::uint8_t* data, std::array<double, 8>& V) const;
   BusConfig cfg_;
 };
 

@@ -37,12 +37,13 @@ struct EmulatorOptions {
 struct EmulatorConfig {
   ModelConfig model;     // [device], [electrodes], [rotation]
   bus::BusConfig bus;    // [bus]
+  bus::FrontEndLinkConfig frontend;  // [frontend] (docs/frontend.md)
   EmulatorOptions emulator;
 };
 
 const params::Table<EmulatorOptions>& emulator_table();
 // The tables of the emulator's file, in order: [device] [electrodes] [rotation] [bus]
-// [loop] [emulator].
+// [loop] [frontend] [emulator].
 std::vector<const params::TableBase*> emulator_tables();
 // Top-level tables the emulator leaves to the other programs.
 inline const std::set<std::string> kEmulatorSkips{"runner", "demo", "analyze"};

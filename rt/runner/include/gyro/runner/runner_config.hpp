@@ -67,9 +67,10 @@ struct RunnerSetup {
   RunnerConfig runner;
   bus::BusConfig bus;
   bus::LoopConfig loop;
+  bus::FrontEndLinkConfig frontend;
 };
 // The tables of the runner's file, in order: [device] [electrodes] [rotation] [bus]
-// [loop] [runner].
+// [loop] [frontend] [runner].
 std::vector<const params::TableBase*> runner_tables();
 // Top-level tables the runner leaves to the other programs.
 inline const std::set<std::string> kRunnerSkips{"emulator", "demo", "analyze"};
