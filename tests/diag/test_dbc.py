@@ -1,8 +1,9 @@
 #!/usr/bin/python3
-"""Checks tools/gyro-hil.dbc against the frame layout of drivers/include/gyro/bus/codec.hpp.
+"""Checks tools/gyro-hil.dbc against the frame layout of drivers/bus/include/gyro/bus/codec.hpp
+(and docs/frontend.md §4 for the front-end mode's frames).
 
 Loads the DBC with cantools if it is installed, else with canmatrix (Debian 12 has
-python3-canmatrix but no cantools package), and checks: the six messages with their IDs,
+python3-canmatrix but no cantools package), and checks: the eleven messages with their IDs,
 CAN FD lengths, FD frame format (VFrameFormat) and senders; every signal inside its frame
 and no two overlapping; the value tables; that byte strings built here by hand from the
 codec.hpp layout decode to the expected physical values and that the DBC encodes those
@@ -53,11 +54,23 @@ MESSAGES = {
     "Status": (0x200, 32, "Runner"),
     "IdentifiedParams": (0x210, 24, "Runner"),
     "AngleOutput": (0x220, 32, "Runner"),
+    # front-end mode (docs/frontend.md §4)
+    "FeCommand": (0x060, 20, "Runner"),
+    "FeTelemetry": (0x130, 48, "Emulator"),
+    "DcVoltages": (0x140, 48, "Runner"),
+    "AngleRate": (0x222, 16, "Runner"),
+    "DeviceTruth": (0x230, 32, "Emulator"),
 }
+SAMPLE_MODE = ("Command", "DriveVoltages", "CapacitanceSample", "Status", "IdentifiedParams",
+               "AngleOutput")
+FRONT_END = ("FeCommand", "FeTelemetry", "DcVoltages", "AngleRate", "DeviceTruth")
 
 ELECTRODES = ("x1", "x2", "x3", "x4", "y1", "y2", "y3", "y4")
 V_COUNTS = (4200000, -4200000, 1, -1, 49999999, -50000000, 12345678, 0)
 C_COUNTS = (1234567891, -1234567891, 1, 2000000000, -2000000000, 0, 1500000, -250000)
+DC_COUNTS = (4200000, 4100000, 4300000, -4200000, 49999999, -50000000, 1, 0)
+FE_FLOATS = (9.5e-8, -1.5e-9, 3.25e-8, 2.5e-9, 61512.5, 0.0125, -35000.0)
+FE_FLOAT_NAMES = ("Cx_m", "Sx_m", "Cy_m", "Sy_m", "omega_rad_s", "u_E_V", "u_Q_V_per_m")
 
 # The frames tools/diag/codec_vectors.cpp encodes, built by hand from the codec.hpp table.
 HAND_BYTES = {
@@ -71,6 +84,13 @@ HAND_BYTES = {
                                            10000.0, 0)),
     "AngleOutput": sealed(struct.pack("<BBHQ4fH", 255, 0x01, 0, 10000000, -0.785398,
                                       -0.7854, 1e-7, -2.5e-10, 0)),
+    "FeCommand": sealed(struct.pack("<BBBx3fH", 0, 3, 1, 0.0, 2500.0, -1.5e6, 0)),
+    "FeTelemetry": sealed(struct.pack("<HHQ7fBBBxH", 0xFFFE, 0x0010 | 0x0100 | 0x8000,
+                                      123456789012, *FE_FLOATS, 2, 4, 7, 0)),
+    "DcVoltages": sealed(struct.pack("<H6x8i6x", 0x0102, *DC_COUNTS)),
+    "AngleRate": sealed(struct.pack("<BBH2fH", 77, 0x03, 0xFFFE, -3.5, 299.75, 0)),
+    "DeviceTruth": sealed(struct.pack("<B3xQ4fH", 250, 10000000123, -3.0, -3.001, 300.0,
+                                      1e-7, 0)),
 }
 
 # Physical values by DBC signal name (crc filled in below).
@@ -92,6 +112,21 @@ EXPECTED = {
     "AngleOutput": {"seq": 255, "valid": 1, "flags_other": 0, "device_time_ns": 10000000,
                     "phi_rad": f32(-0.785398), "ideal_rad": f32(-0.7854), "a_m": f32(1e-7),
                     "b_m": f32(-2.5e-10)},
+    "FeCommand": {"seq": 0, "code": 3, "arg_u8": 1, "arg0": 0.0, "arg1": 2500.0,
+                  "arg2": -1.5e6},
+    "FeTelemetry": dict({"seq": 0xFFFE, "overrange": 0, "status_bit1": 0, "deadline": 0,
+                         "pull_in": 0, "pll_locked": 1, "energy_saturated": 0,
+                         "quad_saturated": 0, "command_refused": 0, "record_ready": 1,
+                         "board_bits": 0, "fault_injected": 1,
+                         "device_time_ns": 123456789012, "mode": 2, "capture": 4,
+                         "record_id": 7},
+                        **{n: f32(v) for n, v in zip(FE_FLOAT_NAMES, FE_FLOATS)}),
+    "DcVoltages": dict({"seq": 0x0102},
+                       **{"V_" + e: c * 1e-6 for e, c in zip(ELECTRODES, DC_COUNTS)}),
+    "AngleRate": {"seq": 77, "valid": 1, "retrim": 1, "flags_other": 0,
+                  "answers_seq": 0xFFFE, "phi_rad": -3.5, "rate_rad_s": 299.75},
+    "DeviceTruth": {"seq": 250, "device_time_ns": 10000000123, "theta_true_rad": -3.0,
+                    "ideal_rad": f32(-3.001), "Omega_rad_s": 300.0, "a_m": f32(1e-7)},
 }
 for _n, _b in HAND_BYTES.items():
     EXPECTED[_n]["crc"] = struct.unpack_from("<H", _b, len(_b) - 2)[0]
@@ -101,6 +136,11 @@ CHOICES = {
     ("DriveVoltages", "mode"): {0: "Safe", 1: "Excite", 2: "Free", 3: "Operate"},
     ("Command", "code"): {1: "StartCalibration", 2: "Operate", 3: "Rearm", 4: "Stop",
                           5: "SetRotationProfile", 6: "AddPerturbation", 7: "InjectFault"},
+    ("FeCommand", "code"): {1: "SetMode", 2: "SetEnergyLoop", 3: "SetQuadLoop", 4: "SetPll",
+                            5: "SetCaptureTiming", 6: "StartCapture", 7: "RequestBlocks"},
+    ("FeTelemetry", "mode"): {0: "Safe", 1: "Hold", 2: "Run", 3: "Capture"},
+    ("FeTelemetry", "capture"): {0: "Idle", 1: "Settle", 2: "Ramp", 3: "Hold", 4: "Record",
+                                 5: "Transfer"},
 }
 
 
@@ -245,11 +285,19 @@ class TestDbc(unittest.TestCase):
         msgs = self.msgs()
         for e in ELECTRODES:
             c = next(s for s in msgs["CapacitanceSample"].signals if s.name == "C_" + e)
-            v = next(s for s in msgs["DriveVoltages"].signals if s.name == "V_" + e)
             self.assertEqual((c.size, c.signed, c.factor, c.offset, c.unit),
                              (32, True, 1e-6, 0.0, "fF"))
-            self.assertEqual((v.size, v.signed, v.factor, v.offset, v.unit),
-                             (32, True, 1e-6, 0.0, "V"))
+            for frame in ("DriveVoltages", "DcVoltages"):
+                v = next(s for s in msgs[frame].signals if s.name == "V_" + e)
+                self.assertEqual((v.size, v.signed, v.factor, v.offset, v.unit),
+                                 (32, True, 1e-6, 0.0, "V"), frame)
+        units = {("FeTelemetry", "Cx_m"): "m", ("FeTelemetry", "omega_rad_s"): "rad/s",
+                 ("FeTelemetry", "u_E_V"): "V", ("FeTelemetry", "u_Q_V_per_m"): "V/m",
+                 ("AngleRate", "phi_rad"): "rad", ("AngleRate", "rate_rad_s"): "rad/s",
+                 ("DeviceTruth", "Omega_rad_s"): "rad/s", ("DeviceTruth", "a_m"): "m"}
+        for (frame, sig), unit in units.items():
+            s = next(s for s in msgs[frame].signals if s.name == sig)
+            self.assertEqual((s.unit, s.is_float, s.size), (unit, True, 32), f"{frame}.{sig}")
 
     def test_value_tables(self):
         msgs = self.msgs()
@@ -276,7 +324,15 @@ class TestDbc(unittest.TestCase):
                              text=True).stdout.splitlines()
         ids = {fid: n for n, (fid, _, _) in MESSAGES.items()}
         seen = []
-        for line in out[:6]:
+        # codec_vectors: six sample-mode frames, seven Commands, five front-end frames,
+        # seven FeCommands
+        self.assertEqual(len(out), 6 + 7 + 5 + 7)
+        for k, line in enumerate(out[18:], 1):
+            ident, data = line.split()[2].split("##")
+            self.assertEqual(int(ident, 16), MESSAGES["FeCommand"][0])
+            got = self.db.decode("FeCommand", bytes.fromhex(data[1:]))
+            self.assertEqual((got["seq"], got["code"]), (k, k))
+        for line in out[:6] + out[13:18]:
             frame = line.split()[2]
             ident, data = frame.split("##")
             self.assertEqual(data[0], "1", "BRS flag")
@@ -286,7 +342,8 @@ class TestDbc(unittest.TestCase):
             got = self.db.decode(name, bytes.fromhex(data[1:]))
             for k, want in EXPECTED[name].items():
                 self.assertTrue(close(got[k], want), f"{name}.{k}: {got[k]} != {want}")
-        self.assertEqual(seen, list(MESSAGES))
+        self.assertEqual(seen, list(SAMPLE_MODE + FRONT_END))
+        self.assertEqual(set(seen), set(MESSAGES))
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ Usage: test_diag_tools.py [CODEC_VECTORS_BINARY]    (or $GYRO_CODEC_VECTORS)
 """
 
 import json
+import math
 import os
 import stat
 import struct
@@ -46,12 +47,19 @@ def line(t_us, ident, data: bytes, fd=True, iface="vcan0"):
 
 
 def hand_log():
+    """As codec_vectors prints: the six sample-mode frames, the seven Commands, the five
+    front-end frames, the seven FeCommands."""
     ids = {n: fid for n, (fid, _, _) in ref.MESSAGES.items()}
-    out = [line(1700000000000000 + 1000 * i, f"{ids[n]:03X}", b)
-           for i, (n, b) in enumerate(ref.HAND_BYTES.items())]
+    out = [line(1700000000000000 + 1000 * i, f"{ids[n]:03X}", ref.HAND_BYTES[n])
+           for i, n in enumerate(ref.SAMPLE_MODE)]
     for code in range(1, 8):
         out.append(line(1700000000010000 + 1000 * code, "050",
                         gf.encode_command(code, seq=code)))
+    out += [line(1700000000020000 + 1000 * i, f"{ids[n]:03X}", ref.HAND_BYTES[n])
+            for i, n in enumerate(ref.FRONT_END)]
+    for code in range(1, 8):
+        out.append(line(1700000000030000 + 1000 * code, "060",
+                        gf.encode_fe_command(code, seq=code)))
     return out
 
 
@@ -84,6 +92,22 @@ class TestFramePy(unittest.TestCase):
             for code, n in enumerate(names, 1):
                 self.assertEqual(self.frame_py(n, "--seq", str(code)), want[5 + code], n)
 
+    def test_fe_commands_match_codec(self):
+        want = [ln.split()[2] for ln in
+                (run([CODEC_VECTORS], check=True).stdout.splitlines() if CODEC_VECTORS
+                 else hand_log())]
+        got = self.frame_py("set-quad-loop", "--seq", "0", "--arg-u8", "1",
+                            "--args", "0", "2500", "-1.5e6")
+        self.assertEqual(got, want[13])
+        names = ["set-mode", "SetEnergyLoop", "set_quad_loop", "set-pll",
+                 "set-capture-timing", "start-capture", "request-blocks"]
+        for code, n in enumerate(names, 1):
+            self.assertEqual(self.frame_py(n, "--seq", str(code)), want[17 + code], n)
+            self.assertEqual(self.frame_py(str(code), "--fe", "--seq", str(code)),
+                             want[17 + code], code)
+        self.assertEqual(self.frame_py("--filter", "FeTelemetry"), "130:7FF")
+        self.assertEqual(self.frame_py("--filter", "IsoTpData"), "700:7FF")
+
     def test_start_calibration_bytes(self):
         got = self.frame_py("start-calibration", "--seq", "42", "--arg-u8", "2")
         ident, data = got.split("##")
@@ -106,7 +130,8 @@ class TestFramePy(unittest.TestCase):
                              "18FF0200:1FFFFFFF")
 
     def test_bad_arguments(self):
-        for args in (["bogus"], ["8"], ["stop", "--seq", "256"], ["stop", "--args", "nan"],
+        for args in (["bogus"], ["8"], ["8", "--fe"], ["set-mode", "--args", "inf"],
+                     ["stop", "--seq", "256"], ["stop", "--args", "nan"],
                      ["stop", "--args", "1e39"], ["--filter", "Nope"]):
             r = run([PY, os.path.join(DIAG, "frame.py"), *args])
             self.assertEqual(r.returncode, 2, args)
@@ -134,6 +159,70 @@ class TestGyroframes(unittest.TestCase):
             for k, v in exp.items():
                 if k in d[name] and isinstance(d[name][k], (int, float)):
                     self.assertTrue(ref.close(d[name][k], v), f"{name}.{k}")
+
+    def test_front_end_frames(self):
+        d = {n: gf.decode(n, ref.HAND_BYTES[n]) for n in ref.FRONT_END}
+        t = d["FeTelemetry"]
+        self.assertEqual((t["mode"], t["capture"], t["record_id"]), ("Run", "Record", 7))
+        self.assertEqual((t["pll_locked"], t["record_ready"], t["fault_injected"],
+                          t["overrange"]), (1, 1, 1, 0))
+        cx, sx, cy, sy = (ref.f32(v) for v in ref.FE_FLOATS[:4])
+        self.assertAlmostEqual(t["E"], cx * cx + sx * sx + cy * cy + sy * sy, delta=1e-28)
+        self.assertAlmostEqual(t["Q"], 2 * (cx * sy - cy * sx), delta=1e-28)
+        self.assertAlmostEqual(t["theta_rad"], 0.5 * math.atan2(2 * (cx * cy + sx * sy),
+                                                                cx * cx + sx * sx - cy * cy
+                                                                - sy * sy), places=12)
+        self.assertAlmostEqual(d["DcVoltages"]["V_y2"], -50.0)
+        self.assertEqual(d["AngleRate"]["answers_seq"], 0xFFFE)
+        self.assertEqual(d["FeCommand"]["code"], "SetQuadLoop")
+        self.assertAlmostEqual(d["DeviceTruth"]["ideal_rad"], -3.001, places=6)
+        for name in ref.FRONT_END:
+            for k, v in ref.EXPECTED[name].items():
+                if k in d[name] and isinstance(d[name][k], (int, float)):
+                    self.assertTrue(ref.close(d[name][k], v), f"{name}.{k}")
+        # a pattern at 30 deg: theta from the averaged variables
+        a, th = 1e-7, math.radians(30)
+        av = gf.averaged_variables(a * math.cos(th), 0.0, a * math.sin(th), 0.0)
+        self.assertAlmostEqual(math.degrees(av["theta_rad"]), 30.0, places=9)
+        self.assertAlmostEqual(av["L"], 0.0, delta=1e-30)
+
+    def test_front_end_rejects(self):
+        tel = bytearray(ref.HAND_BYTES["FeTelemetry"])
+        for off, v, kind in ((40, 4, "OutOfRange"), (41, 6, "OutOfRange")):
+            b = bytearray(tel)
+            b[off] = v
+            with self.assertRaises(gf.DecodeError) as e:
+                gf.decode("FeTelemetry", bytes(ref.sealed(bytes(b[:-2]))))
+            self.assertEqual(e.exception.kind, kind)
+        b = bytearray(tel[:-2])
+        struct.pack_into("<f", b, 28, float("inf"))
+        with self.assertRaises(gf.DecodeError) as e:
+            gf.decode("FeTelemetry", ref.sealed(bytes(b)))
+        self.assertEqual(e.exception.kind, "NonFinite")
+        over = ref.sealed(struct.pack("<H6x8i6x", 1, 0, 0, 0, 0, 0, 0, 0, -50000001))
+        with self.assertRaises(gf.DecodeError) as e:
+            gf.decode("DcVoltages", over)
+        self.assertEqual(e.exception.kind, "OutOfRange")
+        with self.assertRaises(gf.DecodeError) as e:
+            gf.decode("AngleRate", ref.HAND_BYTES["AngleRate"][:12])
+        self.assertEqual(e.exception.kind, "WrongLength")
+        with self.assertRaises(gf.DecodeError) as e:
+            gf.decode("FeCommand", ref.sealed(struct.pack("<BBBx3fH", 0, 9, 0, 0, 0, 0, 0)))
+        self.assertEqual(e.exception.kind, "OutOfRange")
+
+    def test_isotp_pci(self):
+        self.assertEqual(gf.isotp_pci(bytes([0x10, 0x0C]) + bytes(62))["length"], 12)
+        ff = gf.isotp_pci(bytes([0x18, 0x0C, 0x52]) + bytes(61))
+        self.assertEqual((ff["type"], ff["length"], ff["payload"][0]), ("FF", 2060, 0x52))
+        self.assertEqual(gf.isotp_pci(bytes([0x10, 0, 0, 0, 0x10, 0]))["length"], 4096)
+        self.assertEqual(gf.isotp_pci(bytes([0x25]) + bytes(63))["sn"], 5)
+        fc = gf.isotp_pci(bytes([0x30, 0x00, 0xF6]))
+        self.assertEqual((fc["type"], fc["bs"], fc["st_min"]), ("FC", 0, 0xF6))
+        sf = gf.isotp_pci(bytes([0x00, 3, 1, 2, 3]))
+        self.assertEqual((sf["type"], sf["payload"]), ("SF", b"\x01\x02\x03"))
+        for bad in (b"", bytes([0x40]), bytes([0x30, 0])):
+            with self.assertRaises(gf.DecodeError):
+                gf.isotp_pci(bad)
 
     def test_rejects(self):
         b = bytearray(ref.HAND_BYTES["Status"])
@@ -188,8 +277,30 @@ class TestDecodeCandump(unittest.TestCase):
         self.assertIn("V_y1=49.999999", r.stdout)
         self.assertEqual(s["counts"], {"Command": 8, "DriveVoltages": 1,
                                        "CapacitanceSample": 1, "Status": 1,
-                                       "IdentifiedParams": 1, "AngleOutput": 1})
+                                       "IdentifiedParams": 1, "AngleOutput": 1,
+                                       "FeCommand": 8, "FeTelemetry": 1, "DcVoltages": 1,
+                                       "AngleRate": 1, "DeviceTruth": 1})
         self.assertEqual(s["bad_frames"], 0)
+        self.assertIn("FeTelemetry seq=65534", r.stdout)
+        self.assertIn("mode=Run capture=Record record_id=7", r.stdout)
+        self.assertIn("AngleRate seq=77 valid=1 retrim=1 answers_seq=65534", r.stdout)
+        self.assertIn("code=RequestBlocks", r.stdout)
+        self.assertIn("V_y1=49.999999", r.stdout.split("DcVoltages", 1)[1])
+        self.assertEqual(s["sequence"]["Runner/FeCommand"]["in_order"], 7)  # 0, then 1..7
+
+    def test_isotp_frames_are_counted_not_unknown(self):
+        lines = [line(1000000, "700", bytes([0x18, 0x0C]) + bytes(62)),
+                 line(1000100, "701", bytes([0x30, 0, 0xF6]) + bytes([0xCC] * 5)),
+                 line(1000700, "700", bytes([0x21]) + bytes(63)),
+                 line(1001300, "700", bytes([0x40]) + bytes(7))]
+        r, s = self.decode(lines, "--strict")
+        self.assertEqual(r.returncode, 0, r.stdout + r.stderr)
+        self.assertEqual(s["isotp"], {"IsoTpData": 3, "IsoTpFlowControl": 1})
+        self.assertEqual(s["unknown_ids"], {})
+        self.assertIn("IsoTpData type=FF length=2060 len=64", r.stdout)
+        self.assertIn("IsoTpFlowControl type=FC fs=0 bs=0 st_min=246 len=8", r.stdout)
+        self.assertIn("IsoTpData BAD OutOfRange", r.stdout)
+        self.assertIn("ISO-TP frames: IsoTpData 3, IsoTpFlowControl 1", r.stdout)
 
     def test_bad_frames_are_counted(self):
         bad_crc = bytearray(status(2))
@@ -362,7 +473,7 @@ class TestScripts(unittest.TestCase):
         with open(out) as f, open(self.log) as g:
             self.assertEqual(f.read(), g.read())
         r = self.script("decode.sh", out, "--no-frames")
-        self.assertIn("summary: 21 lines, 21 frames", r.stdout)
+        self.assertIn("summary: 33 lines, 33 frames", r.stdout)
         self.assertIn("seq Runner/Status", r.stdout)
         self.script("decode.sh", rc=2)
 

@@ -6,7 +6,9 @@ Usage:
     -                   read standard input (e.g. candump -L vcan0 | decode_candump.py -)
     --config FILE.toml  IDs, scalings and electrode maps from the file's [bus] table
                         (default: the BusConfig defaults, as in tools/gyro-hil.dbc)
-    --only NAMES        comma list of frame names to print (Status,AngleOutput,...)
+    --only NAMES        comma list of frame names to print (Status,AngleOutput,
+                        FeTelemetry,...; IsoTpData and IsoTpFlowControl for the record
+                        transfer's ISO-TP frames)
     --fields NAMES      comma list of fields to print (e.g. state,fault_code)
     --changes           print a frame only when its printed fields changed
     --no-frames         summary only          --no-summary   frames only
@@ -18,7 +20,9 @@ was wrong; 2 unreadable file or malformed log (the message names the line).
 
 An independent reader: lines are parsed by python-can's CanutilsLogReader, frames are
 decoded by tools/diag/gyroframes.py (written from the layout in
-drivers/include/gyro/bus/codec.hpp), not by the C++ code whose output it checks.
+drivers/bus/include/gyro/bus/codec.hpp and docs/frontend.md §4), not by the C++ code
+whose output it checks.  The front-end mode's ISO-TP frames (docs/frontend.md §6) are
+shown by their protocol control information and counted apart.
 Sequence counters are tracked per frame type (each sender numbers each of its frame
 types on its own): gaps (and frames lost in them), duplicates and out-of-order frames.
 """
@@ -159,6 +163,16 @@ def fmt(key: str, v) -> str:
     return f"{key}={v}"
 
 
+def isotp_text(data: bytes) -> str:
+    """One ISO-TP frame as text: its type and PCI fields."""
+    try:
+        pci = gf.isotp_pci(data)
+    except gf.DecodeError as e:
+        return f"BAD {e.kind}: {e}"
+    fields = " ".join(f"{k}={v}" for k, v in pci.items() if k != "payload")
+    return f"{fields} len={len(data)}"
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="decode_candump.py",
                                 description=__doc__.split("\n")[0])
@@ -184,10 +198,11 @@ def main(argv=None) -> int:
         print(f"{prog}: error: {a.config}: {e}", file=sys.stderr)
         return 2
     ids = cfg.ids()
+    isotp_ids = cfg.isotp_ids()
     only = set(a.only.split(",")) if a.only else None
-    if only and not only <= set(gf.LENGTHS):
-        print(f"{prog}: error: --only names one of {', '.join(gf.LENGTHS)}",
-              file=sys.stderr)
+    known = list(gf.LENGTHS) + list(isotp_ids.values())
+    if only and not only <= set(known):
+        print(f"{prog}: error: --only names one of {', '.join(known)}", file=sys.stderr)
         return 2
     fields = a.fields.split(",") if a.fields else None
     src_name = "<stdin>" if a.log == "-" else a.log
@@ -202,6 +217,7 @@ def main(argv=None) -> int:
     bad: Counter = Counter()            # by codec status
     bad_by_frame: Counter = Counter()
     unknown: Counter = Counter()
+    isotp: Counter = Counter()
     seq = OrderedDict((n, SeqTrack(gf.SEQ_BITS[n])) for n in gf.LENGTHS)
     last_printed: dict = {}
     error_frames = 0
@@ -224,6 +240,14 @@ def main(argv=None) -> int:
                 continue
             name = ids.get(msg.arbitration_id) if msg.is_extended_id == cfg.extended_ids \
                 else None
+            if name is None and msg.is_extended_id == cfg.extended_ids \
+                    and msg.arbitration_id in isotp_ids:
+                name = isotp_ids[msg.arbitration_id]
+                isotp[name] += 1
+                if not a.no_frames and (only is None or name in only):
+                    print(f"{ts} {name} " + isotp_text(bytes(msg.data or b"")), file=out,
+                          flush=a.log == "-")
+                continue
             if name is None:
                 unknown[f"0x{msg.arbitration_id:X}"] += 1
                 if not a.no_frames and only is None:
@@ -277,6 +301,7 @@ def main(argv=None) -> int:
         "crc_failures": bad["BadCheck"],
         "error_frames": error_frames,
         "unknown_ids": dict(unknown),
+        "isotp": {n: isotp[n] for n in isotp_ids.values()},
         "sequence": {f"{gf.SENDERS[n]}/{n}": s.as_dict() for n, s in seq.items()
                      if counts[n]},
     }
@@ -286,6 +311,8 @@ def main(argv=None) -> int:
         print(f"  {'frame':<18} {'id':>6} {'count':>8} {'bad':>6} {'gaps':>6} {'lost':>6}"
               f" {'dup':>5} {'ooo':>5}", file=out)
         for n in gf.LENGTHS:
+            if not counts[n] and n not in gf.SAMPLE_MODE_FRAMES:
+                continue  # the front-end mode's rows when it is on the bus
             s = seq[n]
             print(f"  {n:<18} {cfg.id_of(n):#6x} {counts[n]:>8} {bad_by_frame[n]:>6} "
                   f"{s.gaps:>6} {s.lost:>6} {s.duplicates:>5} {s.out_of_order:>5}",
@@ -293,6 +320,9 @@ def main(argv=None) -> int:
         print(f"  CRC failures: {bad['BadCheck']}; other bad frames: "
               + (", ".join(f"{k} {v}" for k, v in bad.items() if k != "BadCheck")
                  or "none"), file=out)
+        if sum(isotp.values()):
+            print("  ISO-TP frames: " + ", ".join(f"{n} {isotp[n]}" for n in isotp_ids.values()),
+                  file=out)
         print(f"  error frames: {error_frames}; unknown IDs: "
               + (", ".join(f"{k} x{v}" for k, v in unknown.items()) or "none"), file=out)
         for n, s in seq.items():
