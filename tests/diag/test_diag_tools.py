@@ -8,9 +8,11 @@
 - decode_candump.py decodes a log of every frame type, counts bad CRCs, wrong lengths,
   unknown IDs, error frames and sequence gaps/duplicates, and stops on malformed logs
   with exit status 2 and a message naming the line;
-- the shell scripts drive `cansend` / `candump` correctly (stand-ins on PATH record the
-  arguments and play a log), so their real run on vcan0 (the `vcan` tier) only has the
-  kernel left to find out.
+- busload.py computes the load of a synthetic log as worked out by hand;
+- the shell scripts drive `cansend` / `candump` / `isotprecv` correctly (stand-ins on
+  PATH record the arguments and play a log or a record's blocks), so their real run on
+  vcan0 (the `vcan` tier) only has the kernel left to find out; bad arguments exit 2
+  with the usage.
 
 Usage: test_diag_tools.py [CODEC_VECTORS_BINARY]    (or $GYRO_CODEC_VECTORS)
 """
@@ -383,9 +385,126 @@ class TestDecodeCandump(unittest.TestCase):
         self.assertEqual(r.stdout.split(), ["0.003000", "Status", "state=OPERATE"])
 
 
+class TestBusload(unittest.TestCase):
+    """busload.py on a synthetic log whose load is worked out here by hand from the
+    kernel's frame lengths (worst-case stuffing; 1 Mbit/s nominal, 5 Mbit/s data)."""
+
+    # (time, frame) and each frame's wire time:
+    #  48-byte FD, BRS: stuff(22 + 384) = 507, + 33 CRC + 9 + 3 = 552 bits; nominal
+    #    stuff(17) + 1 + 9 + 3 = 34 bits (34 us), data 518 bits (103.6 us): 137.6 us
+    #  8-byte classic: stuff(19 + 64 + 15) = 122, + 10 + 3 = 135 bits: 135 us
+    #  16-byte FD without BRS: stuff(22 + 128) = 187, + 28 + 9 + 3 = 227 bits: 227 us
+    #  29-bit classic remote frame: stuff(39 + 15) = 67, + 13 = 80 bits: 80 us
+    #  an error frame: no wire time
+    LOG = [
+        "(100.000000) vcan0 130##1" + "00" * 48,
+        "(100.002500) vcan0 123#0102030405060708",
+        "(100.004000) vcan0 222##0" + "11" * 16,
+        "(100.006000) vcan0 18FF0050#R",
+        "(100.007000) vcan0 20000080#0000000000000000",
+        "(100.009000) vcan0 130##1" + "FF" * 48,
+    ]
+
+    def setUp(self):
+        self.tmp = tempfile.TemporaryDirectory()
+        self.addCleanup(self.tmp.cleanup)
+        self.path = os.path.join(self.tmp.name, "syn.log")
+        with open(self.path, "w") as f:
+            f.write("\n".join(self.LOG) + "\n")
+
+    def busload(self, *args, rc=0):
+        r = run([PY, os.path.join(DIAG, "busload.py"), self.path, "--json", "-", *args])
+        self.assertEqual(r.returncode, rc, r.stderr)
+        return json.loads(r.stdout) if rc in (0, 1) else r
+
+    def test_hand_computed_load(self):
+        r = self.busload("--window-ms", "5", "--from", "0", "--to", "0.010")
+        self.assertEqual(r["frames"], 5)
+        self.assertEqual(r["error_frames"], 1)
+        self.assertEqual(r["bits"], 552 * 2 + 135 + 227 + 80)
+        self.assertAlmostEqual(r["wire_s"], (2 * 137.6 + 135 + 227 + 80) * 1e-6, places=12)
+        self.assertAlmostEqual(r["load"], 717.2e-6 / 0.010, places=12)
+        # windows [0, 5) ms: 137.6 + 135 + 227 us; [5, 10) ms: 80 + 137.6 us
+        self.assertEqual([w["frames"] for w in r["windows"]], [3, 2])
+        self.assertAlmostEqual(r["windows"][0]["load"], 499.6e-6 / 0.005, places=12)
+        self.assertAlmostEqual(r["windows"][1]["load"], 217.6e-6 / 0.005, places=12)
+        self.assertAlmostEqual(r["peak_window_load"], 0.09992, places=12)
+        self.assertEqual(r["by_id"]["0x130"]["bits"], 1104)
+        self.assertAlmostEqual(r["by_id"]["0x18FF0050"]["load"], 80e-6 / 0.010, places=12)
+
+    def test_defaults_window_and_span(self):
+        # without --to: first to last frame (9 ms), one 100 ms window
+        r = self.busload()
+        self.assertAlmostEqual(r["span_s"], 0.009, places=9)
+        self.assertAlmostEqual(r["load"], 717.2e-6 / 0.009, places=9)
+        self.assertEqual(len(r["windows"]), 1)
+        self.assertAlmostEqual(r["windows"][0]["load"], 717.2e-6 / 0.1, places=12)
+
+    def test_time_window_rates_and_stuffing(self):
+        # [2, 7) ms: the classic frame, the 16-byte one and the remote frame
+        r = self.busload("--from", "0.002", "--to", "0.007", "--window-ms", "1")
+        self.assertEqual(r["frames"], 3)
+        self.assertAlmostEqual(r["load"], (135 + 227 + 80) * 1e-6 / 0.005, places=12)
+        self.assertEqual(len(r["windows"]), 5)
+        self.assertEqual([w["frames"] for w in r["windows"]], [1, 0, 1, 0, 1])
+        # at 500 kbit/s / 2 Mbit/s: the 48-byte frame takes 68 + 259 us
+        r = self.busload("--nominal-bps", "500e3", "--data-bps", "2e6", "--to", "0.001")
+        self.assertAlmostEqual(r["wire_s"], 34 / 500e3 + 518 / 2e6, places=12)
+        # no stuffing: 22 + 384 + 33 + 9 + 3 = 451 bits for 48 bytes
+        r = self.busload("--no-stuffing", "--to", "0.001")
+        self.assertEqual(r["bits"], 451)
+
+    def test_max_load_and_text(self):
+        self.busload("--to", "0.010", "--max-load", "0.05", rc=1)
+        self.busload("--to", "0.010", "--max-load", "0.08", rc=0)
+        r = run([PY, os.path.join(DIAG, "busload.py"), self.path, "--to", "0.010"])
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertIn("bus load: 7.17 % over 0.010000 s", r.stdout)
+        self.assertIn("0x18FF0050", r.stdout)
+
+    def test_bad_input(self):
+        with open(self.path, "a") as f:
+            f.write("(100.010000) vcan0 130##1" + "00" * 9 + "\n")
+        r = self.busload(rc=2)
+        self.assertIn("line 7:", r.stderr)
+        self.assertIn("busload: error:", r.stderr)
+        r = run([PY, os.path.join(DIAG, "busload.py"), "/nonexistent.log"])
+        self.assertEqual(r.returncode, 2)
+        r = run([PY, os.path.join(DIAG, "busload.py"), self.path, "--from", "1", "--to", "1"])
+        self.assertEqual(r.returncode, 2)
+
+
 STUB_CANSEND = """#!/bin/sh
 printf '%s\\n' "$*" >>"$STUB_OUT/cansend.args"
+case "$2" in 060##1??07*) touch "$STUB_OUT/requested" ;; esac
 """
+# isotprecv: prints the blocks of $STUB_BLOCKS, then, once a RequestBlocks was sent,
+# those of $STUB_BLOCKS2, then waits to be ended (as isotprecv -l does).
+STUB_ISOTPRECV = """#!/bin/sh
+printf '%s\\n' "$*" >>"$STUB_OUT/isotprecv.args"
+cat "$STUB_BLOCKS"
+i=0
+while [ $i -lt 100 ]; do
+    if [ -e "$STUB_OUT/requested" ]; then cat "$STUB_BLOCKS2"; break; fi
+    sleep 0.05
+    i=$((i + 1))
+done
+exec sleep 60
+"""
+
+
+def record_blocks(record_id, samples, rate_Hz=200000.0, per_block=4, t_ns=123456789):
+    """The blocks of a record (docs/frontend.md §6) as isotprecv prints them."""
+    import zlib
+    header = struct.pack("<IIdQff", 0x43525947, len(samples), rate_Hz, t_ns, 1e-9, -2e-9)
+    chunks = [header] + [b"".join(struct.pack("<2f", *xy) for xy in samples[k:k + per_block])
+                         for k in range(0, len(samples), per_block)]
+    out = []
+    for k, c in enumerate(chunks):
+        b = struct.pack("<BBHHH", 0x52, record_id, k, len(chunks), len(c)) + c
+        b += struct.pack("<I", zlib.crc32(b))
+        out.append(" ".join(f"{x:02X}" for x in b))
+    return out
 STUB_CANDUMP = """#!/bin/sh
 printf '%s\\n' "$*" >>"$STUB_OUT/candump.args"
 cat "$STUB_LOG"
@@ -399,7 +518,8 @@ class TestScripts(unittest.TestCase):
         d = self.tmp.name
         self.bin = os.path.join(d, "bin")
         os.mkdir(self.bin)
-        for name, text in (("cansend", STUB_CANSEND), ("candump", STUB_CANDUMP)):
+        for name, text in (("cansend", STUB_CANSEND), ("candump", STUB_CANDUMP),
+                           ("isotprecv", STUB_ISOTPRECV)):
             p = os.path.join(self.bin, name)
             with open(p, "w") as f:
                 f.write(text)
@@ -445,9 +565,143 @@ class TestScripts(unittest.TestCase):
     def test_help(self):
         for s in ("start-calibration.sh", "operate.sh", "rearm.sh", "stop.sh",
                   "watch-state.sh", "read-params.sh", "read-angle.sh", "record.sh",
-                  "decode.sh"):
+                  "decode.sh", "watch-frontend.sh", "set-loop-gain.sh", "bus-load.sh",
+                  "capture.sh"):
             r = run(["bash", os.path.join(DIAG, s), "--help"], env=self.env)
             self.assertIn("Usage: " + s, r.stdout, s)
+
+    def usage_error(self, name, *args):
+        r = self.script(name, *args, rc=2)
+        self.assertIn("Usage: " + name, r.stdout + r.stderr, args)
+
+    def test_set_loop_gain(self):
+        self.script("set-loop-gain.sh", "vcan0", "energy", "2.5e6", "1.25e9", "1e-7")
+        self.script("set-loop-gain.sh", "vcan0", "quad", "3e4", "-1.5e6")
+        self.script("start-calibration.sh", "vcan0")  # a Command: its own counter
+        self.script("set-loop-gain.sh", "can1", "quad", "0", "0")
+        sent = self.args_of("cansend")
+        self.assertEqual([a[0] for a in sent], ["vcan0", "vcan0", "vcan0", "can1"])
+        self.assertEqual([a[1][:3] for a in sent], ["060", "060", "050", "060"])
+        d = [gf.decode("FeCommand", bytes.fromhex(a[1].split("##")[1][1:]))
+             for a in sent if a[1].startswith("060")]
+        self.assertEqual([x["code"] for x in d], ["SetEnergyLoop", "SetQuadLoop", "SetQuadLoop"])
+        self.assertEqual([x["seq"] for x in d], [0, 1, 0])
+        self.assertEqual((ref.f32(1e-7), 2.5e6, 1.25e9), (d[0]["arg0"], d[0]["arg1"], d[0]["arg2"]))
+        self.assertEqual((d[1]["arg_u8"], d[1]["arg0"], d[1]["arg1"], d[1]["arg2"]),
+                         (1, 0.0, 3e4, -1.5e6))
+        for args in ((), ("vcan0",), ("vcan0", "energy", "1", "2"), ("vcan0", "quad", "1"),
+                     ("vcan0", "quad", "1", "2", "3"), ("vcan0", "speed", "1", "2")):
+            self.usage_error("set-loop-gain.sh", *args)
+        for args in (("vcan0", "quad", "1", "x"), ("vcan0", "energy", "1", "2", "nan"),
+                     ("vcan0", "quad", "1e39", "1")):
+            r = self.script("set-loop-gain.sh", *args, rc=2)
+            self.assertIn("error:", r.stderr, args)
+
+    def test_watch_frontend(self):
+        r = self.script("watch-frontend.sh", "-n", "3", "vcan2")
+        self.assertEqual(self.args_of("candump")[0], ["-L", "-n", "3", "vcan2,130:7FF"])
+        out = [ln for ln in r.stdout.splitlines() if "FeTelemetry" in ln]
+        self.assertEqual(len(out), 1, r.stdout)
+        fields = dict(kv.split("=") for kv in out[0].split()[2:])
+        self.assertEqual(list(fields), ["mode", "capture", "E", "Q", "theta_deg", "omega_rad_s"])
+        self.assertEqual(fields["mode"], "Run")
+        self.assertAlmostEqual(float(fields["theta_deg"]), 18.876196, places=5)
+        self.assertAlmostEqual(float(fields["omega_rad_s"]), 61512.5)
+        self.usage_error("watch-frontend.sh", "-x")
+        self.usage_error("watch-frontend.sh", "vcan0", "vcan1")
+
+    def test_bus_load(self):
+        path = os.path.join(self.tmp.name, "syn.log")
+        with open(path, "w") as f:
+            f.write("\n".join(TestBusload.LOG) + "\n")
+        r = self.script("bus-load.sh", path, "--to", "0.010", "--window-ms", "5")
+        self.assertIn("bus load: 7.17 % over 0.010000 s", r.stdout)
+        self.assertIn("peak 5 ms window: 9.99 %", r.stdout)
+        self.script("bus-load.sh", path, "--to", "0.010", "--max-load", "0.07", rc=1)
+        self.usage_error("bus-load.sh")
+        self.script("bus-load.sh", os.path.join(self.tmp.name, "none.log"), rc=2)
+
+    def capture_env(self, first, second=()):
+        for name, lines in (("blocks1", first), ("blocks2", second)):
+            with open(os.path.join(self.tmp.name, name), "w") as f:
+                f.write("".join(ln + "\n" for ln in lines))
+        env = dict(self.env, STUB_BLOCKS=os.path.join(self.tmp.name, "blocks1"),
+                   STUB_BLOCKS2=os.path.join(self.tmp.name, "blocks2"))
+        return env
+
+    def capture(self, env, *args, rc=0):
+        r = run(["bash", os.path.join(DIAG, "capture.sh"), *args], env=env, timeout=60)
+        self.assertEqual(r.returncode, rc, r.stdout + r.stderr)
+        return r
+
+    def test_capture_writes_the_record(self):
+        samples = [(1e-7 * k, -2e-8 * k) for k in range(10)]
+        blocks = record_blocks(5, samples)
+        other = record_blocks(4, samples)[1]  # another record's block: dropped
+        env = self.capture_env([blocks[0], other] + blocks[1:])
+        out = os.path.join(self.tmp.name, "rec.csv")
+        r = self.capture(env, "-v", "2.5", "-a", "-0.5", "-r", "0.01", "vcan0", "5", out)
+        self.assertIn("10 samples at 200000 Hz in 4 blocks", r.stderr)
+        self.assertIn("dropped a block: block 1: record 4, not 5", r.stderr)
+        self.assertEqual(self.args_of("isotprecv")[0],
+                         ["-s", "701", "-d", "700", "-l", "-L", "72:64:1", "-m", "F6", "vcan0"])
+        sent = self.args_of("cansend")
+        self.assertEqual(len(sent), 1)
+        c = gf.decode("FeCommand", bytes.fromhex(sent[0][1].split("##")[1][1:]))
+        self.assertEqual((c["code"], c["arg_u8"], c["seq"]), ("StartCapture", 5, 0))
+        self.assertEqual((c["arg0"], c["arg1"], c["arg2"]), (2.5, -0.5, ref.f32(0.01)))
+        with open(out) as f:
+            text = f.read().splitlines()
+        self.assertIn("# samples=10", text)
+        self.assertIn("# release_time_ns=123456789", text)
+        rows = text[text.index("t_s,x_m,y_m") + 1:]
+        self.assertEqual(len(rows), 10)
+        t, x, y = (float(v) for v in rows[3].split(","))
+        self.assertAlmostEqual(t, 3 / 200000.0, places=12)
+        self.assertAlmostEqual(x, ref.f32(3e-7), delta=1e-15)
+        self.assertAlmostEqual(y, ref.f32(-6e-8), delta=1e-15)
+        # the next FeCommand continues the counter
+        self.script("set-loop-gain.sh", "vcan0", "quad", "1", "1")
+        last = self.args_of("cansend")[-1][1]
+        self.assertEqual(gf.decode("FeCommand", bytes.fromhex(last.split("##")[1][1:]))["seq"], 1)
+
+    def test_capture_asks_again_for_a_bad_block(self):
+        samples = [(1e-9 * k, 0.0) for k in range(10)]
+        blocks = record_blocks(9, samples)
+        bad = blocks[2][:-2] + ("00" if blocks[2][-2:] != "00" else "01")  # CRC-32 broken
+        env = self.capture_env([blocks[0], blocks[1], bad, blocks[3]], [blocks[2]])
+        out = os.path.join(self.tmp.name, "rec.csv")
+        r = self.capture(env, "vcan0", "9", out)
+        self.assertIn("block 2: CRC-32 mismatch", r.stderr)
+        sent = [gf.decode("FeCommand", bytes.fromhex(a[1].split("##")[1][1:]))
+                for a in self.args_of("cansend")]
+        self.assertEqual([c["code"] for c in sent], ["StartCapture", "RequestBlocks"])
+        self.assertEqual((sent[1]["arg_u8"], sent[1]["arg0"], sent[1]["arg1"]), (9, 2.0, 1.0))
+        self.assertTrue(os.path.exists(out))
+
+    def test_capture_fails_naming_the_missing_blocks(self):
+        blocks = record_blocks(3, [(0.0, 0.0)] * 20)  # 6 blocks
+        env = self.capture_env([blocks[0], blocks[1], blocks[3], blocks[5]])
+        out = os.path.join(self.tmp.name, "rec.csv")
+        r = self.capture(env, "vcan0", "3", out, rc=1)
+        self.assertIn("record 3: 2 of 6 blocks missing after 3 requests: 2 4", r.stderr)
+        self.assertFalse(os.path.exists(out))
+        codes = [gf.decode("FeCommand", bytes.fromhex(a[1].split("##")[1][1:]))["code"]
+                 for a in self.args_of("cansend")]
+        self.assertEqual(codes, ["StartCapture"] + ["RequestBlocks"] * 6)  # 2 runs x 3
+        r = self.capture(self.capture_env([]), "-t", "0.3", "vcan0", "3", out, rc=1)
+        self.assertIn("no block in 0.3 s", r.stderr)
+
+    def test_capture_bad_arguments(self):
+        env = self.capture_env([])
+        out = os.path.join(self.tmp.name, "rec.csv")
+        for args in ((), ("vcan0", "1"), ("-q", "vcan0", "1", out), ("vcan0", "1", out, "x")):
+            r = self.capture(env, *args, rc=2)
+            self.assertIn("Usage: capture.sh", r.stdout + r.stderr, args)
+        for args in (("vcan0", "0", out), ("vcan0", "256", out), ("vcan0", "x", out),
+                     ("-v", "nan", "vcan0", "1", out)):
+            r = self.capture(env, *args, rc=2)
+            self.assertIn("error:", r.stderr, args)
 
     def test_watch_state(self):
         r = self.script("watch-state.sh", "-n", "8", "vcan0")

@@ -23,11 +23,13 @@ check_iface() {
         echo "${0##*/}: warning: no network interface $1 (ip link add dev $1 type vcan)" >&2
 }
 
+# seq_file KEY: where the last sequence number sent for KEY (an interface) is kept.
+seq_file() { echo "${GYRO_DIAG_STATE:-${XDG_RUNTIME_DIR:-/tmp}}/gyro-hil-cmd-seq.$1"; }
+
 next_seq() {
     if [[ -n ${SEQ:-} ]]; then echo "$SEQ"; return; fi
-    local dir=${GYRO_DIAG_STATE:-${XDG_RUNTIME_DIR:-/tmp}} n=0
-    local f="$dir/gyro-hil-cmd-seq.$1"
-    local last=""
+    local n=0 f last=""
+    f=$(seq_file "$1")
     [[ -r $f ]] && last=$(<"$f")
     [[ $last =~ ^[0-9]+$ ]] && n=$(( (10#$last + 1) % 256 ))
     echo "$n" >"$f" 2>/dev/null || true
@@ -41,6 +43,19 @@ send_command() {
     check_iface "$iface"
     local frame
     frame=$("$PYTHON" "$DIAG_DIR/frame.py" "$cmd" --seq "$(next_seq "$iface")" \
+        "${CONFIG_ARGS[@]}" "$@") || exit 2
+    echo "cansend $iface $frame" >&2
+    cansend "$iface" "$frame"
+}
+
+# send_fe_command IFACE COMMAND [frame.py args...]: an FeCommand (front-end mode,
+# docs/frontend.md §4); its sequence numbers count apart from the Commands'.
+send_fe_command() {
+    local iface=$1 cmd=$2; shift 2
+    need cansend
+    check_iface "$iface"
+    local frame
+    frame=$("$PYTHON" "$DIAG_DIR/frame.py" "$cmd" --seq "$(next_seq "fe.$iface")" \
         "${CONFIG_ARGS[@]}" "$@") || exit 2
     echo "cansend $iface $frame" >&2
     cansend "$iface" "$frame"
@@ -62,6 +77,7 @@ watch_frames() {
         esac
     done
     shift $((OPTIND - 1))
+    (( $# <= 1 )) || { usage; exit 2; }
     local iface=${1:-vcan0}
     need candump
     check_iface "$iface"

@@ -35,22 +35,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import gyroframes as gf  # noqa: E402
 
 
-def protect_negative_numbers(argv: list) -> list:
-    """argparse takes "-1.5e6" for an option (its number pattern has no exponent): a
-    leading space keeps such a number an argument, and float() ignores it."""
-    out = []
-    for t in argv:
-        try:
-            float(t)
-            is_number = t.startswith("-")
-        except ValueError:
-            is_number = False
-        out.append(" " + t if is_number else t)
-    return out
-
-
 def main(argv=None) -> int:
-    argv = protect_negative_numbers(sys.argv[1:] if argv is None else list(argv))
+    argv = gf.protect_negative_numbers(sys.argv[1:] if argv is None else list(argv))
     p = argparse.ArgumentParser(prog="frame.py", description=__doc__.split("\n")[0])
     p.add_argument("command", nargs="?", help="command name or code 1..7")
     p.add_argument("--seq", type=int, default=0, help="sequence counter 0..255")

@@ -402,3 +402,17 @@ def cansend_text(can_id: int, data: bytes, extended: bool = False, brs: bool = T
     """The frame as cansend takes it (and candump -L prints it): e.g. 050##1<HEX>."""
     ident = f"{can_id:08X}" if extended else f"{can_id:03X}"
     return f"{ident}##{1 if brs else 0}{data.hex().upper()}"
+
+
+def protect_negative_numbers(argv: list) -> list:
+    """argparse takes "-1.5e6" for an option (its number pattern has no exponent): a
+    leading space keeps such a number an argument, and float() ignores it."""
+    out = []
+    for t in argv:
+        try:
+            float(t)
+            is_number = t.startswith("-")
+        except ValueError:
+            is_number = False
+        out.append(" " + t if is_number else t)
+    return out
