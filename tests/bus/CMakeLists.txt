@@ -5,7 +5,7 @@
 # test_socketcan stays its own (the vcan tier runs it inside the VM,
 # tests/vcan/CMakeLists.txt: $<TARGET_FILE:test_socketcan>).
 add_executable(test_bus
-  test_can_frame.cpp test_codec.cpp test_bus_config.cpp test_sequence.cpp
+  test_can_frame.cpp test_codec.cpp test_codec_frontend.cpp test_bus_config.cpp test_sequence.cpp
   test_candump.cpp test_cannelloni.cpp test_udp_bus.cpp test_bitrate.cpp test_lockstep.cpp
   test_isotp.cpp test_record_transfer.cpp test_message_channel.cpp test_isotp_socket.cpp)
 target_link_libraries(test_bus PRIVATE gyro_bus GTest::gtest_main)
