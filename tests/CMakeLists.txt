@@ -146,6 +146,18 @@ add_test(NAME latency_smoke COMMAND ${EXPECT} --timeout 110
          --stdout "latency: PASS"
          -- $<TARGET_FILE:gyro-hil> latency --period-us 200 --seconds 1 --out ${CMAKE_CURRENT_BINARY_DIR}/latency)
 set_tests_properties(latency_smoke PROPERTIES LABELS latency TIMEOUT 120)
+# Front-end mode against an independent front end written from docs/frontend.md alone
+# (tests/frontend_py): its offline checks, and gyro-rt calibrating, trimming and
+# operating it over the UDP bus in lockstep (identified h and alpha, the trim's residual
+# and the angle against the front end's truth; both exit codes; a hang fails).
+add_test(NAME frontend_py_offline COMMAND ${EXPECT} --timeout 110 --stdout "^OK"
+         -- /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/frontend_py/test_independent_frontend.py)
+set_tests_properties(frontend_py_offline PROPERTIES LABELS unit TIMEOUT 120)
+add_test(NAME frontend_py_gyro_rt COMMAND ${EXPECT} --timeout 290 --stdout "^frontend_gyro_rt: PASS"
+         -- /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/frontend_py/run_gyro_rt_frontend.py
+         $<TARGET_FILE:gyro-rt> ${PROJECT_SOURCE_DIR}/config/gyro-hil.toml
+         ${CMAKE_CURRENT_BINARY_DIR}/frontend_py)
+set_tests_properties(frontend_py_gyro_rt PROPERTIES LABELS process TIMEOUT 300)
 # Reliability: libFuzzer targets and the sanitized re-run of the unit and process
 # tests, each in its own nested build tree (the nested builds do not add these two tests).
 add_subdirectory(fuzz)

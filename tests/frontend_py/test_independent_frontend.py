@@ -383,6 +383,8 @@ class Lockstep(unittest.TestCase):
                 node.seq += 1
                 node.send_telemetry()
         runner.join(1)
+        runner.bus.sock.close()
+        node.bus.sock.close()
         self.assertIsNone(runner.error)
         self.assertEqual(sorted(runner.blocks), [0, 1, 2, 3, 4])  # 800 samples: 4 blocks
         self.assertEqual(len(runner.blocks[1]), 2)
@@ -396,4 +398,5 @@ class Lockstep(unittest.TestCase):
 
 
 if __name__ == "__main__":
-    unittest.main()
+    result = unittest.main(exit=False, testRunner=unittest.TextTestRunner(stream=sys.stdout)).result
+    sys.exit(0 if result.wasSuccessful() else 1)
