@@ -69,3 +69,28 @@ TEST(Electrostatics, ForceIsGradientOfEnergy) {
     EXPECT_NEAR((W(q + dq) - W(q - dq)) / (2 * h), F[j], 1e-6 * F.norm());
   }
 }
+
+// The front ends' read-out: the model's capacitances in fF, rounded to the quantum, and a
+// deflection beyond 0.999 d (or a non-finite one) clipped and flagged.
+TEST(Electrostatics, MeasuredCapacitancesQuantiseAndClip) {
+  const ElectrodeGeometry el;
+  const Eigen::Vector2d q(0.3e-6, -0.2e-6);
+  bool clipped = true;
+  const auto exact = measured_capacitances_fF(el, q, 0, clipped);
+  EXPECT_FALSE(clipped);
+  const auto C = capacitances(el, q);
+  for (std::size_t k = 0; k < 8; ++k) EXPECT_NEAR(exact[k], C[k] * 1e15, 1e-12 * exact[k]);
+  const auto rounded = measured_capacitances_fF(el, q, 1e-3, clipped);
+  for (std::size_t k = 0; k < 8; ++k) {
+    EXPECT_LE(std::abs(rounded[k] - exact[k]), 0.5e-3 + 1e-12);
+    EXPECT_NEAR(std::remainder(rounded[k], 1e-3), 0.0, 1e-9);
+  }
+  const auto far = measured_capacitances_fF(el, Eigen::Vector2d(5e-6, 0), 0, clipped);
+  EXPECT_TRUE(clipped);
+  std::array<double, 8> far_F{};
+  for (std::size_t k = 0; k < 8; ++k) far_F[k] = far[k] * 1e-15;
+  EXPECT_NEAR(deflection_from_capacitances(el, far_F).x(), 0.999 * el.d_m, 1e-15);
+  const auto nan = measured_capacitances_fF(el, Eigen::Vector2d(std::nan(""), 0), 0, clipped);
+  EXPECT_TRUE(clipped);
+  for (double c : nan) EXPECT_TRUE(std::isfinite(c));
+}

@@ -47,7 +47,7 @@ Emulator::Emulator(const EmulatorConfig& cfg)
   // Clamped below 2^64: a finite but huge deadline (1e300 s) is "never", not UB (fuzz_config).
   deadline_periods_ = static_cast<std::uint64_t>(
       std::min(1.8e19, std::max(1.0, std::ceil(o.deadline_s / o.period_wall_s() - 1e-9))));
-  plant_.emplace(dev_, rot_);
+  plant_.emplace(dev_, rot_.profile());
   u_ << o.x0_m, 0, 0, 0;
 }
 
@@ -57,7 +57,7 @@ std::uint64_t Emulator::device_time_ns() const {
 }
 
 double Emulator::ideal_angle_rad() const {
-  return -(angle_offset_rad_ + rot_.integral(device_time_s()));
+  return rot_.ideal_angle(device_time_s());
 }
 
 void Emulator::event(const std::string& s) {
@@ -87,25 +87,19 @@ void Emulator::produce_sample() {
   Eigen::Vector2d q = u_.head<2>();
   if (sigma > 0) q += sigma * Eigen::Vector2d(normal_(noise_rng_), normal_(noise_rng_));
   std::uint16_t bits = at_stop_ ? kSamplePullIn : 0;
-  const double lim = 0.999 * el.d_m;
-  for (int i = 0; i < 2; ++i) {
-    if (!(std::abs(q[i]) < lim)) {
-      q[i] = std::isfinite(q[i]) ? std::clamp(q[i], -lim, lim) : 0.0;
-      bits |= bus::kSampleOverrange;
-    }
-  }
-  const std::array<double, 8> C = capacitances(el, q);
+  bool clipped = false;
+  const std::array<double, 8> C_fF =
+      measured_capacitances_fF(el, q, cfg_.emulator.capacitance_quantum_fF, clipped);
+  if (clipped) bits |= bus::kSampleOverrange;
   const bus::BusConfig& b = cfg_.bus;
   // The wire carries int32 counts of capacitance_lsb_fF about capacitance_offset_fF.
   const double lo = b.capacitance_offset_fF + (std::numeric_limits<std::int32_t>::min() + 1.0) * b.capacitance_lsb_fF;
   const double hi = b.capacitance_offset_fF + (std::numeric_limits<std::int32_t>::max() - 1.0) * b.capacitance_lsb_fF;
-  const double quantum = cfg_.emulator.capacitance_quantum_fF;
   bus::CapacitanceSample s;
   s.seq = last_seq_;
   s.device_time_ns = device_time_ns();
   for (std::size_t k = 0; k < 8; ++k) {
-    double c = C[k] * 1e15;
-    if (quantum > 0) c = std::nearbyint(c / quantum) * quantum;
+    double c = C_fF[k];
     if (!(c >= lo && c <= hi)) {
       c = std::isfinite(c) ? std::clamp(c, lo, hi) : hi;
       bits |= bus::kSampleOverrange;
@@ -362,45 +356,19 @@ void Emulator::advance_one_period() {
 }
 
 void Emulator::rebuild_plant() {
-  plant_.emplace(dev_, rot_, plant_->options());
+  plant_.emplace(dev_, rot_.profile(), plant_->options());
   integ_.reset();
 }
 
 bool Emulator::set_rotation(const RotationProfile& rot) {
-  const double t = device_time_s();
-  const double dW = rot.rate(t) - rot_.rate(t);
-  angle_offset_rad_ += rot_.integral(t) - rot.integral(t);
-  rot_ = rot;
+  const double dW = rot_.change(rot, device_time_s());
   rebuild_plant();
-  // A step in Omega keeps the inertial velocity: the rotating-frame velocity jumps by
-  // -dOmega J q (the integral of the Euler term over the step).
-  if (plant_->options().full_kinematics) {
-    u_[2] -= dW * -u_[1];
-    u_[3] -= dW * u_[0];
-  }
+  keep_inertial_velocity(u_, dW, plant_->options().full_kinematics);
   return true;
 }
 
 bool Emulator::add_perturbation(double dh_rel, double dalpha) {
-  if (!std::isfinite(dh_rel) || !std::isfinite(dalpha)) return false;
-  DeviceParams p = dev_;
-  const double dh = dh_rel * p.kn_N_per_m;
-  // Sum of two anisoelastic matrices is anisoelastic: add in the (xi2, xi3) plane.
-  const double c = p.perturb_h_N_per_m * std::cos(2 * p.perturb_alpha_rad) + dh * std::cos(2 * dalpha);
-  const double s = p.perturb_h_N_per_m * std::sin(2 * p.perturb_alpha_rad) + dh * std::sin(2 * dalpha);
-  p.perturb_h_N_per_m = std::hypot(c, s);
-  p.perturb_alpha_rad = 0.5 * std::atan2(s, c);
-  // Refuse what leaves a principal stiffness <= 0 (the device would not be a resonator).
-  const Eigen::Matrix2d K = p.K(0.0);
-  const Eigen::Matrix2d Ks = 0.5 * (K + K.transpose());
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(Ks);
-  if (!(es.eigenvalues().minCoeff() > 0)) return false;
-  try {
-    p.validate();
-  } catch (const std::invalid_argument&) {
-    return false;
-  }
-  dev_ = p;
+  if (!add_anisoelastic_perturbation(dev_, dh_rel, dalpha)) return false;
   rebuild_plant();
   return true;
 }

@@ -60,6 +60,27 @@ Eigen::Matrix2d DeviceParams::K(double t_s) const {
 
 Eigen::Matrix2d DeviceParams::D() const { return damping_matrix(tau1_s, tau2_s, theta_tau_rad); }
 
+bool add_anisoelastic_perturbation(DeviceParams& p, double dh_rel, double dalpha) {
+  if (!std::isfinite(dh_rel) || !std::isfinite(dalpha)) return false;
+  DeviceParams q = p;
+  const double dh = dh_rel * q.kn_N_per_m;
+  const double c = q.perturb_h_N_per_m * std::cos(2 * q.perturb_alpha_rad) + dh * std::cos(2 * dalpha);
+  const double s = q.perturb_h_N_per_m * std::sin(2 * q.perturb_alpha_rad) + dh * std::sin(2 * dalpha);
+  q.perturb_h_N_per_m = std::hypot(c, s);
+  q.perturb_alpha_rad = 0.5 * std::atan2(s, c);
+  const Eigen::Matrix2d K = q.K(0.0);
+  const Eigen::Matrix2d Ks = 0.5 * (K + K.transpose());
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(Ks);
+  if (!(es.eigenvalues().minCoeff() > 0)) return false;
+  try {
+    q.validate();
+  } catch (const std::invalid_argument&) {
+    return false;
+  }
+  p = q;
+  return true;
+}
+
 void DeviceParams::validate() const {
   require(finite(m_kg) && m_kg > 0, "m_kg", "mass must be finite and > 0");
   require(finite(kn_N_per_m) && kn_N_per_m > 0, "kn_N_per_m", "stiffness must be finite and > 0");

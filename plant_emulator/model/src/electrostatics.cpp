@@ -1,5 +1,8 @@
 #include "gyro/model/electrostatics.hpp"
 
+#include <algorithm>
+#include <cmath>
+
 namespace gyro {
 
 ElectrodeVoltages electrode_voltages(const DriveVoltages& v) {
@@ -17,6 +20,24 @@ std::array<double, 8> capacitances(const ElectrodeGeometry& el, const Eigen::Vec
           e * (g - N * y) / (d + x), e * (g + N * y) / (d + x),
           e * (g - N * x) / (d - y), e * (g + N * x) / (d - y),
           e * (g - N * x) / (d + y), e * (g + N * x) / (d + y)};
+}
+
+std::array<double, 8> measured_capacitances_fF(const ElectrodeGeometry& el, Eigen::Vector2d q,
+                                               double quantum_fF, bool& clipped) {
+  clipped = false;
+  const double lim = 0.999 * el.d_m;
+  for (int i = 0; i < 2; ++i) {
+    if (!(std::abs(q[i]) < lim)) {
+      q[i] = std::isfinite(q[i]) ? std::clamp(q[i], -lim, lim) : 0.0;
+      clipped = true;
+    }
+  }
+  std::array<double, 8> C = capacitances(el, q);
+  for (double& c : C) {
+    c *= 1e15;
+    if (quantum_fF > 0) c = std::nearbyint(c / quantum_fF) * quantum_fF;
+  }
+  return C;
 }
 
 Eigen::Vector2d deflection_from_capacitances(const ElectrodeGeometry& el,

@@ -189,8 +189,7 @@ class Emulator {
   double dt_;
   std::uint64_t deadline_periods_;
   DeviceParams dev_;
-  RotationProfile rot_;
-  double angle_offset_rad_ = 0;  // integral of earlier profiles, minus the new one's
+  RotationHistory rot_;  // the profile, across SetRotationProfile changes
   std::optional<Plant> plant_;
   Integrator integ_;
   State u_ = State::Zero();

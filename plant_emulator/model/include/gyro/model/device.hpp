@@ -75,4 +75,10 @@ DeviceParams paper_device(double h_rel = 0.0, double alpha_deg = 0.0);
 // The anisoelastic part h*[[cos2a, sin2a],[sin2a,-cos2a]] (eq. 11).
 Eigen::Matrix2d anisoelastic(double h, double alpha_rad);
 
+// Adds a further in-run anisoelastic perturbation of delta_h_rel * kn at delta_alpha to
+// p's (the sum of two anisoelastic matrices is one: added in the (xi2, xi3) plane).  False,
+// and p unchanged, when an argument is not finite or a principal stiffness would not stay
+// > 0 (the device would not be a resonator).  The emulators' AddPerturbation command.
+bool add_anisoelastic_perturbation(DeviceParams& p, double delta_h_rel, double delta_alpha_rad);
+
 }  // namespace gyro

@@ -33,6 +33,14 @@ ElectrodeVoltages electrode_voltages(const DriveVoltages& v);
 // Electrode capacitances (F) at deflection q: {x1..x4, y1..y4}.  What a front end measures.
 std::array<double, 8> capacitances(const ElectrodeGeometry& el, const Eigen::Vector2d& q_m);
 
+// What a C/V front end reads: the capacitances (fF) at a deflection q_m that already
+// carries the read-out noise, the deflection clipped just inside the gap (0.999 d, a
+// finite stand-in for a non-finite one) and each value rounded to quantum_fF (0: not
+// rounded).  `clipped` is set when a channel clipped.  Real-time safe.  The sample-mode
+// emulator puts these on the bus, the front-end board demodulates them.
+std::array<double, 8> measured_capacitances_fF(const ElectrodeGeometry& el, Eigen::Vector2d q_m,
+                                               double quantum_fF, bool& clipped);
+
 // Inverse of the capacitance model for a front end: x from the x electrodes' differential
 // (C_x1 + C_x2 vs C_x3 + C_x4), y likewise.  Exact for the model above.
 Eigen::Vector2d deflection_from_capacitances(const ElectrodeGeometry& el,

@@ -85,6 +85,15 @@ inline Eigen::Vector2d acceleration(const MotionCoefficients& c, const FrameRate
   return a;
 }
 
+// A step dW in the frame's rate at an instant keeps the inertial velocity: the
+// rotating-frame velocity jumps by -dW J q (the integral of the Euler term over the
+// step).  With the paper's Coriolis-only model there is no such term.  Real-time safe.
+inline void keep_inertial_velocity(Eigen::Vector4d& u, double dW_rad_per_s, bool full_kinematics) {
+  if (!full_kinematics) return;
+  u[2] += dW_rad_per_s * u[1];
+  u[3] -= dW_rad_per_s * u[0];
+}
+
 // The linear, time-invariant part as a first-order system u' = A u at a constant rate W
 // (no Euler term), with a further linear stiffness K_extra (e.g. the electrodes' at rest,
 // K_e = -dF/dq) folded in.  What the exact propagators exponentiate.

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace gyro {
@@ -35,6 +36,28 @@ class RotationProfile {
 
  private:
   std::vector<RotationTerm> terms_;
+};
+
+// A rotation profile that may be replaced during a run (the emulators' SetRotationProfile):
+// the angle int Omega dt stays continuous across the changes.  Value type.
+class RotationHistory {
+ public:
+  explicit RotationHistory(RotationProfile rot = {}) : rot_(std::move(rot)) {}
+  const RotationProfile& profile() const { return rot_; }
+  // From device time t_s on, the rate follows `rot`.  Returns the step in the rate at t_s
+  // (rad/s), for keep_inertial_velocity (motion.hpp).
+  double change(RotationProfile rot, double t_s) {
+    const double dW = rot.rate(t_s) - rot_.rate(t_s);
+    offset_rad_ += rot_.integral(t_s) - rot.integral(t_s);
+    rot_ = std::move(rot);
+    return dW;
+  }
+  double integral(double t_s) const { return offset_rad_ + rot_.integral(t_s); }
+  double ideal_angle(double t_s) const { return -integral(t_s); }  // eq. (8) over the run
+
+ private:
+  RotationProfile rot_;
+  double offset_rad_ = 0;  // the integral of earlier profiles, minus the current one's
 };
 
 }  // namespace gyro
