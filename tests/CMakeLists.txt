@@ -39,6 +39,7 @@ gyro_test(test_rt_alloc gyro_runner gyro_emulator)
 add_subdirectory(bus)       # one file per drivers/bus source, test_lockstep, test_socketcan
 add_subdirectory(runner)    # one test program per rt/runner source
 add_subdirectory(emulator)  # ... per plant_emulator/emulator source
+add_subdirectory(frontend)  # ... per plant_emulator/frontend source
 gyro_test(test_sanitize_canary)
 add_subdirectory(process_helper)
 if(GYRO_SANITIZE)

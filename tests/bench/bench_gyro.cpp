@@ -15,6 +15,10 @@
 //                             emulator's, and the reference the one-shot must agree with)
 //   BM_Integrate10msSingleAdvance  (context) one RKF78 advance over the whole 10 ms, no
 //                             outputs: what the 1 MHz output grid costs the stepper
+//   BM_FrontEndTick           one FrontEndBoard::tick() (100 inner samples at 200 kHz: plant,
+//                             read-out, PLL, averages, energy and quadrature loops) in Run on
+//                             a device trimmed to h/kn = 1e-3 under 300 rad/s; the counter
+//                             cpu_s_per_device_s is the CPU time per device second
 //
 // The case-(d) voltages and the one-shot's final state go into the JSON context
 // (case_d_*, computed once in main before the runs), so tools/bench/run-bench.sh can give the peer the same voltages and check
@@ -26,6 +30,7 @@
 #include <string>
 #include <vector>
 
+#include "gyro/frontend/board.hpp"
 #include "studies.hpp"
 
 namespace {
@@ -214,6 +219,35 @@ void BM_Integrate10msSingleAdvance(benchmark::State& st) {
 BENCHMARK(BM_Integrate10msSingleAdvance)->Unit(benchmark::kMillisecond);
 
 }  // namespace
+
+// The front-end emulator's hot path: what gyro-emulator in front-end mode spends per tick.
+void BM_FrontEndTick(benchmark::State& st) {
+  fe::FrontEndBoardConfig c;
+  c.device = gyro::paper_device(0.001, 30);
+  c.device.set_Q(1e4);
+  c.rotation = RotationProfile::constant(300);
+  fe::FrontEndBoard b(c);
+  const double V = 3, m = c.device.m_kg;
+  b.set_dc_voltages({V, V, V, V, V, V, V, V});
+  b.set_mode(fe::Mode::Hold);
+  const double G = feedback_force_map(c.device.el, DriveVoltages{V, 0, 0, 0, 0, 0})(0, 0);
+  const double w = b.omega_eff_rad_s(), bw = 2 * kPi * 200, bwq = 2 * kPi * 500;
+  b.set_pll(w / (2 * kPi), 200);
+  b.set_energy_loop(1e-7, bw * 2 * m * w / G, bw * bw * 2 * m * w / (4 * G));
+  b.set_quad_loop(true, bwq * m * w / G, bwq * bwq * m * w / (4 * G));
+  b.set_mode(fe::Mode::Run);
+  for (int i = 0; i < 40; ++i) b.tick();  // the pattern built and locked
+  fe::Telemetry t;
+  for (auto _ : st) {
+    t = b.tick();
+    benchmark::DoNotOptimize(t);
+  }
+  if (!(t.status & fe::kStatusPllLocked)) st.SkipWithError("the PLL is not locked");
+  st.counters["inner_samples"] = b.inner_per_tick();
+  st.counters["cpu_s_per_device_s"] = benchmark::Counter(1.0 / c.loop_rate_Hz,
+      benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_FrontEndTick)->Unit(benchmark::kMicrosecond);
 
 int main(int argc, char** argv) {
   // The voltages the peer must use (exact decimal round trip).

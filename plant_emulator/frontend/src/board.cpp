@@ -1,0 +1,366 @@
+#include "gyro/frontend/board.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#include "gyro/model/electrostatics.hpp"
+
+namespace gyro::fe {
+
+namespace {
+
+void require(bool ok, const char* what) {
+  if (!ok) throw std::invalid_argument(std::string("front-end board: ") + what);
+}
+
+bool finite_pos(double v) { return std::isfinite(v) && v > 0; }
+
+// inner_rate / loop_rate, which must be a whole number.
+int whole_ratio(const FrontEndBoardConfig& c) {
+  require(finite_pos(c.inner_rate_Hz) && finite_pos(c.loop_rate_Hz), "inner_rate_Hz and loop_rate_Hz must be > 0");
+  const double r = c.inner_rate_Hz / c.loop_rate_Hz;
+  const double n = std::round(r);
+  require(n >= 1 && n <= 1e6 && std::abs(r - n) <= 1e-9 * r,
+          "inner_rate_Hz / loop_rate_Hz must be a whole number of inner samples (1 .. 1e6)");
+  return static_cast<int>(n);
+}
+
+const FrontEndBoardConfig& checked(const FrontEndBoardConfig& c) {
+  require(std::isfinite(c.noise_m) && c.noise_m >= 0, "noise_m must be >= 0");
+  require(std::isfinite(c.capacitance_quantum_fF) && c.capacitance_quantum_fF >= 0,
+          "capacitance_quantum_fF must be >= 0");
+  require(finite_pos(c.voltage_limit_V), "voltage_limit_V must be > 0");
+  require(finite_pos(c.u_E_limit_V) && finite_pos(c.u_Q_limit_V_per_m), "the loops' effort limits must be > 0");
+  require(c.u0.allFinite() && std::abs(c.u0[0]) < c.device.el.d_m && std::abs(c.u0[1]) < c.device.el.d_m,
+          "the initial state must be finite and inside the gap");
+  require(std::isfinite(c.pll_centre_Hz) && c.pll_centre_Hz >= 0, "pll_centre_Hz must be >= 0");
+  return c;
+}
+
+}  // namespace
+
+const char* to_string(Mode m) {
+  switch (m) {
+    case Mode::Safe: return "safe";
+    case Mode::Hold: return "hold";
+    case Mode::Run: return "run";
+    case Mode::Capture: return "capture";
+  }
+  return "?";
+}
+
+double FrontEndBoard::PiLoop::update(double error, double dt_s, double limit) {
+  const double u = kp * error + integral;
+  saturated = std::abs(u) > limit;
+  // Conditional integration: while clamped, only an error that brings u back counts.
+  if (!saturated || ki * error * u < 0) integral += ki * error * dt_s;
+  return std::clamp(u, -limit, limit);
+}
+
+FrontEndBoard::FrontEndBoard(const FrontEndBoardConfig& cfg)
+    : cfg_(checked(cfg)),
+      inner_per_tick_(whole_ratio(cfg)),
+      dt_s_(1.0 / cfg.inner_rate_Hz),
+      dev_(cfg.device),
+      rot_(cfg.rotation),
+      plant_(dev_, rot_.profile()),
+      integ_(cfg.integrator),
+      u_(cfg.u0),
+      demod_(cfg.inner_rate_Hz, cfg.pll_min_centre_Hz, cfg.demod),
+      capture_(cfg.inner_rate_Hz, cfg.max_record_s),
+      rng_(cfg.seed) {
+  require(capture_.set_timing(cfg.capture), "capture timing: each in [0, 10] s, settle >= one inner sample");
+  const double centre = cfg.pll_centre_Hz > 0 ? cfg.pll_centre_Hz : dev_.natural_frequency_Hz();
+  require(demod_.set_pll(centre, cfg.pll_bandwidth_Hz),
+          "PLL: centre within [pll_min_centre_Hz, inner_rate/8], bandwidth in (0, centre/20]");
+  truth_angle_.reset(true_orbit().phi_rad);
+}
+
+std::uint64_t FrontEndBoard::device_time_ns() const {
+  return static_cast<std::uint64_t>(std::llround(static_cast<double>(k_) * 1e9 / cfg_.inner_rate_Hz));
+}
+
+Telemetry FrontEndBoard::tick() {
+  demod_.start_tick();
+  tick_clipped_ = tick_pull_in_ = tick_E_sat_ = tick_Q_sat_ = false;
+  for (int i = 0; i < inner_per_tick_; ++i) inner_sample();
+  demod_.finish_tick();
+  ++stats_.ticks;
+  truth_angle_.update(true_orbit().phi_rad);
+  const Averaged& a = demod_.averaged();
+  Telemetry t;
+  t.tick = stats_.ticks;
+  t.status = status_bits();
+  t.device_time_ns = device_time_ns();
+  t.Cx_m = a.Cx_m;
+  t.Sx_m = a.Sx_m;
+  t.Cy_m = a.Cy_m;
+  t.Sy_m = a.Sy_m;
+  t.omega_rad_s = demod_.omega_rad_s();
+  t.u_E_V = u_E_;
+  t.u_Q_V_per_m = u_Q_;
+  t.mode = mode();
+  t.capture_phase = capture_.phase();
+  t.record_id = capture_.record_id();
+  refused_pending_ = false;  // shown for one tick
+  return t;
+}
+
+std::uint16_t FrontEndBoard::status_bits() const {
+  std::uint16_t s = 0;
+  if (tick_clipped_) s |= kStatusClipped;
+  if (tripped_) s |= kStatusDeadline;
+  if (tick_pull_in_) s |= kStatusPullIn;
+  if (demod_.locked()) s |= kStatusPllLocked;
+  if (tick_E_sat_) s |= kStatusEnergySaturated;
+  if (tick_Q_sat_) s |= kStatusQuadSaturated;
+  if (refused_pending_) s |= kStatusRefused;
+  if (capture_.ready()) s |= kStatusRecordReady;
+  return s;
+}
+
+void FrontEndBoard::inner_sample() {
+  advance_plant();
+  ++k_;
+  ++stats_.inner_samples;
+  const Eigen::Vector2d q = read_out();
+  const Averaged& a = demod_.update(q.x(), q.y());
+  next_voltages(q, a);
+}
+
+void FrontEndBoard::advance_plant() {
+  PlantInput in;
+  in.V = applied_;
+  const StepStatus st = integ_.advance(plant_, u_, device_time_s(), dt_s_, in);
+  if (st == StepStatus::PullIn) {
+    // The mass hits the electrode stop: held just inside the gap, at rest (as the
+    // sample-mode emulator does).
+    if (!at_stop_) ++stats_.pull_ins;
+    at_stop_ = true;
+    const double lim = 0.99 * dev_.el.d_m;
+    for (int i = 0; i < 2; ++i) u_[i] = std::isfinite(u_[i]) ? std::clamp(u_[i], -lim, lim) : 0.0;
+    u_[2] = u_[3] = 0;
+    integ_.reset();
+  } else if (st == StepStatus::NonFinite) {
+    ++stats_.integrator_errors;
+    u_.setZero();
+    at_stop_ = false;
+    integ_.reset();
+  } else {
+    at_stop_ = false;
+  }
+  tick_pull_in_ = tick_pull_in_ || at_stop_;
+}
+
+Eigen::Vector2d FrontEndBoard::read_out() {
+  Eigen::Vector2d q = u_.head<2>();
+  if (cfg_.noise_m > 0) q += cfg_.noise_m * Eigen::Vector2d(normal_(rng_), normal_(rng_));
+  bool clipped = false;
+  std::array<double, 8> C = measured_capacitances_fF(dev_.el, q, cfg_.capacitance_quantum_fF, clipped);
+  if (clipped) {
+    tick_clipped_ = true;
+    ++stats_.clipped_samples;
+  }
+  for (double& c : C) c *= 1e-15;
+  return deflection_from_capacitances(dev_.el, C);
+}
+
+void FrontEndBoard::next_voltages(const Eigen::Vector2d& q, const Averaged& a) {
+  double fraction = 0;
+  if (capture_.active()) fraction = capture_.step(q.x(), q.y(), device_time_ns());
+  Eigen::Vector2d v_fb = Eigen::Vector2d::Zero();
+  if (mode_ == Mode::Run && !capture_.active() && !tripped_) {
+    v_fb = loop_feedback(a);
+  } else {
+    u_E_ = u_Q_ = 0;
+  }
+  apply(v_fb, fraction);
+}
+
+// The loops' efforts and their force synthesis (see the header).  Real-time safe.
+Eigen::Vector2d FrontEndBoard::loop_feedback(const Averaged& a) {
+  const double E = a.E_m2;
+  u_E_ = u_Q_ = 0;
+  if (!(E > 0)) return Eigen::Vector2d::Zero();
+  // n along theta = 1/2 atan2(S, R) by the half-angle formulas (no atan2 per sample).
+  const double r = std::sqrt(a.R_m2 * a.R_m2 + a.S_m2 * a.S_m2);
+  double cn = 1, sn = 0;
+  if (r > 1e-12 * E) {
+    const double c2 = a.R_m2 / r;
+    cn = std::sqrt(std::max(0.0, 0.5 * (1 + c2)));
+    sn = std::copysign(std::sqrt(std::max(0.0, 0.5 * (1 - c2))), a.S_m2);
+  }
+  if (cn * a.Cx_m + sn * a.Cy_m < 0) {  // the PLL locked at pi: n along (Cx, Cy)
+    cn = -cn;
+    sn = -sn;
+  }
+  if (a_ref_m_ > 0) {
+    u_E_ = energy_.update(a_ref_m_ - std::sqrt(E), dt_s_, cfg_.u_E_limit_V);
+    tick_E_sat_ = tick_E_sat_ || energy_.saturated;
+  }
+  if (quad_on_ && demod_.has_signal()) {
+    u_Q_ = quad_.update(-a.Q_m2 / E, dt_s_, cfg_.u_Q_limit_V_per_m);
+    tick_Q_sat_ = tick_Q_sat_ || quad_.saturated;
+  }
+  const double cm = demod_.cos_mid(), sm = demod_.sin_mid();
+  const double p = (cn * a.Cx_m + sn * a.Cy_m) * cm + (cn * a.Sx_m + sn * a.Sy_m) * sm;
+  const double along = -u_E_ * sm, across = u_Q_ * p;
+  return {along * cn - across * sn, along * sn + across * cn};
+}
+
+// The electrode voltages for the next interval.  Real-time safe.
+void FrontEndBoard::apply(const Eigen::Vector2d& v_fb, double fraction) {
+  if (tripped_ || mode() == Mode::Safe) {
+    applied_ = ElectrodeVoltages{};
+    return;
+  }
+  std::array<double, 8> V = dc_;
+  static constexpr std::array<double, 4> kSign{1, 1, -1, -1};
+  for (std::size_t k = 0; k < 4; ++k) {
+    V[k] += kSign[k] * v_fb.x();
+    V[4 + k] += kSign[k] * v_fb.y();
+  }
+  if (fraction > 0 && defl_V_ > 0) {
+    // docs/frontend.md §5: the pair that pulls towards the axis, force ~ V^2 ~ fraction.
+    const double c = std::cos(defl_axis_rad_), s = std::sin(defl_axis_rad_);
+    const double vx = defl_V_ * std::sqrt(fraction * std::abs(c));
+    const double vy = defl_V_ * std::sqrt(fraction * std::abs(s));
+    const std::size_t ix = c >= 0 ? 0 : 2, iy = s >= 0 ? 4 : 6;
+    V[ix] += vx;
+    V[ix + 1] += vx;
+    V[iy] += vy;
+    V[iy + 1] += vy;
+  }
+  const double lim = cfg_.voltage_limit_V;
+  for (std::size_t k = 0; k < 8; ++k) {
+    if (std::abs(V[k]) > lim) {
+      V[k] = std::clamp(V[k], -lim, lim);
+      ++stats_.voltages_clamped;
+    }
+    (k < 4 ? applied_.Vx[k] : applied_.Vy[k - 4]) = V[k];
+  }
+}
+
+// --- settings ----------------------------------------------------------------------------
+
+bool FrontEndBoard::refuse() {
+  refused_pending_ = true;
+  ++stats_.refused;
+  return false;
+}
+
+void FrontEndBoard::enter_run() {
+  energy_.integral = 0;
+  quad_.integral = 0;
+}
+
+bool FrontEndBoard::set_mode(Mode m) {
+  if (m != Mode::Safe && m != Mode::Hold && m != Mode::Run) return refuse();
+  const bool was_run = mode() == Mode::Run;
+  capture_.abort();
+  if (m == Mode::Run && !was_run) enter_run();
+  mode_ = m;
+  return true;
+}
+
+bool FrontEndBoard::set_energy_loop(double a_ref, double kp, double ki) {
+  if (!std::isfinite(a_ref) || !std::isfinite(kp) || !std::isfinite(ki)) return refuse();
+  if (!(a_ref >= 0 && a_ref <= 0.5 * dev_.el.d_m) || !(kp >= 0) || !(ki >= 0)) return refuse();
+  a_ref_m_ = a_ref;
+  energy_ = PiLoop{kp, ki, 0, false};
+  return true;
+}
+
+bool FrontEndBoard::set_quad_loop(bool on, double kp, double ki) {
+  if (!std::isfinite(kp) || !std::isfinite(ki) || !(kp >= 0) || !(ki >= 0)) return refuse();
+  quad_on_ = on;
+  quad_ = PiLoop{kp, ki, 0, false};
+  return true;
+}
+
+bool FrontEndBoard::set_pll(double centre_Hz, double bandwidth_Hz) {
+  return demod_.set_pll(centre_Hz, bandwidth_Hz) ? true : refuse();
+}
+
+bool FrontEndBoard::set_capture_timing(double settle_s, double ramp_s, double hold_s) {
+  return capture_.set_timing({settle_s, ramp_s, hold_s}) ? true : refuse();
+}
+
+bool FrontEndBoard::start_capture(std::uint8_t id, double v, double axis, double record_s) {
+  if (id < 1 || !std::isfinite(v) || !std::isfinite(axis)) return refuse();
+  if (!(v >= 0 && v <= cfg_.voltage_limit_V)) return refuse();
+  if (!capture_.start(id, record_s)) return refuse();
+  defl_V_ = v;
+  defl_axis_rad_ = axis;
+  a_ref_m_ = 0;  // §5: the loops are off during and after a capture
+  quad_on_ = false;
+  ++stats_.captures;
+  return true;
+}
+
+bool FrontEndBoard::set_dc_voltages(const std::array<double, 8>& V) {
+  for (double v : V)
+    if (!std::isfinite(v) || std::abs(v) > cfg_.voltage_limit_V) return refuse();
+  dc_ = V;
+  return true;
+}
+
+void FrontEndBoard::record_consumed() {
+  if (!capture_.ready()) return;
+  capture_.consumed();
+  mode_ = Mode::Hold;
+  a_ref_m_ = 0;
+  quad_on_ = false;
+  ++stats_.records;
+}
+
+// --- truth -------------------------------------------------------------------------------
+
+double FrontEndBoard::omega_eff_rad_s() const {
+  const bool driven = !tripped_ && mode() != Mode::Safe;
+  ElectrodeVoltages V;
+  if (driven) {
+    for (std::size_t k = 0; k < 4; ++k) {
+      V.Vx[k] = dc_[k];
+      V.Vy[k] = dc_[4 + k];
+    }
+  }
+  const Eigen::Matrix2d K = dev_.K(device_time_s()) + electrostatic_stiffness_at_rest(dev_.el, V);
+  return std::sqrt(std::max(0.0, 0.5 * K.trace() / dev_.m_kg));
+}
+
+// The orbit from the position and the inertial velocity (in device axes, v + Omega J q):
+// for an isotropic linear device that ellipse is fixed in inertial space, so eq. (4) on it
+// has no twice-per-cycle ripple (on the rotating-frame velocity it has one of about
+// Omega/omega rad).
+Orbit FrontEndBoard::true_orbit() const {
+  const double W = Omega_rad_s();
+  State w = u_;
+  w[2] -= W * u_[1];
+  w[3] += W * u_[0];
+  return orbit(w, omega_eff_rad_s());
+}
+
+double FrontEndBoard::amplitude_m() const { return true_orbit().a_m; }
+
+void FrontEndBoard::rebuild_plant() {
+  plant_ = Plant(dev_, rot_.profile(), plant_.options());
+  integ_.reset();
+}
+
+bool FrontEndBoard::add_perturbation(double dh_rel, double dalpha) {
+  if (!add_anisoelastic_perturbation(dev_, dh_rel, dalpha)) return false;
+  rebuild_plant();
+  return true;
+}
+
+bool FrontEndBoard::set_rotation(const RotationProfile& rot) {
+  const double dW = rot_.change(rot, device_time_s());
+  rebuild_plant();
+  keep_inertial_velocity(u_, dW, plant_.options().full_kinematics);
+  return true;
+}
+
+}  // namespace gyro::fe
