@@ -35,7 +35,7 @@ add_subdirectory(records)
 add_subdirectory(discrepancy)
 add_subdirectory(control)
 add_subdirectory(studies)
-gyro_test(test_rt_alloc gyro_runner gyro_emulator)
+gyro_test(test_rt_alloc gyro_runner gyro_emulator gyro_frontend)
 add_subdirectory(bus)       # one file per drivers/bus source, test_lockstep, test_socketcan
 add_subdirectory(runner)    # one test program per rt/runner source
 add_subdirectory(emulator)  # ... per plant_emulator/emulator source

@@ -1,6 +1,7 @@
 // The real-time paths do not allocate in steady state (ros2_control's rule; README
 // "Reliability"): the runner's cycle() in OPERATE and the emulator's lockstep period
 // (on_frame -> advance -> queue -> pop_output), stepped together over an in-process bus.
+// The front-end board's tick() (plant, read-out, PLL, loops, capture) and its settings.
 // This binary replaces the global operator new to count every heap allocation made while
 // the count is on.  (The identification in CALIBRATE allocates by design, off the loop,
 // and is not counted.)
@@ -12,6 +13,7 @@
 
 #include "gyro/bus/memory_bus.hpp"
 #include "gyro/emulator/emulator.hpp"
+#include "gyro/frontend/board.hpp"
 #include "gyro/runner/runner.hpp"
 
 namespace {
@@ -117,4 +119,38 @@ TEST(RealTime, OperateCycleAndEmulatorPeriodDoNotAllocate) {
   EXPECT_EQ(l.run->counters().periods - periods0, 20000u);
   EXPECT_EQ(l.run->counters().samples - samples0, 20000u);
   EXPECT_EQ(allocations, 0u) << "heap allocations in 20000 OPERATE periods (runner + emulator)";
+}
+
+// The front-end board: ticks in Run with both loops, its settings, and a whole capture
+// (settle .. record into the reserved record, record_consumed) allocate nothing.
+TEST(RealTime, FrontEndBoardTickDoesNotAllocate) {
+  fe::FrontEndBoardConfig c;
+  c.device = paper_device(0.001, 30);
+  c.device.set_Q(1e4);
+  c.rotation = RotationProfile::constant(300);
+  fe::FrontEndBoard b(c);
+  ASSERT_TRUE(b.set_dc_voltages({3, 3, 3, 3, 3, 3, 3, 3}));
+  ASSERT_TRUE(b.set_mode(fe::Mode::Run));
+  b.tick();
+  std::uint64_t allocations = 0;
+  {
+    CountAllocations n;
+    b.set_pll(b.omega_eff_rad_s() / (2 * kPi), 200);
+    b.set_energy_loop(1e-7, 3e6, 2e8);
+    b.set_quad_loop(true, 1e6, 1e8);
+    b.set_mode(fe::Mode::Run);
+    for (int i = 0; i < 200; ++i) b.tick();
+    b.set_mode(fe::Mode::Hold);
+    b.set_dc_voltages({0, 0, 0, 0, 0, 0, 0, 0});
+    b.set_capture_timing(0.5e-3, 1e-3, 0.5e-3);
+    b.start_capture(1, 5, 0, 0.05);
+    for (int i = 0; i < 200 && !b.record_ready(); ++i) b.tick();
+    b.record_consumed();
+    b.set_energy_loop(std::nan(""), 0, 0);  // refused
+    b.tick();
+    allocations = n.count();
+  }
+  EXPECT_EQ(b.stats().records, 1u);
+  EXPECT_EQ(b.stats().refused, 1u);
+  EXPECT_EQ(allocations, 0u) << "heap allocations in the front-end board's ticks and settings";
 }
