@@ -211,35 +211,23 @@ Eigen::Vector2d FrontEndBoard::loop_feedback(const Averaged& a) {
 }
 
 // The electrode voltages for the next interval.  Real-time safe.
-void FrontEndBoard::apply(const Eigen::Vector2d& v_fb, double fraction) {
+void FrontEndBoard::apply(Eigen::Vector2d v, double fraction) {
   if (tripped_ || mode() == Mode::Safe) {
     applied_ = ElectrodeVoltages{};
     return;
   }
-  std::array<double, 8> V = dc_;
+  // docs/frontend.md §5: the capture's deflection v r (cos axis, sin axis) on the
+  // feedback voltages' pattern (the loops are off while it acts).
+  if (fraction > 0) v += defl_V_ * fraction * Eigen::Vector2d(std::cos(defl_axis_rad_), std::sin(defl_axis_rad_));
   static constexpr std::array<double, 4> kSign{1, 1, -1, -1};
-  for (std::size_t k = 0; k < 4; ++k) {
-    V[k] += kSign[k] * v_fb.x();
-    V[4 + k] += kSign[k] * v_fb.y();
-  }
-  if (fraction > 0 && defl_V_ > 0) {
-    // docs/frontend.md §5: the pair that pulls towards the axis, force ~ V^2 ~ fraction.
-    const double c = std::cos(defl_axis_rad_), s = std::sin(defl_axis_rad_);
-    const double vx = defl_V_ * std::sqrt(fraction * std::abs(c));
-    const double vy = defl_V_ * std::sqrt(fraction * std::abs(s));
-    const std::size_t ix = c >= 0 ? 0 : 2, iy = s >= 0 ? 4 : 6;
-    V[ix] += vx;
-    V[ix + 1] += vx;
-    V[iy] += vy;
-    V[iy + 1] += vy;
-  }
   const double lim = cfg_.voltage_limit_V;
   for (std::size_t k = 0; k < 8; ++k) {
-    if (std::abs(V[k]) > lim) {
-      V[k] = std::clamp(V[k], -lim, lim);
+    double V = dc_[k] + kSign[k % 4] * (k < 4 ? v.x() : v.y());
+    if (std::abs(V) > lim) {
+      V = std::clamp(V, -lim, lim);
       ++stats_.voltages_clamped;
     }
-    (k < 4 ? applied_.Vx[k] : applied_.Vy[k - 4]) = V[k];
+    (k < 4 ? applied_.Vx[k] : applied_.Vy[k - 4]) = V;
   }
 }
 

@@ -13,9 +13,11 @@
 //     same read-out as the sample-mode emulator);
 //  3. the demodulator and PLL (demodulator.hpp): Cx, Sx, Cy, Sy and E, Q, R, S, L;
 //  4. the voltages for the next interval, by mode: Safe or a tripped deadline: all 0 V.
-//     Hold: the DC voltages.  Capture: the DC voltages plus the deflection (capture.hpp).
-//     Run: the DC voltages plus the loops' feedback (v_x, v_y) with signs (+, +, -, -)
-//     on electrodes 1..4 of each axis.  Every electrode clamped to +-voltage_limit_V.
+//     Hold: the DC voltages.  Run: the DC voltages plus the loops' feedback (v_x, v_y)
+//     with signs (+, +, -, -) on electrodes 1..4 of each axis.  Capture: the DC voltages
+//     plus the deflection v r (cos axis, sin axis) on the same pattern (capture.hpp gives
+//     r; it needs a bias: at 0 V DC its force is zero).  Every electrode clamped to
+//     +-voltage_limit_V.
 //
 // The loops (Run), docs/frontend.md §4, each a PI with a clamped effort and conditional
 // integration (the integral stops growing while the clamp acts in its direction):
@@ -189,7 +191,7 @@ class FrontEndBoard {
   Eigen::Vector2d read_out();
   void next_voltages(const Eigen::Vector2d& q_m, const Averaged& a);
   Eigen::Vector2d loop_feedback(const Averaged& a);
-  void apply(const Eigen::Vector2d& v_fb_V, double defl_fraction);
+  void apply(Eigen::Vector2d v_V, double defl_fraction);  // v: the loops' (v_x, v_y)
   bool refuse();
   void enter_run();
   void rebuild_plant();
