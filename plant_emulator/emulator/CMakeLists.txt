@@ -1,5 +1,5 @@
 # gyro_emulator: the device on the bus (lockstep/realtime protocol, commands, faults);
 # pure of clocks and sockets, stepped in process by tests.
-add_library(gyro_emulator src/emulator_config.cpp src/emulator.cpp src/free_run.cpp)
+add_library(gyro_emulator src/emulator_config.cpp src/link_faults.cpp src/emulator.cpp src/free_run.cpp)
 target_include_directories(gyro_emulator PUBLIC include)
 target_link_libraries(gyro_emulator PUBLIC gyro_model gyro_bus PRIVATE tomlplusplus::tomlplusplus)

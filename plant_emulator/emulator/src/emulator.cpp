@@ -33,7 +33,7 @@ Emulator::Emulator(const EmulatorConfig& cfg)
       dev_(cfg.model.device),
       rot_(cfg.model.rotation),
       noise_rng_(cfg.emulator.seed),
-      fault_rng_(cfg.emulator.seed ^ 0x9E3779B97F4A7C15ULL) {
+      outbox_(cfg.emulator.seed ^ 0x9E3779B97F4A7C15ULL) {
   const EmulatorOptions& o = cfg_.emulator;
   require(std::isfinite(o.control_rate_Hz) && o.control_rate_Hz > 0, "control_rate_Hz must be > 0");
   require(std::isfinite(o.time_scale) && o.time_scale > 0, "time_scale must be > 0");
@@ -77,7 +77,7 @@ void Emulator::start(double wall_s) {
 std::uint16_t Emulator::status_bits(double wall_s) const {
   std::uint16_t s = sample_bits_;
   if (tripped_) s |= kSampleDriveDeadline;
-  if (faults_.any(wall_s)) s |= bus::kSampleFaultInjected;
+  if (outbox_.faults().any(wall_s)) s |= bus::kSampleFaultInjected;
   return s;
 }
 
@@ -115,21 +115,6 @@ void Emulator::produce_sample() {
 void Emulator::emit(double wall_s, bool resend) {
   if (resend) ++stats_.resends;
   last_emit_wall_s_ = wall_s;
-  if (wall_s < faults_.silence_until_wall_s) {
-    ++stats_.faults.silenced;
-    suppressed_ = true;
-    return;
-  }
-  suppressed_ = false;
-  if (faults_.drop_burst > 0) {
-    --faults_.drop_burst;
-    ++stats_.faults.dropped;
-    return;
-  }
-  if (faults_.drop_probability > 0 && uniform_(fault_rng_) < faults_.drop_probability) {
-    ++stats_.faults.dropped;
-    return;
-  }
   bus::CapacitanceSample s = last_sample_;
   s.status = status_bits(wall_s);
   bus::CanFrame f;
@@ -138,41 +123,19 @@ void Emulator::emit(double wall_s, bool resend) {
     ++stats_.overrange_samples;
     return;
   }
-  if (faults_.corrupt_probability > 0 && uniform_(fault_rng_) < faults_.corrupt_probability) {
-    // One payload byte flipped (never the CRC itself): the receiver sees BadCheck.
-    const auto idx = static_cast<std::size_t>(fault_rng_() % (f.len - 2u));
-    f.data[idx] ^= static_cast<std::uint8_t>(1u + fault_rng_() % 255u);
-    ++stats_.faults.corrupted;
-  }
-  double due = wall_s;
-  if (faults_.delay_s > 0) {
-    due += faults_.delay_s;
-    ++stats_.faults.delayed;
-  }
-  if (outbox_.full()) {
-    if (outbox_.capacity() < kOutboxMax) {
-      outbox_.set_capacity(std::min(kOutboxMax, 2 * outbox_.capacity()));  // rare: keeps the frames
-    } else {
-      outbox_.pop_front();
-      ++stats_.outbox_overflow;
-    }
-  }
-  outbox_.push_back({f, due});
-  ++stats_.samples_queued;
+  const FaultyOutbox::Fate fate = outbox_.send(f, wall_s);
+  suppressed_ = fate == FaultyOutbox::Fate::Silenced;
+  if (fate == FaultyOutbox::Fate::Queued) ++stats_.samples_queued;
+  stats_.faults = outbox_.stats();
+  stats_.outbox_overflow = outbox_.overflow();
 }
 
-bool Emulator::pop_output(double wall_s, bus::CanFrame& out) {
-  if (outbox_.empty() || outbox_.front().due_wall_s > wall_s) return false;
-  out = outbox_.front().frame;
-  outbox_.pop_front();
-  return true;
-}
+bool Emulator::pop_output(double wall_s, bus::CanFrame& out) { return outbox_.pop(wall_s, out); }
 
 double Emulator::next_event_wall_s() const {
-  double t = kInf;
-  if (!outbox_.empty()) t = outbox_.front().due_wall_s;
+  double t = outbox_.next_due_s();
   if (!started_ || cfg_.emulator.mode != Mode::Lockstep) return t;
-  const double silence_end = faults_.silence_until_wall_s;
+  const double silence_end = outbox_.faults().silence_until_wall_s;
   if (any_drive_ && !tripped_) t = std::min(t, last_drive_wall_s_ + cfg_.emulator.deadline_s);
   if (lockstep::device_resends_unprompted(any_drive_, tripped_))
     t = std::min(t, std::max(last_emit_wall_s_ + cfg_.emulator.resend_s, silence_end));
@@ -197,7 +160,7 @@ void Emulator::poll(double wall_s) {
   if (!started_ || cfg_.emulator.mode != Mode::Lockstep) return;
   const EmulatorOptions& o = cfg_.emulator;
   if (any_drive_ && !tripped_ && lockstep::timer_due(wall_s, last_drive_wall_s_, o.deadline_s)) trip(wall_s);
-  const bool silent = wall_s < faults_.silence_until_wall_s;
+  const bool silent = wall_s < outbox_.faults().silence_until_wall_s;
   if (silent) return;
   if (suppressed_) {
     emit(wall_s, true);  // the silence swallowed the sample the runner is waiting for
@@ -417,81 +380,22 @@ void Emulator::reject(const bus::Command& c, const std::string& why) {
   event(std::string("command ") + std::string(bus::to_string(c.code)) + " rejected: " + why);
 }
 
-// SetRotationProfile: arg_u8 0 constant arg0; 1 arg0 + arg1 sin(2 pi arg2 (t - now)).
+// SetRotationProfile and InjectFault: the argument rules are link_faults.hpp's.
 void Emulator::command_rotation(const bus::Command& c) {
-  std::ostringstream os;
-  const double t = device_time_s();
   RotationProfile rot;
-  if (c.arg_u8 == 0) {
-    rot = RotationProfile::constant(c.arg[0]);
-    os << "rotation: constant " << c.arg[0] << " rad/s";
-  } else if (c.arg_u8 == 1) {
-    if (!(c.arg[2] >= 0)) return reject(c, "sine frequency must be >= 0");
-    rot = RotationProfile::constant(c.arg[0]);
-    RotationTerm s;
-    s.kind = RotationTerm::Kind::Sine;
-    s.a = c.arg[1];
-    s.f = c.arg[2];
-    s.phase = -2 * kPi * s.f * t;  // starts (phase 0) now
-    try {
-      rot.add(s);
-    } catch (const std::invalid_argument& e) {
-      return reject(c, e.what());
-    }
-    os << "rotation: " << c.arg[0] << " + " << c.arg[1] << " sin(2 pi " << c.arg[2]
-       << " Hz (t - t0)) rad/s";
-  } else {
-    return reject(c, "kind " + std::to_string(c.arg_u8) + " (0 constant, 1 sine)");
-  }
+  std::string what;
+  if (!rotation_from_command(c, device_time_s(), rot, what)) return reject(c, what);
   set_rotation(rot);
   ++stats_.commands_applied;
-  os << " from device t = " << t << " s";
-  event(os.str());
+  event(what);
 }
 
-// InjectFault: arg_u8 0 clear, 1 drop (p = arg0), 2 delay (arg2 s), 3 corrupt (p = arg0),
-// 4 silence (arg1 s), 5 drop burst (arg0 transmissions).
 void Emulator::command_inject_fault(const bus::Command& c, double wall_s) {
-  std::ostringstream os;
-  auto probability = [&](double p) { return p >= 0 && p <= 1; };
-  switch (c.arg_u8) {
-    case 0:
-      faults_ = Faults{};
-      os << "faults cleared";
-      break;
-    case 1:
-      if (!probability(c.arg[0])) return reject(c, "drop probability must be in [0, 1]");
-      faults_.drop_probability = c.arg[0];
-      os << "fault: drop samples with probability " << c.arg[0];
-      break;
-    case 2:
-      if (!(c.arg[2] >= 0 && c.arg[2] <= 10)) return reject(c, "delay must be in [0, 10] s");
-      faults_.delay_s = c.arg[2];
-      os << "fault: delay samples by " << c.arg[2] << " s";
-      break;
-    case 3:
-      if (!probability(c.arg[0])) return reject(c, "corrupt probability must be in [0, 1]");
-      faults_.corrupt_probability = c.arg[0];
-      os << "fault: corrupt samples with probability " << c.arg[0];
-      break;
-    case 4:
-      if (!(c.arg[1] >= 0 && c.arg[1] <= 3600)) return reject(c, "silence must be in [0, 3600] s");
-      faults_.silence_until_wall_s = wall_s + c.arg[1];
-      os << "fault: silent for " << c.arg[1] << " s";
-      break;
-    case 5:
-      if (!(c.arg[0] >= 1 && c.arg[0] <= 1e6 && std::floor(c.arg[0]) == c.arg[0]))
-        return reject(c, "burst count must be an integer in [1, 1e6]");
-      faults_.drop_burst = static_cast<std::uint64_t>(c.arg[0]);
-      os << "fault: drop the next " << faults_.drop_burst << " sample transmissions";
-      break;
-    default:
-      return reject(c, "kind " + std::to_string(c.arg_u8) +
-                           " (0 clear, 1 drop, 2 delay, 3 corrupt, 4 silence, 5 drop burst)");
-  }
-  ++stats_.faults.commands;
+  std::string what;
+  if (!apply_fault_command(c, wall_s, false, outbox_.faults(), what)) return reject(c, what);
+  stats_.faults.commands = ++outbox_.stats().commands;
   ++stats_.commands_applied;
-  event(os.str());
+  event(what);
 }
 
 }  // namespace gyro::emu

@@ -41,11 +41,10 @@
 #include <random>
 #include <string>
 
-#include <boost/circular_buffer.hpp>
-
 #include "gyro/bus/codec.hpp"
 #include "gyro/bus/sequence.hpp"
 #include "gyro/emulator/emulator_config.hpp"
+#include "gyro/emulator/link_faults.hpp"
 #include "gyro/model/integrator.hpp"
 #include "gyro/model/plant.hpp"
 
@@ -55,14 +54,6 @@ namespace gyro::emu {
 // 0x0002 stale, 0x8000 fault injected; the emulator sets 0x0001 and 0x8000 too).
 inline constexpr std::uint16_t kSampleDriveDeadline = 0x0004;  // no valid drive: 0 V applied
 inline constexpr std::uint16_t kSamplePullIn = 0x0008;         // mass hit the electrode stop
-
-struct FaultStats {
-  std::uint64_t dropped = 0;     // samples not sent (drop fault)
-  std::uint64_t corrupted = 0;   // samples sent with a flipped byte (bad CRC)
-  std::uint64_t delayed = 0;     // samples held back by the delay fault
-  std::uint64_t silenced = 0;    // samples swallowed by a silence fault
-  std::uint64_t commands = 0;    // InjectFault commands accepted
-};
 
 struct EmulatorStats {
   std::uint64_t frames_received = 0;   // every frame given to on_frame()
@@ -93,19 +84,6 @@ struct EmulatorStats {
     std::uint64_t s = 0;
     for (auto v : bad_frames) s += v;
     return s;
-  }
-};
-
-// Active test faults (InjectFault).
-struct Faults {
-  double drop_probability = 0;
-  double corrupt_probability = 0;
-  double delay_s = 0;
-  double silence_until_wall_s = -1;  // wall time the silence ends (< now: none)
-  std::uint64_t drop_burst = 0;      // the next this many sample transmissions are dropped
-  bool any(double wall_s) const {
-    return drop_probability > 0 || corrupt_probability > 0 || delay_s > 0 || drop_burst > 0 ||
-           wall_s < silence_until_wall_s;
   }
 };
 
@@ -152,9 +130,9 @@ class Emulator {
   const bus::CapacitanceSample& last_sample() const { return last_sample_; }
   const ElectrodeVoltages& applied_voltages() const { return applied_; }
   bool deadline_tripped() const { return tripped_; }
-  const Faults& faults() const { return faults_; }
+  const Faults& faults() const { return outbox_.faults(); }
   const EmulatorStats& stats() const { return stats_; }
-  std::size_t outbox_size() const { return outbox_.size(); }
+  std::size_t outbox_size() const { return outbox_.size(); }  // frames waiting
   std::uint64_t deadline_periods() const { return deadline_periods_; }
   // -integral of Omega dt over the run, across SetRotationProfile changes (eq. 8).
   double ideal_angle_rad() const;
@@ -164,11 +142,6 @@ class Emulator {
   bool add_perturbation(double delta_h_rel, double delta_alpha_rad);
 
  private:
-  struct Pending {
-    bus::CanFrame frame;
-    double due_wall_s;
-  };
-
   void handle_drive(const bus::CanFrame& f, double wall_s);
   void accept_drive(const bus::DriveVoltages& d, double wall_s);
   void handle_command(const bus::Command& c, double wall_s);
@@ -213,19 +186,12 @@ class Emulator {
   bus::CapacitanceSample last_sample_{};
   std::uint16_t sample_bits_ = 0;  // overrange/pull-in bits of last_sample_
 
-  Faults faults_;
   std::mt19937_64 noise_rng_;
-  std::mt19937_64 fault_rng_;
   std::normal_distribution<double> normal_{0.0, 1.0};
-  std::uniform_real_distribution<double> uniform_{0.0, 1.0};
 
-  // Frames waiting for their due time (FIFO).  A ring, so the period loop does not
-  // allocate: it starts at kOutboxInitial slots and doubles only when full (a delay
-  // fault holding many frames), up to kOutboxMax, past which the oldest is dropped and
-  // counted.  (A std::deque here allocated and freed a block every few frames.)
-  static constexpr std::size_t kOutboxInitial = 64;
-  static constexpr std::size_t kOutboxMax = 65536;
-  boost::circular_buffer<Pending> outbox_{kOutboxInitial};
+  // Frames waiting for their due time, with the injected faults (link_faults.hpp; a ring:
+  // a std::deque here allocated and freed a block every few frames).
+  FaultyOutbox outbox_;
   EmulatorStats stats_;
   std::function<void(const std::string&)> log_;
 };
