@@ -20,6 +20,8 @@ const params::Table<EmulatorOptions>& emulator_table() {
     t.real("x0_m", &O::x0_m, "m", params::any(), "initial deflection along x, released at rest (below half the gap)");
     t.integer<std::size_t>("node", &O::node, "", params::between(0, 999999), "this node's index in bus.udp_ports");
     t.real("resend_s", &O::resend_s, "s", params::positive(), "lockstep: re-send the last sample after this long without a drive");
+    t.integer<std::uint32_t>("truth_every", &O::truth_every, "", params::between(0, 1000000),
+                             "front-end mode: a DeviceTruth frame every this many ticks (0: never)");
     return t;
   }();
   return t;
@@ -45,6 +47,7 @@ EmulatorConfig read_emulator_config(const params::Document& doc) {
   o.mode = loop.lockstep() ? Mode::Lockstep : Mode::Realtime;
   o.control_rate_Hz = loop.control_rate_Hz;
   o.time_scale = loop.time_scale;
+  o.frontend = loop.frontend();
   // Rules across tables: the deflection against the gap, the node against the ports.
   const double d_m = c.model.device.el.d_m;
   if (!(std::abs(o.x0_m) < 0.5 * d_m))

@@ -89,6 +89,12 @@ Telemetry FrontEndBoard::tick() {
   demod_.finish_tick();
   ++stats_.ticks;
   truth_angle_.update(true_orbit().phi_rad);
+  const Telemetry t = current_telemetry();
+  refused_pending_ = false;  // shown for one tick
+  return t;
+}
+
+Telemetry FrontEndBoard::current_telemetry() const {
   const Averaged& a = demod_.averaged();
   Telemetry t;
   t.tick = stats_.ticks;
@@ -104,7 +110,6 @@ Telemetry FrontEndBoard::tick() {
   t.mode = mode();
   t.capture_phase = capture_.phase();
   t.record_id = capture_.record_id();
-  refused_pending_ = false;  // shown for one tick
   return t;
 }
 

@@ -141,7 +141,8 @@ struct AngleOutput {
 //                    offset rad/s, arg1 = amplitude rad/s, arg2 = frequency Hz (sine)
 //  AddPerturbation   arg0 = delta h_rel, arg1 = delta alpha rad
 //  InjectFault       arg_u8 = kind (0 clear, 1 drop, 2 delay, 3 corrupt, 4 silence,
-//                    5 drop the next arg0 sample transmissions),
+//                    5 drop the next arg0 sample transmissions; front-end mode also
+//                    6..9 drop, reorder, duplicate, corrupt the record's ISO-TP segments),
 //                    arg0 = probability or count, arg1 = duration s, arg2 = delay s
 enum class CommandCode : std::uint8_t {
   StartCalibration = 1,

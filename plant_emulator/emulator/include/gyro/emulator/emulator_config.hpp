@@ -29,6 +29,8 @@ struct EmulatorOptions {
   double x0_m = 0;                      // initial deflection along x (released at rest)
   std::size_t node = 1;                 // this node's index in bus.udp_ports
   double resend_s = 0.1;                // lockstep re-send interval
+  std::uint32_t truth_every = 20;       // front-end mode: DeviceTruth every this many ticks (0: never)
+  bool frontend = false;                // [loop] link = "frontend": FrontEndEmulator
 
   double dt_s() const { return 1.0 / control_rate_Hz; }
   double period_wall_s() const { return dt_s() / time_scale; }

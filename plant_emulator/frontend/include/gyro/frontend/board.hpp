@@ -126,6 +126,9 @@ class FrontEndBoard {
 
   // One loop period; returns its telemetry.  Real-time safe.
   Telemetry tick();
+  // The telemetry of the last tick (before the first: the initial state), without
+  // advancing.  Real-time safe.
+  Telemetry current_telemetry() const;
 
   // --- settings (FeCommand and DcVoltages, docs/frontend.md §4) -----------------------
   // Each returns false for a refused setting (arguments not finite or out of range):
