@@ -6,14 +6,16 @@
 //   gyro-emulator --print-config [--markdown]
 //
 // A thin loop over a Transport around gyro::emu::Emulator (gyro/emulator/emulator.hpp),
-// which holds the protocol; the process basics (scheduling, deadline pacing, latency
+// or, with loop.link = "frontend", around gyro::emu::FrontEndEmulator (the front-end board,
+// gyro/emulator/frontend_emulator.hpp); they hold the protocol; the process basics (scheduling, deadline pacing, latency
 // statistics, signals, the transport factory, the progress file) are gyro_process's.
 // Lockstep: wait for frames with a timeout up to the emulator's next timer.  Realtime:
 // absolute deadlines on CLOCK_MONOTONIC (process::Pacer, next += period), draining every
 // pending frame each tick, counting overruns and wake-up latency.  Exits on a Stop
 // command, SIGINT/SIGTERM or --max-periods, printing its statistics as JSON (and writing
 // them to --stats-json).  --progress-json: a JSON-lines file, one object every
-// --progress-every periods and a last one ("final": true) when the loop ends.
+// --progress-every periods (front-end mode: ticks) and a last one ("final": true) when the
+// loop ends.  Both carry the process's CPU time per device second (cpu_s_per_device_s).
 #include <time.h>
 
 #include <CLI/CLI.hpp>
@@ -30,6 +32,7 @@
 
 #include "gyro/emulator/emulator.hpp"
 #include "gyro/emulator/free_run.hpp"
+#include "gyro/emulator/frontend_emulator.hpp"
 #include "gyro/process/progress.hpp"
 #include "gyro/process/realtime.hpp"
 #include "gyro/process/signals.hpp"
@@ -41,43 +44,64 @@ using json = nlohmann::json;
 
 namespace {
 
+// What the loop and the progress lines need of either emulator.
+double period_wall_s(const emu::Emulator& e) { return e.config().emulator.period_wall_s(); }
+double period_wall_s(const emu::FrontEndEmulator& e) { return e.period_wall_s(); }
+std::uint64_t answers(const emu::Emulator& e) { return e.stats().drives_accepted; }
+std::uint64_t answers(const emu::FrontEndEmulator& e) { return e.stats().answers_accepted; }
+
+void progress_fields(process::JsonLine& j, const emu::Emulator& e) {
+  const emu::EmulatorStats& s = e.stats();
+  j.add("frames_received", s.frames_received).add("samples_produced", s.samples_produced)
+      .add("sample_resends", s.resends).add("drives_accepted", s.drives_accepted).add("drives_lost", s.drives_lost)
+      .add("stale_drives", s.stale_drives).add("bad_frames", s.bad_frames_total())
+      .add("deadline_trips", s.deadline_trips);
+}
+void progress_fields(process::JsonLine& j, const emu::FrontEndEmulator& e) {
+  const emu::FrontEndEmulatorStats& s = e.stats();
+  j.add("link", "frontend").add("frames_received", s.frames_received).add("telemetry_produced", s.telemetry_produced)
+      .add("telemetry_resends", s.resends).add("answers_accepted", s.answers_accepted)
+      .add("stale_answers", s.stale_answers).add("bad_frames", s.bad_frames_total())
+      .add("refused", s.fe_commands_refused + s.dc_refused).add("records", s.records)
+      .add("blocks_resent", s.blocks_resent).add("deadline_trips", s.deadline_trips);
+}
+
 // --progress-json lines: counters a supervisor follows while the run lasts.  Fixed
 // buffers and one write(2): real-time safe.
+template <class E>
 class Progress {
  public:
-  Progress(std::uint64_t every, double t0_s) : every_(every), t0_(t0_s) {}
+  Progress(std::uint64_t every, double t0_s) : every_(every), t0_(t0_s), cpu0_(process::process_cpu_s()) {}
   bool open(const std::string& path, std::string& err) { return path.empty() || file_.open(path, err); }
-  void maybe(const emu::Emulator& e) {
+  void maybe(const E& e) {
     if (file_.is_open() && every_.due(e.periods())) write(e, false);
   }
-  void final(const emu::Emulator& e) {
+  void final(const E& e) {
     if (file_.is_open()) write(e, true);
   }
 
  private:
-  void write(const emu::Emulator& e, bool last) {
-    const emu::EmulatorStats& s = e.stats();
+  void write(const E& e, bool last) {
+    const double cpu = process::process_cpu_s() - cpu0_, dev = e.device_time_s();
     process::JsonLine j;
     j.add("program", "gyro-emulator").add("t_s", process::mono_s() - t0_).add("periods", e.periods())
-        .add("device_time_s", e.device_time_s()).add("frames_received", s.frames_received)
-        .add("samples_produced", s.samples_produced).add("sample_resends", s.resends)
-        .add("drives_accepted", s.drives_accepted).add("drives_lost", s.drives_lost)
-        .add("stale_drives", s.stale_drives).add("bad_frames", s.bad_frames_total())
-        .add("deadline_trips", s.deadline_trips).add("final", last);
+        .add("device_time_s", dev).add("cpu_s", cpu).add("cpu_s_per_device_s", dev > 0 ? cpu / dev : 0.0);
+    progress_fields(j, e);
+    j.add("final", last);
     file_.write(j);
   }
   process::ProgressEvery every_;
-  double t0_;
+  double t0_, cpu0_;
   process::ProgressFile file_;
 };
 
+template <class E>
 struct Loop {
-  Loop(emu::Emulator& e, bus::Transport& t, Progress& p)
-      : emu(e), tr(t), progress(p),
-        pacer(std::max<std::int64_t>(1000, std::llround(e.config().emulator.period_wall_s() * 1e9))) {}
-  emu::Emulator& emu;
+  Loop(E& e, bus::Transport& t, Progress<E>& p)
+      : emu(e), tr(t), progress(p), pacer(std::max<std::int64_t>(1000, std::llround(period_wall_s(e) * 1e9))) {}
+  E& emu;
   bus::Transport& tr;
-  Progress& progress;
+  Progress<E>& progress;
   std::uint64_t max_periods = 0;  // 0: no limit
   std::uint64_t send_errors = 0;
   std::uint64_t receive_errors = 0;
@@ -115,7 +139,7 @@ struct Loop {
     double now = process::mono_s();
     emu.start(now);
     double sent_at = now;
-    std::uint64_t accepted = emu.stats().drives_accepted;
+    std::uint64_t accepted = answers(emu);
     bus::CanFrame f;
     for (;;) {
       const std::size_t before = emu.outbox_size();
@@ -128,8 +152,8 @@ struct Loop {
       now = process::mono_s();
       if (st == bus::IoStatus::Ok) {
         emu.on_frame(f, now);
-        if (emu.stats().drives_accepted != accepted) {
-          accepted = emu.stats().drives_accepted;
+        if (answers(emu) != accepted) {
+          accepted = answers(emu);
           turnaround.add(1e6 * (now - sent_at));
         }
       } else if (st == bus::IoStatus::Error) {
@@ -165,10 +189,13 @@ struct Loop {
     }
   }
   void run() {
+    const double cpu0 = process::process_cpu_s();
     if (emu.config().emulator.mode == emu::Mode::Lockstep) lockstep();
     else realtime();
+    cpu_s = process::process_cpu_s() - cpu0;
     progress.final(emu);
   }
+  double cpu_s = 0;  // the loop's CPU time (every thread)
 };
 
 json latency_json(const process::LatencyStats& l) {
@@ -187,15 +214,11 @@ void add_truth(json& j, const DeviceParams& d0, const DeviceParams& d1) {
                       {"perturb_alpha_deg", rad2deg(d1.perturb_alpha_rad)}};
 }
 
-json stats_json(const emu::Emulator& emu, const bus::Transport& tr, const Loop& loop,
-                double wall_s, const std::string& sched) {
-  const emu::EmulatorStats& s = emu.stats();
+// What either emulator's statistics share: the loop, its timing and CPU, the transport.
+template <class E>
+json loop_json(const E& emu, const bus::Transport& tr, const Loop<E>& loop, double wall_s, const std::string& sched) {
   const emu::EmulatorConfig& c = emu.config();
   const bus::TransportStats ts = tr.stats();
-  json bad = {{"total", s.bad_frames_total()}};
-  for (std::size_t k = 1; k < s.bad_frames.size(); ++k)
-    bad[std::string(bus::to_string(static_cast<bus::CodecStatus>(k)))] = s.bad_frames[k];
-  const DeviceParams& d0 = c.model.device;
   json j;
   j["mode"] = emu::to_string(c.emulator.mode);
   j["transport"] = c.bus.transport;
@@ -205,10 +228,36 @@ json stats_json(const emu::Emulator& emu, const bus::Transport& tr, const Loop& 
   j["device_time_s"] = emu.device_time_s();
   j["wall_time_s"] = wall_s;
   j["periods_per_s"] = wall_s > 0 ? static_cast<double>(emu.periods()) / wall_s : 0.0;
-  j["control_rate_Hz"] = c.emulator.control_rate_Hz;
   j["time_scale"] = c.emulator.time_scale;
-  j["frames_received"] = s.frames_received;
+  j["cpu_s"] = loop.cpu_s;
+  j["cpu_s_per_device_s"] = emu.device_time_s() > 0 ? loop.cpu_s / emu.device_time_s() : 0.0;
+  j["overruns"] = loop.pacer.overruns();
+  j["resyncs"] = loop.pacer.resyncs();
+  j["sched"] = sched;
+  if (c.emulator.mode == emu::Mode::Realtime) j["latency_us"] = latency_json(loop.pacer.latency());
+  else j["turnaround_us"] = latency_json(loop.turnaround);
+  j["transport_stats"] = {{"frames_sent", ts.frames_sent}, {"frames_received", ts.frames_received},
+                          {"send_errors", ts.send_errors}, {"receive_errors", ts.receive_errors},
+                          {"bad_datagrams", ts.bad_datagrams}, {"datagrams_lost", ts.datagrams_lost},
+                          {"rx_overflow", ts.rx_overflow}};
   j["frames_sent"] = ts.frames_sent;
+  return j;
+}
+
+json bad_frames_json(const std::array<std::uint64_t, 7>& bad_frames, std::uint64_t total) {
+  json bad = {{"total", total}};
+  for (std::size_t k = 1; k < bad_frames.size(); ++k)
+    bad[std::string(bus::to_string(static_cast<bus::CodecStatus>(k)))] = bad_frames[k];
+  return bad;
+}
+
+json stats_json(const emu::Emulator& emu, const bus::Transport& tr, const Loop<emu::Emulator>& loop,
+                double wall_s, const std::string& sched) {
+  const emu::EmulatorStats& s = emu.stats();
+  const emu::EmulatorConfig& c = emu.config();
+  json j = loop_json(emu, tr, loop, wall_s, sched);
+  j["control_rate_Hz"] = c.emulator.control_rate_Hz;
+  j["frames_received"] = s.frames_received;
   j["samples"] = {{"produced", s.samples_produced}, {"queued", s.samples_queued},
                   {"resends", s.resends}, {"overrange", s.overrange_samples},
                   {"outbox_overflow", s.outbox_overflow}};
@@ -217,7 +266,7 @@ json stats_json(const emu::Emulator& emu, const bus::Transport& tr, const Loop& 
                  {"lost", s.drives_lost}, {"safe", s.safe_drives},
                  {"voltages_clamped", s.voltages_clamped}};
   j["stale_drives"] = s.stale_drives;
-  j["bad_frames"] = bad;
+  j["bad_frames"] = bad_frames_json(s.bad_frames, s.bad_frames_total());
   j["ignored_frames"] = s.ignored_frames;
   j["commands"] = {{"applied", s.commands_applied}, {"rejected", s.commands_rejected},
                    {"for_runner", s.commands_for_runner}};
@@ -228,16 +277,48 @@ json stats_json(const emu::Emulator& emu, const bus::Transport& tr, const Loop& 
                           {"silenced", s.faults.silenced}};
   j["plant"] = {{"pull_ins", s.pull_ins}, {"integrator_errors", s.integrator_errors},
                 {"ideal_angle_rad", emu.ideal_angle_rad()}};
-  j["overruns"] = loop.pacer.overruns();
-  j["resyncs"] = loop.pacer.resyncs();
-  j["sched"] = sched;
-  if (c.emulator.mode == emu::Mode::Realtime) j["latency_us"] = latency_json(loop.pacer.latency());
-  else j["turnaround_us"] = latency_json(loop.turnaround);
-  j["transport_stats"] = {{"frames_sent", ts.frames_sent}, {"frames_received", ts.frames_received},
-                          {"send_errors", ts.send_errors}, {"receive_errors", ts.receive_errors},
-                          {"bad_datagrams", ts.bad_datagrams}, {"datagrams_lost", ts.datagrams_lost},
-                          {"rx_overflow", ts.rx_overflow}};
-  add_truth(j, d0, emu.plant().params());
+  add_truth(j, c.model.device, emu.plant().params());
+  return j;
+}
+
+// Front-end mode: the board's frames, settings, record transfer and truth.
+json stats_json(const emu::FrontEndEmulator& emu, const bus::Transport& tr, const Loop<emu::FrontEndEmulator>& loop,
+                double wall_s, const std::string& sched) {
+  const emu::FrontEndEmulatorStats& s = emu.stats();
+  const emu::EmulatorConfig& c = emu.config();
+  const fe::FrontEndBoard& b = emu.board();
+  json j = loop_json(emu, tr, loop, wall_s, sched);
+  j["link"] = "frontend";
+  j["loop_rate_Hz"] = c.frontend.loop_rate_Hz;
+  j["inner_rate_Hz"] = c.frontend.inner_rate_Hz;
+  j["frames_received"] = s.frames_received;
+  j["telemetry"] = {{"produced", s.telemetry_produced}, {"queued", s.telemetry_queued}, {"resends", s.resends},
+                    {"truth_sent", s.truth_sent}, {"outbox_overflow", s.outbox_overflow}};
+  j["answers"] = {{"accepted", s.answers_accepted}, {"stale", s.stale_answers}, {"late", s.late_answers},
+                  {"max_lag", s.max_answer_lag}};
+  j["settings"] = {{"fe_commands_applied", s.fe_commands_applied}, {"fe_commands_refused", s.fe_commands_refused},
+                   {"dc_applied", s.dc_applied}, {"dc_refused", s.dc_refused}};
+  j["bad_frames"] = bad_frames_json(s.bad_frames, s.bad_frames_total());
+  j["ignored_frames"] = s.ignored_frames;
+  j["commands"] = {{"applied", s.commands_applied}, {"rejected", s.commands_rejected},
+                   {"for_runner", s.commands_for_runner}};
+  j["deadline"] = {{"trips", s.deadline_trips}, {"recoveries", s.deadline_recoveries},
+                   {"deadline_s", c.emulator.deadline_s}};
+  j["record"] = {{"captures", b.stats().captures}, {"records", s.records}, {"blocks_sent", s.blocks_sent},
+                 {"blocks_resent", s.blocks_resent}, {"requests_refused", s.requests_refused},
+                 {"segments_sent", s.segments_sent}, {"flow_controls", s.flow_controls},
+                 {"block_send_failures", s.block_send_failures}};
+  const emu::FaultStats& f = s.faults;
+  j["faults_injected"] = {{"commands", f.commands}, {"dropped", f.dropped}, {"corrupted", f.corrupted},
+                          {"delayed", f.delayed}, {"silenced", f.silenced},
+                          {"segments_dropped", f.segments_dropped}, {"segments_reordered", f.segments_reordered},
+                          {"segments_duplicated", f.segments_duplicated}, {"segments_corrupted", f.segments_corrupted}};
+  j["board"] = {{"mode", fe::to_string(b.mode())}, {"pull_ins", b.stats().pull_ins},
+                {"integrator_errors", b.stats().integrator_errors}, {"clipped_samples", b.stats().clipped_samples},
+                {"voltages_clamped", b.stats().voltages_clamped}, {"refused", b.stats().refused},
+                {"true_pattern_angle_rad", b.true_pattern_angle_rad()}, {"ideal_angle_rad", b.ideal_angle_rad()},
+                {"amplitude_m", b.amplitude_m()}};
+  add_truth(j, c.model.device, b.plant().params());
   return j;
 }
 
@@ -289,13 +370,13 @@ struct Options {
 // The command line; false (with `rc` set) when CLI11 handled it (--help, an error).
 bool parse_cli(int argc, char** argv, Options& o, int& rc) {
   CLI::App app{"gyro-emulator: the MEMS whole-angle gyroscope on the bus"};
-  app.add_option("--config", o.config_path, "TOML file: [device] [electrodes] [rotation] [bus] [loop] [emulator]");
+  app.add_option("--config", o.config_path, "TOML file: [device] [electrodes] [rotation] [bus] [loop] [frontend] [emulator]");
   app.add_option("--set", o.set_args, "table.key=value: override one configuration key (repeatable)");
   app.add_flag("--print-config", o.print_config, "print every key of the configuration with its default, unit, range and meaning");
   app.add_flag("--markdown", o.markdown, "with --print-config: as a markdown table");
   app.add_option("--stats-json", o.stats_path, "write the exit statistics to this file");
   app.add_option("--mode", o.mode, "override loop.mode")->check(CLI::IsMember({"lockstep", "realtime"}));
-  app.add_option("--max-periods", o.max_periods, "stop after N device periods (0: no limit)");
+  app.add_option("--max-periods", o.max_periods, "stop after N device periods (front-end mode: ticks; 0: no limit)");
   app.add_option("--fifo", o.fifo, "realtime: SCHED_FIFO priority 1..99 and mlockall, if permitted")
       ->check(CLI::Range(0, 99));
   app.add_option("--progress-json", o.progress_json, "append progress as JSON lines to this file (the last: \"final\": true)");
@@ -342,7 +423,7 @@ std::string enter_realtime(const emu::EmulatorConfig& cfg, int fifo) {
   if (cfg.emulator.mode != emu::Mode::Realtime) return "other";
   const process::RealtimeSetup rt = process::enter_realtime(fifo);
   if (!rt.error.empty()) std::fprintf(stderr, "gyro-emulator: %s; running %s\n", rt.error.c_str(), rt.sched.c_str());
-  if (cfg.emulator.period_wall_s() < 20e-6)
+  if (!cfg.emulator.frontend && cfg.emulator.period_wall_s() < 20e-6)
     std::fprintf(stderr,
                  "gyro-emulator: warning: realtime period %.1f us (control_rate_Hz %.0f, "
                  "time_scale %g) is below what a non-RT kernel holds; expect overruns\n",
@@ -353,12 +434,45 @@ std::string enter_realtime(const emu::EmulatorConfig& cfg, int fifo) {
 void print_banner(const emu::EmulatorConfig& cfg, const bus::Transport& tr) {
   const DeviceParams& d = cfg.model.device;
   const bool rt = cfg.emulator.mode == emu::Mode::Realtime;
+  std::string rate = std::to_string(static_cast<long>(cfg.emulator.control_rate_Hz)) + " Hz control rate";
+  if (cfg.emulator.frontend)
+    rate = "front-end mode: " + std::to_string(static_cast<long>(cfg.frontend.loop_rate_Hz)) + " Hz ticks of " +
+           std::to_string(static_cast<long>(cfg.frontend.inner_rate_Hz)) + " Hz inner samples";
   std::fprintf(stderr,
-               "gyro-emulator: %s on %s; device f_n = %.1f Hz, h = %.3g %% at %.3g deg, Q = %.4g; "
-               "%.0f Hz control rate%s\n",
+               "gyro-emulator: %s on %s; device f_n = %.1f Hz, h = %.3g %% at %.3g deg, Q = %.4g; %s%s\n",
                emu::to_string(cfg.emulator.mode), tr.describe().c_str(), d.natural_frequency_Hz(),
-               100 * d.h_N_per_m / d.kn_N_per_m, rad2deg(d.alpha_rad), d.Q(), cfg.emulator.control_rate_Hz,
+               100 * d.h_N_per_m / d.kn_N_per_m, rad2deg(d.alpha_rad), d.Q(), rate.c_str(),
                rt ? (", time scale " + std::to_string(cfg.emulator.time_scale)).c_str() : "");
+}
+
+// The loop around either emulator, then its statistics.  Exit codes as run_on_bus's.
+template <class E>
+int run_emulator(const emu::EmulatorConfig& cfg, const Options& o, bus::Transport& tr, const std::string& sched) {
+  E emulator(cfg);
+  emulator.set_event_sink([&](const std::string& s) {
+    std::fprintf(stderr, "gyro-emulator: t = %.6f s: %s\n", emulator.device_time_s(), s.c_str());
+  });
+  print_banner(cfg, tr);
+  std::string error;
+  Progress<E> progress(o.progress_every, process::mono_s());
+  if (!progress.open(o.progress_json, error)) {
+    std::fprintf(stderr, "gyro-emulator: error: %s\n", error.c_str());
+    return 4;
+  }
+  Loop<E> loop(emulator, tr, progress);
+  loop.max_periods = o.max_periods;
+  const double t0 = process::mono_s();
+  loop.run();
+  const json j = stats_json(emulator, tr, loop, process::mono_s() - t0, sched);
+  std::cout << j.dump(2) << std::endl;
+  if (!loop.last_error.empty())
+    std::fprintf(stderr, "gyro-emulator: first transport error: %s\n", loop.last_error.c_str());
+  if (o.stats_path.empty()) return 0;
+  std::ofstream f(o.stats_path);
+  f << j.dump(2) << "\n";
+  if (f) return 0;
+  std::fprintf(stderr, "gyro-emulator: error: cannot write %s\n", o.stats_path.c_str());
+  return 4;
 }
 
 // Exit codes: 0 a clean stop, 2 a bad configuration, 3 no transport, 4 an output file
@@ -374,38 +488,23 @@ int run_on_bus(const Options& o) {
   if (o.mode == "lockstep") cfg.emulator.mode = emu::Mode::Lockstep;
   if (o.mode == "realtime") cfg.emulator.mode = emu::Mode::Realtime;
   std::string error;
-  // The emulator listens to drives and commands only (on SocketCAN the kernel filters the rest).
-  const auto tr = process::open_transport(cfg.bus, cfg.emulator.node, process::emulator_ids(cfg.bus), error);
+  // The emulator listens to the runner's frames and commands only (on SocketCAN the
+  // kernel filters the rest).
+  const auto ids = cfg.emulator.frontend ? process::frontend_emulator_ids(cfg.bus) : process::emulator_ids(cfg.bus);
+  const auto tr = process::open_transport(cfg.bus, cfg.emulator.node, ids, error);
   if (!tr) {
     std::fprintf(stderr, "gyro-emulator: error: %s\n", error.c_str());
     return 3;
   }
   const std::string sched = enter_realtime(cfg, o.fifo);
   process::install_stop_signals();
-  emu::Emulator emulator(cfg);
-  emulator.set_event_sink([&](const std::string& s) {
-    std::fprintf(stderr, "gyro-emulator: t = %.6f s: %s\n", emulator.device_time_s(), s.c_str());
-  });
-  print_banner(cfg, *tr);
-  Progress progress(o.progress_every, process::mono_s());
-  if (!progress.open(o.progress_json, error)) {
-    std::fprintf(stderr, "gyro-emulator: error: %s\n", error.c_str());
-    return 4;
+  try {
+    if (cfg.emulator.frontend) return run_emulator<emu::FrontEndEmulator>(cfg, o, *tr, sched);
+    return run_emulator<emu::Emulator>(cfg, o, *tr, sched);
+  } catch (const std::invalid_argument& e) {  // a configuration the emulator cannot run
+    std::fprintf(stderr, "gyro-emulator: error: %s\n", e.what());
+    return 2;
   }
-  Loop loop(emulator, *tr, progress);
-  loop.max_periods = o.max_periods;
-  const double t0 = process::mono_s();
-  loop.run();
-  const json j = stats_json(emulator, *tr, loop, process::mono_s() - t0, sched);
-  std::cout << j.dump(2) << std::endl;
-  if (!loop.last_error.empty())
-    std::fprintf(stderr, "gyro-emulator: first transport error: %s\n", loop.last_error.c_str());
-  if (o.stats_path.empty()) return 0;
-  std::ofstream f(o.stats_path);
-  f << j.dump(2) << "\n";
-  if (f) return 0;
-  std::fprintf(stderr, "gyro-emulator: error: cannot write %s\n", o.stats_path.c_str());
-  return 4;
 }
 
 }  // namespace

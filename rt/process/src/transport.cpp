@@ -16,5 +16,8 @@ std::unique_ptr<bus::Transport> open_transport(const bus::BusConfig& cfg, std::s
 
 std::vector<std::uint32_t> runner_ids(const bus::BusConfig& cfg) { return {cfg.ids.sample, cfg.ids.command}; }
 std::vector<std::uint32_t> emulator_ids(const bus::BusConfig& cfg) { return {cfg.ids.command, cfg.ids.drive}; }
+std::vector<std::uint32_t> frontend_emulator_ids(const bus::BusConfig& cfg) {
+  return {cfg.ids.command, cfg.ids.fe_command, cfg.ids.dc, cfg.ids.angle_rate, cfg.ids.isotp_fc};
+}
 
 }  // namespace gyro::process

@@ -18,6 +18,8 @@ namespace gyro::process {
 // CLOCK_MONOTONIC.  Real-time safe (vDSO, no allocation).
 std::int64_t mono_ns();
 double mono_s();
+// The process's CPU time (CLOCK_PROCESS_CPUTIME_ID, every thread), s.  Real-time safe.
+double process_cpu_s();
 // ns since the clock's epoch as a timespec; ns >= 0.  Real-time safe.
 timespec to_timespec(std::int64_t ns);
 
