@@ -15,6 +15,7 @@
 #include "gyro/bus/message_channel.hpp"
 #include "gyro/bus/record_transfer.hpp"
 #include "gyro/emulator/emulator.hpp"
+#include "gyro/emulator/frontend_emulator.hpp"
 #include "gyro/frontend/board.hpp"
 #include "gyro/runner/runner.hpp"
 
@@ -186,4 +187,50 @@ TEST(RealTime, IsoTpChannelsDoNotAllocateAfterConstruction) {
   }
   EXPECT_EQ(allocations, 0u) << "heap allocations in three 2060-byte ISO-TP messages";
   EXPECT_EQ(runner.stats().messages_received, 4u);
+}
+
+// The front-end emulator's lockstep tick: the AngleRate decoded, the board's tick, the
+// telemetry encoded and queued, DeviceTruth, popped: nothing allocated.
+TEST(RealTime, FrontEndEmulatorTickDoesNotAllocate) {
+  emu::EmulatorConfig c;
+  c.model.device = paper_device(0.001, 30);
+  c.emulator.frontend = true;
+  c.emulator.x0_m = 1e-7;
+  emu::FrontEndEmulator e(c);
+  bus::FrameCodec codec(c.bus);
+  double wall = 0;
+  bus::CanFrame f;
+  std::uint16_t newest = 0;
+  auto drain = [&] {
+    while (e.pop_output(wall, f)) {
+      bus::FeTelemetry t;
+      if (codec.decode(f, t) == bus::CodecStatus::Ok) newest = t.seq;
+    }
+  };
+  auto answer = [&](std::uint8_t seq) {
+    bus::AngleRate a;
+    a.seq = seq;
+    a.answers_seq = newest;
+    codec.encode(a, f);
+    e.on_frame(f, wall);
+    wall += 1e-4;
+    e.poll(wall);
+    drain();
+  };
+  e.start(wall);
+  drain();
+  bus::DcVoltages dc;
+  dc.V.fill(3.0);
+  codec.encode(dc, f);
+  e.on_frame(f, wall);
+  for (int i = 0; i < 20; ++i) answer(static_cast<std::uint8_t>(i));
+  std::uint64_t allocations = 0;
+  {
+    CountAllocations n;
+    for (int i = 0; i < 400; ++i) answer(static_cast<std::uint8_t>(i));
+    allocations = n.count();
+  }
+  EXPECT_EQ(e.periods(), 420u);
+  EXPECT_GT(e.stats().truth_sent, 0u);
+  EXPECT_EQ(allocations, 0u) << "heap allocations in 400 front-end emulator ticks";
 }
