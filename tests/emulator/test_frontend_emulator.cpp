@@ -10,7 +10,6 @@
 
 #include "frontend_harness.hpp"
 #include "gyro/identification/identification.hpp"
-#include "gyro/model/electrostatics.hpp"
 
 using namespace gyro;
 using namespace gyro::emu;
@@ -158,7 +157,7 @@ void receive_record(FeHarness& h, std::uint8_t id, int max) {
 }
 }  // namespace
 
-// The paper's device, 10 % at 10 deg, under 300 rad/s, at a 3 V calibration bias: the
+// The paper's device, 10 % at 10 deg, under 300 rad/s, at 0 V as in the sample mode: the
 // capture's record goes over ISO-TP in 2048-byte blocks, the telemetry thins to one in 10
 // ticks meanwhile, the board returns to Hold, and the record identifies the device.
 TEST(FrontEndRecord, CaptureIsTransferredAndIdentifies) {
@@ -168,13 +167,12 @@ TEST(FrontEndRecord, CaptureIsTransferredAndIdentifies) {
   c.emulator.noise_m = 1e-9;
   FeHarness h(c);
   h.emu.start(0);
-  h.dc(bias(3));
   h.fe(FeCommandCode::SetMode, 1);
   const auto& el = c.model.device.el;
-  const double G = feedback_force_map(el, DriveVoltages{3, 0, 0, 0, 0, 0})(0, 0);
-  const double k = c.model.device.kn_N_per_m - 4 * el.eps0_F_per_m * el.t_m * el.g_m * 9 / std::pow(el.d_m, 3);
+  const double k = c.model.device.kn_N_per_m, x0 = 1e-7, d = el.d_m;
+  const double v = std::sqrt(k * x0 * (d - x0) * (d - x0) / (el.eps0_F_per_m * el.t_m * el.g_m));  // x1, x2 hold x0
   h.fe(FeCommandCode::SetCaptureTiming, 0, 0.5e-3, 3e-3, 0.5e-3);
-  h.fe(FeCommandCode::StartCapture, 5, k * 1e-7 / G, 0, 20e-3);
+  h.fe(FeCommandCode::StartCapture, 5, v, 0, 20e-3);
   receive_record(h, 5, 400);
   ASSERT_TRUE(h.assembler.complete()) << h.assembler.failure_reason();
   EXPECT_EQ(h.assembler.block_count(), 17u);  // the header, then 4000 samples of 8 bytes in 2048

@@ -267,7 +267,9 @@ TEST(FrontEndBoard, EnergyLoopBuildsAndHoldsTheAmplitude) {
   run_loops(b, 3, 1e-7, 200, 0);
   const Gains g = gains(b, 3, 200, 0);
   for (double a_ref : {1e-7, 0.5e-7}) {
-    if (a_ref != 1e-7) ASSERT_TRUE(b.set_energy_loop(a_ref, g.kpE, g.kiE));
+    if (a_ref != 1e-7) {
+      ASSERT_TRUE(b.set_energy_loop(a_ref, g.kpE, g.kiE));
+    }
     double worst = 0, worst_E = 0;
     for (int i = 0; i < 70; ++i) {
       const Telemetry t = b.tick();
@@ -355,25 +357,27 @@ TEST(FrontEndBoard, QuadratureLoopHoldsQUnderRotation) {
   }
 }
 
-// The paper's device (h/kn = 10 % at 10 deg, Q = 1e4) under 300 rad/s, at a 3 V bias (at
-// 0 V the deflection exerts no force, §5): settle 0.5 ms, ramp 3 ms, hold 0.5 ms, record
-// 20 ms at 200 kHz.  The record identifies h and alpha as the sample mode does
-// (tests/runner/test_runner: within 0.05 % of kn and 0.05 deg); k_n comes out softened by
-// the bias, 4 eps0 t g V^2 / d^3.
+namespace {
+// Static deflection by x1 and x2 at V (0 V elsewhere): kn x0 = eps0 t g V^2 / (d - x0)^2,
+// the sample mode's nominal model of the deflection (rt/runner/src/calibrate.cpp).
+double holding_V(const DeviceParams& p, double x0) {
+  const auto& el = p.el;
+  return std::sqrt(p.kn_N_per_m * x0 * (el.d_m - x0) * (el.d_m - x0) / (el.eps0_F_per_m * el.t_m * el.g_m));
+}
+}  // namespace
+
+// The paper's device (h/kn = 10 % at 10 deg, Q = 1e4) under 300 rad/s at 0 V, as in the
+// sample mode: settle 0.5 ms, ramp 3 ms, hold 0.5 ms, record 20 ms at 200 kHz.  The
+// record identifies h and alpha as the sample mode does (tests/runner/test_runner: within
+// 0.05 % and 0.05 deg).
 TEST(FrontEndBoard, CaptureRecordIdentifiesTheDevice) {
   FrontEndBoardConfig c = device(0.10, 10);
   c.device.set_Q(1e4);
   c.rotation = RotationProfile::constant(300);
   FrontEndBoard b(c);
-  const double V = 3;
-  ASSERT_TRUE(b.set_dc_voltages(table(V, V, 0)));
   ASSERT_TRUE(b.set_mode(Mode::Hold));
-  const auto& el = c.device.el;
-  const double softening = 4 * el.eps0_F_per_m * el.t_m * el.g_m * V * V / std::pow(el.d_m, 3);
-  const double G = feedback_force_map(el, DriveVoltages{V, 0, 0, 0, 0, 0})(0, 0);
-  const double k_x = c.device.K()(0, 0) - softening;  // the x stiffness at the bias
   ASSERT_TRUE(b.set_capture_timing(0.5e-3, 3e-3, 0.5e-3));
-  ASSERT_TRUE(b.start_capture(3, k_x * 1e-7 / G, 0.0, 20e-3));  // linear model: G v = k x
+  ASSERT_TRUE(b.start_capture(3, holding_V(c.device, 1e-7), 0.0, 20e-3));
   std::vector<int> phases;
   double x_hold = 0;
   Telemetry t;
@@ -401,16 +405,13 @@ TEST(FrontEndBoard, CaptureRecordIdentifiesTheDevice) {
   }
   PreciseOptions opt;
   opt.estimate_rate = true;  // as the runner does
-  const double kn = c.device.kn_N_per_m;
-  const Identified id = identify_precise(r, c.device.m_kg, kn - softening, opt);
+  const Identified id = identify_precise(r, c.device.m_kg, c.device.kn_N_per_m, opt);
   const Identified paper = identify_paper(r, c.device.m_kg);
-  std::printf("identified from the front end's record: precise h/kn %.4f %% alpha %.4f deg k_n %.5f N/m "
-              "(%.5f at the bias; rate %.1f rad/s); paper h/kn %.3f %% alpha %.3f deg\n",
-              100 * id.h_N_per_m / kn, rad2deg(id.alpha_rad), id.kn_N_per_m, kn - softening, id.omega_rad_per_s,
-              100 * paper.h_N_per_m / kn, rad2deg(paper.alpha_rad));
-  EXPECT_NEAR(100 * id.h_N_per_m / kn, 10.0, 0.05);
+  std::printf("identified from the front end's record: precise h/kn %.4f %% alpha %.4f deg (rate %.1f rad/s); "
+              "paper h/kn %.3f %% alpha %.3f deg\n",
+              100 * id.h_rel(), rad2deg(id.alpha_rad), id.omega_rad_per_s, 100 * paper.h_rel(), rad2deg(paper.alpha_rad));
+  EXPECT_NEAR(100 * id.h_rel(), 10.0, 0.05);
   EXPECT_NEAR(rad2deg(id.alpha_rad), 10.0, 0.05);
-  EXPECT_NEAR(id.kn_N_per_m / (kn - softening), 1.0, 1e-3);
   // The transfer is done: Hold, loops off, the data kept for re-sends.
   b.record_consumed();
   t = b.tick();
@@ -422,36 +423,35 @@ TEST(FrontEndBoard, CaptureRecordIdentifiesTheDevice) {
   EXPECT_EQ(b.tick().u_E_V, 0.0);  // the capture turned the energy loop off
 }
 
-// The deflection v r (cos axis, sin axis) on the feedback voltages' pattern (+, +, -, -)
-// over the DC voltages: half-way up the ramp and at full v (hold), at 135 deg.  At a bias
-// it pulls the mass towards the axis; at 0 V it does not move it.
-TEST(FrontEndBoard, CaptureDeflectsAlongTheAxis) {
+// The deflection goes to the pair that pulls towards the axis, over the DC voltages: at
+// 135 deg x3, x4 and y1, y2, by v sqrt(r |cos|) and v sqrt(r |sin|) (half-way up the ramp
+// and at full v).  With or without a bias it pulls the mass towards the axis.
+TEST(FrontEndBoard, CaptureDeflectsTowardsTheAxis) {
   for (double bias : {1.0, 0.0}) {
     FrontEndBoard b(device(0, 0));
     ASSERT_TRUE(b.set_dc_voltages(table(bias, bias, 0)));
     ASSERT_TRUE(b.set_capture_timing(0.5e-3, 1e-3, 5e-3));
-    ASSERT_TRUE(b.start_capture(9, 0.8, deg2rad(135), 1e-3));
+    ASSERT_TRUE(b.start_capture(9, 4.0, deg2rad(135), 1e-3));
     b.tick();
     b.tick();  // settled, then half the ramp
     ASSERT_EQ(b.capture_phase(), CapturePhase::Ramp);
-    const double vh = 0.8 * (101.0 / 200.0) * std::sqrt(0.5);  // the 101st of 200 ramp intervals
-    EXPECT_NEAR(b.applied_voltages().Vx[0], bias - vh, 1e-12);
+    const double vh = 4.0 * std::sqrt((101.0 / 200.0) * std::sqrt(0.5));  // the 101st of 200 ramp intervals
+    EXPECT_NEAR(b.applied_voltages().Vx[2], bias + vh, 1e-12);
     b.tick();
     b.tick();
     ASSERT_EQ(b.capture_phase(), CapturePhase::Hold);
     const ElectrodeVoltages& V = b.applied_voltages();
-    const double v = 0.8 * std::sqrt(0.5);
-    const std::array<double, 4> sign{1, 1, -1, -1};
-    for (std::size_t k = 0; k < 4; ++k) {
-      EXPECT_NEAR(V.Vx[k], bias - sign[k] * v, 1e-12);
-      EXPECT_NEAR(V.Vy[k], bias + sign[k] * v, 1e-12);
-    }
-    if (bias > 0) {
-      EXPECT_GT(-b.state()[0], 1e-9);  // pulled towards -x, +y
-      EXPECT_GT(b.state()[1], 1e-9);
-    } else {
-      EXPECT_LT(b.state().head<2>().norm(), 1e-15);
-    }
+    const double v = 4.0 * std::sqrt(std::sqrt(0.5));
+    EXPECT_DOUBLE_EQ(V.Vx[0], bias);
+    EXPECT_DOUBLE_EQ(V.Vx[1], bias);
+    EXPECT_NEAR(V.Vx[2], bias + v, 1e-12);
+    EXPECT_NEAR(V.Vx[3], bias + v, 1e-12);
+    EXPECT_NEAR(V.Vy[0], bias + v, 1e-12);
+    EXPECT_NEAR(V.Vy[1], bias + v, 1e-12);
+    EXPECT_DOUBLE_EQ(V.Vy[2], bias);
+    EXPECT_DOUBLE_EQ(V.Vy[3], bias);
+    EXPECT_GT(-b.state()[0], 1e-9);  // pulled towards -x, +y
+    EXPECT_GT(b.state()[1], 1e-9);
   }
   FrontEndBoard b(device(0, 0));
   ASSERT_TRUE(b.start_capture(9, 0.8, 0, 1e-3));

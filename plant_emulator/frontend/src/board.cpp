@@ -223,18 +223,28 @@ void FrontEndBoard::apply(Eigen::Vector2d v, double fraction) {
     applied_ = ElectrodeVoltages{};
     return;
   }
-  // docs/frontend.md §5: the capture's deflection v r (cos axis, sin axis) on the
-  // feedback voltages' pattern (the loops are off while it acts).
-  if (fraction > 0) v += defl_V_ * fraction * Eigen::Vector2d(std::cos(defl_axis_rad_), std::sin(defl_axis_rad_));
   static constexpr std::array<double, 4> kSign{1, 1, -1, -1};
+  std::array<double, 8> V;
+  for (std::size_t k = 0; k < 8; ++k) V[k] = dc_[k] + kSign[k % 4] * (k < 4 ? v.x() : v.y());
+  if (fraction > 0 && defl_V_ > 0) {
+    // docs/frontend.md §5: the pair that pulls towards the axis, v sqrt(r |cos|) and
+    // v sqrt(r |sin|), so that at 0 V DC the force ~ V^2 rises linearly with r.
+    const double c = std::cos(defl_axis_rad_), s = std::sin(defl_axis_rad_);
+    const double vx = defl_V_ * std::sqrt(fraction * std::abs(c));
+    const double vy = defl_V_ * std::sqrt(fraction * std::abs(s));
+    const std::size_t ix = c >= 0 ? 0 : 2, iy = s >= 0 ? 4 : 6;
+    V[ix] += vx;
+    V[ix + 1] += vx;
+    V[iy] += vy;
+    V[iy + 1] += vy;
+  }
   const double lim = cfg_.voltage_limit_V;
   for (std::size_t k = 0; k < 8; ++k) {
-    double V = dc_[k] + kSign[k % 4] * (k < 4 ? v.x() : v.y());
-    if (std::abs(V) > lim) {
-      V = std::clamp(V, -lim, lim);
+    if (std::abs(V[k]) > lim) {
+      V[k] = std::clamp(V[k], -lim, lim);
       ++stats_.voltages_clamped;
     }
-    (k < 4 ? applied_.Vx[k] : applied_.Vy[k - 4]) = V;
+    (k < 4 ? applied_.Vx[k] : applied_.Vy[k - 4]) = V[k];
   }
 }
 

@@ -15,8 +15,9 @@
 //  4. the voltages for the next interval, by mode: Safe or a tripped deadline: all 0 V.
 //     Hold: the DC voltages.  Run: the DC voltages plus the loops' feedback (v_x, v_y)
 //     with signs (+, +, -, -) on electrodes 1..4 of each axis.  Capture: the DC voltages
-//     plus the deflection v r (cos axis, sin axis) on the same pattern (capture.hpp gives
-//     r; it needs a bias: at 0 V DC its force is zero).  Every electrode clamped to
+//     plus the deflection on the pair of each axis that pulls towards the axis,
+//     v sqrt(r |cos axis|) and v sqrt(r |sin axis|) (capture.hpp gives r; at 0 V DC the
+//     force eps0 t g v^2 r (cos, sin)/d^2 rises linearly).  Every electrode clamped to
 //     +-voltage_limit_V.
 //
 // The loops (Run), docs/frontend.md §4, each a PI with a clamped effort and conditional
