@@ -10,11 +10,13 @@ alpha, isotropic damping from Q, rotation rate Omega with Coriolis and centrifug
 in the device frame), plus the electrostatic stiffness, force and force per volt of the
 doc's capacitance model, linearised about rest. It is propagated exactly (matrix
 exponential of the augmented linear system: position, velocity, the reference's cos/sin
-generator and a piecewise-linear deflection force) over loop sub-steps of the inner
-rate, with the loops' efforts held over each sub-step. The loops, the PLL and the
-telemetry use the osculating demodulated variables against the board's own reference
-psi. The capture record is the exact ring-down of the linear system sampled at the
-inner rate (transition matrix per inner sample), with optional read-out noise.
+generator and the static electrode force) over loop sub-steps of the inner rate, with
+the loops' efforts held over each sub-step. The loops, the PLL and the telemetry use the
+demodulated variables against the board's own reference psi (the osculating elements
+seen from inertial space, what a low-pass over whole carrier periods gives). The capture
+runs one inner sample at a time (the deflection's voltages, stiffness and force at each
+sample); its record is the exact ring-down of the linear system at the DC voltages,
+sampled at the inner rate (transition matrix per inner sample), plus read-out noise.
 
 Not real-time: a test peer. Pure Python 3 with numpy and scipy (Debian packages).
 """
@@ -621,6 +623,7 @@ class FrontEnd:
         self.timing = (cfg.settle_s, cfg.ramp_s, cfg.hold_s)
         self.iso = IsoTpSender(lambda frame: send("isotp_data", frame))
         self.flags_tick = 0
+        self.lock_ok = False
         self.a_true = 0.0
         self.refused_pending = False
         self.last_cmd_raw = None
@@ -686,6 +689,9 @@ class FrontEnd:
             self.cap = None  # a new mode ends a capture in progress
         if self.cap is not None:
             self.mode_set_during_transfer = True
+        if arg == MODE_RUN and self.mode != MODE_RUN:
+            self.energy.update(integ=0.0, u=0.0)  # section 4: reset on entering Run
+            self.quad.update(integ=0.0, u=0.0)
         self.mode = arg
         self.update_static()
         return True
@@ -724,7 +730,7 @@ class FrontEnd:
     def cmd_capture(self, arg, args):
         volts, axis, record_s = args
         n = record_s * self.rate
-        if not 1 <= arg <= 255 or abs(volts) > self.cfg.board_voltage_limit_V \
+        if not 1 <= arg <= 255 or not 0 <= volts <= self.cfg.bus_voltage_limit_V \
                 or not (0 < record_s <= 10.0) or n < 1 \
                 or math.ceil(n * 8 / self.cfg.block_bytes) + 1 > 65535:
             return self.refuse("StartCapture %d %r" % (arg, args))
@@ -740,6 +746,8 @@ class FrontEnd:
                 or count != int(count) or first < 0 or count < 1 \
                 or first >= len(self.record["blocks"]):
             return self.refuse("RequestBlocks %d %r" % (arg, args))
+        if self.iso.waiting_fc_since is not None and self.iso.index == 1:
+            self.iso.frames, self.iso.waiting_fc_since = None, None  # its first frame was lost
         last = min(len(self.record["blocks"]), int(first) + int(count))
         for index in range(int(first), last):
             self.iso.queue.append(self.record["blocks"][index])
@@ -804,12 +812,15 @@ class FrontEnd:
         e_sq, _q, _r, _s, l_val = derived(self.el_loop)
         if not pll["closed"] or self.cap is not None or e_sq <= self.cfg.min_amplitude_m ** 2:
             pll["good"] = 0
+            self.lock_ok = False
             return
         cx, sx, cy, sy = self.el_loop
         delta = -0.5 * math.atan2(l_val, cx * cx + cy * cy - sx * sx - sy * sy)
         pll["integ"] += delta * dt
         pll["omega"] = pll["omega_c"] + pll["kp"] * delta + pll["ki"] * pll["integ"]
         pll["good"] = pll["good"] + 1 if abs(delta) < 0.02 else 0
+        if abs(l_val) >= 0.05 * e_sq or e_sq < 25e-18:
+            self.lock_ok = False  # section 4: |L/E| < 0.05 throughout the tick, sqrt(E) >= 5 nm
 
     def loop_matrix(self, dt):
         """A for the next sub-step, the efforts computed and held (flags updated)."""
@@ -824,9 +835,19 @@ class FrontEnd:
         u_e, sat_e = self.energy_effort(e_sq, dt)
         u_q, sat_q = self.quad_effort(e_sq, q_val, dt)
         self.flags_tick |= (ST_E_SAT if sat_e else 0) | (ST_Q_SAT if sat_q else 0)
-        k_extra = self.k_e - u_q * self.gain @ np.outer(across, along)
-        b_s = -u_e * self.gain @ drive
+        # Shaped by trace(G)/2 G^-1 (section 4): the force G v is then the table's
+        # direction at the mean force per volt trace(G)/2, whatever A - B the trim needs.
+        shaped = self.shaped_gain()
+        k_extra = self.k_e - u_q * shaped * np.outer(across, along)
+        b_s = -u_e * shaped * drive
         return self.plant.matrix(k_extra, b_s, self.pll["omega"])
+
+    def shaped_gain(self):
+        """trace(G)/2, the force per volt of the shaped loops (0 when G is singular:
+        no bias, no linear force)."""
+        if abs(np.linalg.det(self.gain)) <= 1e-12 * max(np.abs(self.gain).max(), 1e-300) ** 2:
+            return 0.0
+        return 0.5 * float(np.trace(self.gain))
 
     def transition(self, a, n):
         key = (a.tobytes(), n)
@@ -846,6 +867,7 @@ class FrontEnd:
 
     def tick_loops(self):
         dt_sub = self.sub_n / self.rate
+        self.lock_ok = True
         for _ in range(self.per_tick // self.sub_n):
             self.pll_step(dt_sub)
             a = self.loop_matrix(dt_sub)
@@ -859,22 +881,42 @@ class FrontEnd:
     # ---- capture (docs/frontend.md section 5), one inner sample at a time
 
     def enter_phase(self, phase):
-        cap, z = self.cap, self.plant.z
+        cap = self.cap
         cap.phase, cap.k = phase, 0
-        push = self.gain @ np.array([math.cos(cap.axis), math.sin(cap.axis)]) * cap.volts
-        z[6:8], z[8:10] = self.f0, 0.0
         if phase == PH_RAMP:
             n_settle = cap.lengths[PH_SETTLE]
             cap.zero = cap.sum / n_settle if n_settle else np.zeros(2)
-            if cap.lengths[PH_RAMP]:
-                z[8:10] = push / (cap.lengths[PH_RAMP] / self.rate)
-        elif phase == PH_HOLD:
-            z[6:8] = self.f0 + push
         elif phase == PH_RECORD:
             cap.release_n = self.n
             cap.samples = np.zeros((cap.lengths[PH_RECORD], 2))
         elif phase == PH_TRANSFER:
             self.finish_record()
+
+    def deflection_volts(self, ratio):
+        """DC voltages plus section 5's deflection at ramp ratio r: v sqrt(r |cos axis|)
+        on x1, x2 (x3, x4 when cos axis < 0), v sqrt(r |sin axis|) on y1, y2 (or y3, y4)."""
+        cap = self.cap
+        volts = list(self.applied_dc())
+        c, s = math.cos(cap.axis), math.sin(cap.axis)
+        for base, comp in ((0, c), (4, s)):
+            extra = cap.volts * math.sqrt(ratio * abs(comp))
+            pair = (base, base + 1) if comp >= 0 else (base + 2, base + 3)
+            for k in pair:
+                volts[k] += extra
+        lim = self.cfg.board_voltage_limit_V
+        return [max(-lim, min(lim, v)) for v in volts]
+
+    def capture_matrix(self):
+        """A and the static force for the current capture sample. The deflection's
+        voltages change the force and the electrostatic stiffness alike; both are
+        taken at rest (the linearisation), at the middle of the sample during the ramp."""
+        cap = self.cap
+        if cap.phase not in (PH_RAMP, PH_HOLD):
+            return self.plant.matrix(self.k_e, np.zeros(2), self.pll["omega"]), self.f0, True
+        n_ramp = cap.lengths[PH_RAMP]
+        ratio = 1.0 if cap.phase == PH_HOLD else (cap.k + 0.5) / n_ramp
+        f0, k_e, _gain = self.elec.at_rest(self.deflection_volts(ratio))
+        return self.plant.matrix(k_e, np.zeros(2), self.pll["omega"]), f0, cap.phase == PH_HOLD
 
     def finish_record(self):
         cap = self.cap
@@ -891,13 +933,13 @@ class FrontEnd:
                          "zero_m": [float(v) for v in cap.zero], "release_ns": release_ns})
 
     def tick_capture(self):
-        a = self.plant.matrix(self.k_e, np.zeros(2), self.pll["omega"])
-        phi1 = self.transition(a, 1)
         cap, noise = self.cap, self.cfg.noise_m
         left = self.per_tick
         while left:
             while cap.phase != PH_TRANSFER and cap.k >= cap.lengths.get(cap.phase, 0):
                 self.enter_phase(cap.phase + 1)
+            a, f0, constant = self.capture_matrix()
+            self.plant.z[6:8], self.plant.z[8:10] = f0, 0.0
             if cap.phase == PH_TRANSFER:
                 self.plant.z = self.transition(a, left) @ self.plant.z
                 self.n += left
@@ -907,7 +949,8 @@ class FrontEnd:
                 cap.sum += xy
             elif cap.phase == PH_RECORD:
                 cap.samples[cap.k] = xy - cap.zero
-            self.plant.z = phi1 @ self.plant.z
+            phi = self.transition(a, 1) if constant else expm(a / self.rate)
+            self.plant.z = phi @ self.plant.z
             cap.k += 1
             self.n += 1
             left -= 1
@@ -932,7 +975,9 @@ class FrontEnd:
                 self.energy.update(a_ref=0.0, integ=0.0, u=0.0)
                 self.quad.update(on=False, integ=0.0, u=0.0)
             self.update_static()
-        n_back = math.pi / self.pll["omega"] * self.rate  # half a carrier period
+        # Section 3: the values refer to device_time_ns minus n inner samples,
+        # n = floor(f_inner / f_ref) (two cascaded one-period averages).
+        n_back = math.floor(self.rate * 2 * math.pi / self.pll["omega"])
         back = expm(-self.last_a * (n_back / self.rate)) @ self.plant.z
         self.el_tel = elements_of(back, self.pll["omega"], self.cfg.rate_rad_s)
         self.update_truth()
@@ -959,7 +1004,7 @@ class FrontEnd:
         bits = self.flags_tick
         if self.deadline_passed:
             bits |= ST_DEADLINE
-        if self.pll["good"] >= 20:
+        if self.lock_ok and self.cap is None:
             bits |= ST_PLL_LOCKED
         if self.refused_pending:
             bits |= ST_REFUSED

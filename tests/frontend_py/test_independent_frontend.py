@@ -247,11 +247,18 @@ class Record(unittest.TestCase):
         self.assertLess(abs(axis - cfg.alpha_deg), 0.3, axis)
         self.assertGreater(abs(samples[0, 0]), 5e-8)
 
-    def test_no_bias_no_deflection(self):
-        """At 0 V DC the doc's feedback path (+, +, -, -) exerts no force at all."""
-        board = fe.FrontEnd(config(noise_m=0.0), lambda *a: None)
-        samples, _ = run_capture(board, 2.0, 0.0, 0.001)
-        self.assertLess(np.abs(samples).max(), 1e-15)
+    def test_deflection_at_zero_bias(self):
+        """Section 5: at 0 V DC, x1 and x2 at v pull with eps0 t g v^2/d^2 along x."""
+        cfg = config(noise_m=0.0)
+        board = fe.FrontEnd(cfg, lambda *a: None)
+        volts = 5.0
+        samples, _ = run_capture(board, volts, 0.0, 0.001, timing=(0.0005, 0.003, 0.002))
+        force = cfg.eps0 * cfg.t_m * cfg.g_m * volts ** 2 / cfg.d_m ** 2
+        softening = 2 * cfg.eps0 * cfg.t_m * cfg.g_m * volts ** 2 / cfg.d_m ** 3
+        k = board.plant.k_mech - np.diag([softening, 0.0])
+        expected = np.linalg.solve(k, [force, 0.0])
+        self.assertLess(abs(samples[0, 0] / expected[0] - 1), 0.02, (samples[0], expected))
+        self.assertLess(abs(samples[0, 1] / expected[1] - 1), 0.05, (samples[0], expected))
 
 
 class Loops(unittest.TestCase):
@@ -260,9 +267,9 @@ class Loops(unittest.TestCase):
         board = fe.FrontEnd(cfg, lambda *a: None)
         send_cmd(board, fe.FE_SET_MODE, fe.MODE_HOLD)
         set_dc(board, trim_voltages(cfg))
-        k = cfg.kn + board.k_e[0, 0]
-        omega = math.sqrt(k / cfg.m)
-        g0 = board.gain[0, 0]
+        k_total = board.plant.k_mech + board.k_e
+        omega = math.sqrt(k_total[0, 0] / cfg.m)
+        g0 = board.shaped_gain()
         send_cmd(board, fe.FE_SET_PLL, 0, (omega / 2 / math.pi, 100.0, 0.0))
         send_cmd(board, fe.FE_SET_ENERGY, 0, (1e-7, 200 * 2 * cfg.m * omega / g0,
                                                2e4 * 2 * cfg.m * omega / g0))
