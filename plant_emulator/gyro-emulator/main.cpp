@@ -63,7 +63,9 @@ class Progress {
         .add("samples_produced", s.samples_produced).add("sample_resends", s.resends)
         .add("drives_accepted", s.drives_accepted).add("drives_lost", s.drives_lost)
         .add("stale_drives", s.stale_drives).add("bad_frames", s.bad_frames_total())
-        .add("deadline_trips", s.deadline_trips).add("final", last);
+        .add("deadline_trips", s.deadline_trips).add("true_pattern_angle_rad", e.true_pattern_angle_rad())
+        .add("true_pattern_device_time_s", e.true_pattern_device_time_s()).add("ideal_angle_rad", e.ideal_angle_rad())
+        .add("final", last);
     file_.write(j);
   }
   process::ProgressEvery every_;
@@ -226,8 +228,13 @@ json stats_json(const emu::Emulator& emu, const bus::Transport& tr, const Loop& 
   j["faults_injected"] = {{"commands", s.faults.commands}, {"dropped", s.faults.dropped},
                           {"corrupted", s.faults.corrupted}, {"delayed", s.faults.delayed},
                           {"silenced", s.faults.silenced}};
+  // The truth refers to its own device time (its one-period window's centre), the ideal
+  // angle to device_time_s.
   j["plant"] = {{"pull_ins", s.pull_ins}, {"integrator_errors", s.integrator_errors},
-                {"ideal_angle_rad", emu.ideal_angle_rad()}};
+                {"ideal_angle_rad", emu.ideal_angle_rad()},
+                {"true_pattern_angle_rad", emu.true_pattern_angle_rad()},
+                {"true_pattern_device_time_s", emu.true_pattern_device_time_s()},
+                {"true_pattern_a_m", emu.true_pattern().a_m()}, {"true_pattern_b_m", emu.true_pattern().b_m()}};
   j["overruns"] = loop.pacer.overruns();
   j["resyncs"] = loop.pacer.resyncs();
   j["sched"] = sched;

@@ -108,3 +108,28 @@ TEST(EmulatorCommands, StopRequestsAnExit) {
   h.command(bus::CommandCode::Stop);
   EXPECT_TRUE(h.emu.stop_requested());
 }
+
+// The truth report: a free pattern under rotation follows -int Omega dt (angular gain 1 on
+// an isotropic device), at the truth's own device time, unwrapped past pi/2.
+TEST(EmulatorCommands, TruePatternAngleFollowsTheIdealAngleAtItsOwnTime) {
+  auto c = config();
+  c.emulator.x0_m = 0.1e-6;
+  c.model.rotation = RotationProfile::constant(400.0);
+  Harness h(c);
+  h.emu.start(0);
+  h.take();
+  EXPECT_NEAR(h.emu.true_pattern_angle_rad(), 0.0, 1e-12);  // at rest: the principal value
+  std::vector<double> ideal{h.emu.ideal_angle_rad()};  // by device period
+  double worst = 0;
+  for (int i = 0; i < 1200; ++i) {  // 6 ms at 400 rad/s: -2.4 rad
+    h.drive(h.emu.last_sample_seq());
+    h.take();
+    ideal.push_back(h.emu.ideal_angle_rad());
+    if (h.emu.periods() < 2 * h.emu.truth_delay_periods() + 1) continue;
+    const auto k = static_cast<std::size_t>(std::llround(h.emu.true_pattern_device_time_s() / h.emu.dt_s()));
+    worst = std::max(worst, std::abs(h.emu.true_pattern_angle_rad() - ideal[k]));
+  }
+  EXPECT_LT(worst, 2e-4);
+  EXPECT_LT(h.emu.true_pattern_angle_rad(), -2.3);
+  EXPECT_NEAR(h.emu.true_pattern().a_m(), 0.1e-6, 1e-9);
+}

@@ -49,6 +49,30 @@ Emulator::Emulator(const EmulatorConfig& cfg)
       std::min(1.8e19, std::max(1.0, std::ceil(o.deadline_s / o.period_wall_s() - 1e-9))));
   plant_.emplace(dev_, rot_);
   u_ << o.x0_m, 0, 0, 0;
+  // The truth's window holds periods up to twice the mechanical one (k >= kn / 4).
+  truth_ = AveragedPattern(static_cast<std::size_t>(std::ceil(2 * kPi / (dev_.omega_n() * dt_))), dt_);
+  update_truth();
+}
+
+double Emulator::true_pattern_device_time_s() const {
+  const auto d = static_cast<double>(truth_.delay_samples());
+  return std::max(0.0, (static_cast<double>(periods_) - d) * dt_);
+}
+
+// Once a period, after the state moved: the carrier from the plant's stiffness at the
+// applied voltages, the inertial velocity, one window sum (tens of samples), one atan2.
+// Real-time safe.
+void Emulator::update_truth() {
+  const DeviceParams& p = plant_->params();
+  const double t = device_time_s();
+  Eigen::Matrix2d K = p.K(t);
+  if (plant_->options().electrostatics) K += electrostatic_stiffness_at_rest(p.el, applied_);
+  const double w2 = 0.5 * K.trace() / p.m_kg;
+  const double W = plant_->rotation().rate(t);
+  const Eigen::Vector2d v(u_[2] - W * u_[1], u_[3] + W * u_[0]);  // qdot + Omega J q
+  truth_.update(u_.head<2>(), v, w2 > 0 ? std::sqrt(w2) : 0.0);
+  if (!truth_.ready() || !(std::abs(truth_.a_m()) >= kTruthMinAmplitude_m)) truth_angle_.reset(truth_.phi_rad());
+  else truth_angle_.update(truth_.phi_rad());
 }
 
 std::uint64_t Emulator::device_time_ns() const {
@@ -359,6 +383,7 @@ void Emulator::advance_one_period() {
   }
   ++periods_;
   ++last_seq_;
+  update_truth();
 }
 
 void Emulator::rebuild_plant() {

@@ -48,6 +48,7 @@
 #include "gyro/emulator/emulator_config.hpp"
 #include "gyro/model/integrator.hpp"
 #include "gyro/model/plant.hpp"
+#include "gyro/model/readout.hpp"
 
 namespace gyro::emu {
 
@@ -158,6 +159,19 @@ class Emulator {
   std::uint64_t deadline_periods() const { return deadline_periods_; }
   // -integral of Omega dt over the run, across SetRotationProfile changes (eq. 8).
   double ideal_angle_rad() const;
+  // The device's true pattern angle, unwrapped: the plant's own orbit averaged over one
+  // carrier period (gyro::AveragedPattern, with the inertial velocity and the frequency of
+  // the plant's stiffness plus the electrodes' at the applied voltages), so it has neither
+  // the read-out noise nor a twice-per-cycle ripple.  It refers to the centre of that
+  // window, true_pattern_device_time_s(), truth_delay_periods() before device_time_s().
+  // While the orbit is smaller than kTruthMinAmplitude_m the angle is undefined and the
+  // unwrap restarts from the principal value in (-pi/2, pi/2]: a pattern excited from
+  // rest along x starts at 0, like the runner's phi.
+  double true_pattern_angle_rad() const { return truth_angle_.value(); }
+  double true_pattern_device_time_s() const;
+  std::uint64_t truth_delay_periods() const { return truth_.delay_samples(); }
+  const AveragedPattern& true_pattern() const { return truth_; }  // a, b; phi mod pi
+  static constexpr double kTruthMinAmplitude_m = 1e-9;
 
   // Direct controls for tests and tools (the same paths as the bus commands).
   bool set_rotation(const RotationProfile& rot);
@@ -181,6 +195,7 @@ class Emulator {
   void emit(double wall_s, bool resend);
   void trip(double wall_s);
   void rebuild_plant();
+  void update_truth();
   void event(const std::string& s);
   std::uint16_t status_bits(double wall_s) const;
 
@@ -195,6 +210,8 @@ class Emulator {
   Integrator integ_;
   State u_ = State::Zero();
   std::uint64_t periods_ = 0;
+  AveragedPattern truth_;           // the plant's averaged orbit (update_truth)
+  PatternAngleTracker truth_angle_; // its angle, unwrapped
 
   ElectrodeVoltages commanded_{};  // last valid drive (clamped; zeros for Safe)
   ElectrodeVoltages applied_{};    // what acts on the plant (zeros while tripped)

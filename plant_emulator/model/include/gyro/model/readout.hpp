@@ -4,6 +4,10 @@
 // from eq. (4) carries a twice-per-cycle ripple.  Pure, real-time safe.
 #pragma once
 
+#include <Eigen/Dense>
+#include <cstddef>
+#include <vector>
+
 #include "gyro/model/plant.hpp"
 
 namespace gyro {
@@ -18,6 +22,45 @@ struct Orbit {
 };
 
 Orbit orbit(const State& u, double omega_eff_rad_per_s);
+
+// The pattern of an orbit without ripple: the principal axis of
+// M = q q^T + (v / w)(v / w)^T averaged over exactly one carrier period centred on a
+// past sample, v the inertial velocity in the device frame (qdot + Omega J q).
+// For a free isotropic oscillator at w, M = a^2 u u^T + b^2 n n^T is constant (u along
+// the pattern, n across), so its axis is eq. (4)'s angle and its eigenvalues a^2, b^2.
+// Where the orbit is not that (a frequency split, the electrodes' and the controller's
+// stiffness, w off by a little, forces within the cycle), M carries a twice-per-cycle
+// ripple, which the mean over one period nulls; eq. (4) on one state keeps it.  The
+// inertial velocity keeps a pattern that turns in the device frame exact (with the
+// device-frame velocity, or q q^T alone, the turn itself leaks into the mean).  The
+// window is symmetric (whole samples, and the two edge samples weighted so that the span
+// is one period), centred a fixed delay_samples() before the newest sample, so the angle
+// refers to a known time while w changes.
+// Configure time allocates the ring; update() is pure arithmetic, real-time safe.
+class AveragedPattern {
+ public:
+  AveragedPattern() = default;
+  // Periods up to 2 delay_samples samples of dt_s; throws std::invalid_argument.
+  AveragedPattern(std::size_t delay_samples, double dt_s);
+  void reset();
+  // One sample: deflection, inertial velocity, and the carrier frequency (the period in
+  // samples clamped to [1, 2 delay_samples]).
+  void update(const Eigen::Vector2d& q_m, const Eigen::Vector2d& v_m_per_s, double omega_rad_per_s);
+  bool ready() const { return filled_ >= ring_.size(); }  // a whole window about the centre
+  std::size_t delay_samples() const { return ring_.size() / 2; }
+  double phi_rad() const { return phi_rad_; }  // in (-pi/2, pi/2], at the centre
+  double a_m() const { return a_m_; }
+  double b_m() const { return b_m_; }          // > 0 for counter-clockwise travel
+
+ private:
+  struct Sample {
+    double xx = 0, yy = 0, xy = 0, P = 0;
+  };
+  double dt_ = 0;
+  std::vector<Sample> ring_;  // 2 delay + 1 samples, oldest overwritten
+  std::size_t head_ = 0, filled_ = 0;
+  double phi_rad_ = 0, a_m_ = 0, b_m_ = 0;
+};
 
 // Unwraps phi (defined mod pi) into a continuous angle across calls.
 class PatternAngleTracker {
