@@ -5,3 +5,5 @@ gyro_test(test_calibrate gyro_runner)
 gyro_test(test_runner_trim gyro_runner)  # rt/runner/src/trim.cpp
 gyro_test(test_operate gyro_runner)
 gyro_test(test_procedure gyro_runner)
+# Operate against the emulator's truth (in process, lockstep): links the emulator too.
+gyro_test(test_operate_angle gyro_runner gyro_emulator)
