@@ -217,8 +217,9 @@ json results_json(const Runner& run, const Loaded& L) {
                    {"residual_h_rel_pct", 100 * r.verify.h_rel()}};
   if (!r.record_x_m.empty())  // the identification record, for plots and re-analysis
     out["identification_record"] = {{"fs_Hz", L.rc.control_rate_Hz}, {"x_m", r.record_x_m}, {"y_m", r.record_y_m}};
+  // phi refers to phi_device_s (the angle read-out's window centre), not to end_device_s.
   out["operate"] = {{"start_device_s", r.operate_start_device_s}, {"end_device_s", run.device_time_s()},
-                    {"phi_rad", r.phi_rad}, {"a_m", r.a_m}, {"b_m", r.b_m}};
+                    {"phi_rad", r.phi_rad}, {"phi_device_s", r.phi_device_s}, {"a_m", r.a_m}, {"b_m", r.b_m}};
   return out;
 }
 

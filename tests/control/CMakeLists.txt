@@ -1,2 +1,3 @@
 gyro_test(test_control gyro_studies)
 gyro_test(test_estimator gyro_studies)
+gyro_test(test_angle_readout gyro_control)

@@ -77,3 +77,33 @@ TEST(Control, QuadratureLoopRemovesEllipticityWithTheRightSign) {
   const double b_neg = final_ellipticity(-g);
   EXPECT_TRUE(b_neg < 0 || b_neg > 2 * b_off) << b_neg;
 }
+
+// The runner's quadrature loop: the mean of P over exactly one carrier period, so that a
+// P with a twice-per-cycle part (the rotating frame's -Omega r^2 on a line) gives the DC
+// only, and the integral's skew stiffness settles where a constant disturbance needs it.
+TEST(Control, QuadratureLoopAveragesPOverOnePeriodAndIntegrates) {
+  const double w = 2 * kPi * 7541, dt = 5e-6, a = 0.1e-6, gamma1 = 8.2e8;
+  QuadratureLoop q({.dt_s = dt, .min_omega_rad_per_s = 0.5 * w, .gamma1 = gamma1, .integral_rate_per_s = 0});
+  ASSERT_TRUE(q.reset(w));
+  EXPECT_NEAR(q.period_samples(), 2 * kPi / (w * dt), 1e-12);
+  EXPECT_FALSE(q.reset(0.1 * w));  // longer than the ring: refused (and clamped)
+  ASSERT_TRUE(q.reset(w));
+  // A line along x turning at Omega in the device frame: P = -Omega x^2.
+  const double Omega = 300;
+  for (int k = 0; k < 200; ++k) {
+    const double c = std::cos(w * k * dt);
+    const State u(a * c, 0, -w * a * std::sin(w * k * dt), -Omega * a * c);
+    const Eigen::Vector2d F = q.update(u);
+    if (k < 30) continue;
+    EXPECT_NEAR(q.P_mean_m2_per_s(), -0.5 * Omega * a * a, 0.01 * Omega * a * a) << k;
+    EXPECT_NEAR(F.y(), -gamma1 * q.P_mean_m2_per_s() * u[0], 1e-18);  // F = -xi4 S q
+  }
+  // The integral: a constant P offset integrates at integral_rate.
+  QuadratureLoop qi({.dt_s = dt, .min_omega_rad_per_s = 0.5 * w, .gamma1 = gamma1, .integral_rate_per_s = 5000,
+                     .integral_limit_m2_per_s = 1e-12});
+  qi.reset(w);
+  for (int k = 0; k < 100; ++k) qi.update(State(a, 0, 0, 0), 1e-11);
+  EXPECT_NEAR(qi.integral_m2_per_s(), 1e-12, 1e-18);  // clamped at the limit
+  EXPECT_NEAR(qi.xi4_N_per_m(), -gamma1 * (1e-11 + 1e-12), 1e-9);
+  EXPECT_THROW(QuadratureLoop({.dt_s = 0, .min_omega_rad_per_s = w}), std::invalid_argument);
+}

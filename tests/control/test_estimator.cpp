@@ -93,3 +93,17 @@ TEST(Estimator, DualStageLoopOnEstimatedStateKeepsPrecession) {
   EXPECT_LT(on.phi_err_rel, 0.05);
   EXPECT_GT(off.phi_err_rel, 4 * on.phi_err_rel);
 }
+
+// mid_hold(): the free prediction half a period ahead, where a force computed now acts.
+TEST(Estimator, MidHoldIsTheFreeMotionHalfAPeriodAhead) {
+  const double w = 2 * kPi * 7541, dt = 5e-6;
+  StateEstimator est({.omega_rad_per_s = w, .dt_s = dt, .m_kg = 4.1e-10, .noise_m = 1e-9});
+  const State u0(1e-7, -2e-8, 3e-3, 1e-3);
+  est.reset(u0);
+  const State m = est.mid_hold();
+  const double c = std::cos(0.5 * w * dt), s = std::sin(0.5 * w * dt);
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_NEAR(m[i], c * u0[i] + s * u0[2 + i] / w, 1e-18);
+    EXPECT_NEAR(m[2 + i], -w * s * u0[i] + c * u0[2 + i], 1e-12);
+  }
+}

@@ -31,7 +31,8 @@ TEST(Runner, CalibrateTrimOperateOverTheBus) {
   p.perturb_alpha_rad = deg2rad(30);
   b.dev->plant = Plant(p, b.dev->plant.rotation());
   b.step(4000);
-  const double t1 = b.run->device_time_s();
+  const double t1 = b.run->results().phi_device_s;  // the angle's own time
+  ASSERT_GT(t1, t0);
   const double ideal = -b.rate * (t1 - t0);
   const double phi = b.run->results().phi_rad;
   std::printf("identified h/kn %.4f %% alpha %.4f deg; residual after trim %.4f %%; "

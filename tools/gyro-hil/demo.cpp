@@ -311,7 +311,8 @@ json report_json(const Monitor& m, const Session& s, const ModelConfig& mc, cons
                      {"alpha_deg", rad2deg(mc.device.alpha_rad)}, {"kn_N_per_m", mc.device.kn_N_per_m}};
   report["trim"] = rj.value("trim", json::object());
   const json op = rj.value("operate", json::object());
-  const double t0 = op.value("start_device_s", -1.0), t1 = op.value("end_device_s", 0.0);
+  // The runner's angle refers to phi_device_s (its read-out window's centre).
+  const double t0 = op.value("start_device_s", -1.0), t1 = op.value("phi_device_s", op.value("end_device_s", 0.0));
   const double ideal = -(mc.rotation.integral(t1) - mc.rotation.integral(t0));
   const double phi = op.value("phi_rad", 0.0);
   report["operate"] = {{"duration_s", t1 - t0}, {"ideal_angle_deg", rad2deg(ideal)}, {"angle_deg", rad2deg(phi)},

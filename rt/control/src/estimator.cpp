@@ -15,6 +15,8 @@ StateEstimator::StateEstimator(const EstimatorConfig& c) : cfg_(c) {
   const double w = c.omega_rad_per_s, h = c.dt_s;
   const double cs = std::cos(w * h), sn = std::sin(w * h);
   Phi_ << cs, sn / w, -w * sn, cs;
+  const double ch = std::cos(0.5 * w * h), shh = std::sin(0.5 * w * h);
+  Phi_half_ << ch, shh / w, -w * shh, ch;
   // Force held over the step: integral of the transition applied to (0, F/m).
   Gam_ << (1 - cs) / (w * w), sn / w;
   // Steady-state Kalman gain: iterate the Riccati recursion (2x2, converges quickly).
@@ -49,6 +51,16 @@ EstimatorStatus StateEstimator::update(const Eigen::Vector2d& q, const Eigen::Ve
     u_[2 + i] = zp[1];
   }
   return q.allFinite() ? EstimatorStatus::Ok : EstimatorStatus::Rejected;
+}
+
+State StateEstimator::mid_hold() const {
+  State m;
+  for (int i = 0; i < 2; ++i) {
+    const Eigen::Vector2d z = Phi_half_ * Eigen::Vector2d(u_[i], u_[2 + i]);
+    m[i] = z[0];
+    m[2 + i] = z[1];
+  }
+  return m;
 }
 
 }  // namespace gyro

@@ -136,17 +136,30 @@ void BusSide::write(double t_wall_s, bus::DriveVoltages drive, bus::RunState sta
     send(p, f);
     params_due_ = false;
   }
-  if (angle.valid && n_.periods % static_cast<std::uint64_t>(cfg_.angle_every) == 0) {
+  if (angle_due(angle)) {
     bus::AngleOutput a;
     a.seq = angle_seq_++;
     a.flags = bus::kAngleValid;
-    a.device_time_ns = sample_.device_time_ns;
+    a.device_time_ns = angle.device_time_ns;
     a.phi_rad = angle.phi_rad;
-    a.ideal_rad = 0.0;  // the runner does not know the applied rate
+    a.ideal_rad = 0.0;  // unknown to the runner (it does not know Omega); DeviceTruth carries it
     a.a_m = angle.a_m;
     a.b_m = angle.b_m;
     send(a, f);
   }
+}
+
+// On the device's clock, not the runner's cycle count (cycles without a sample, retries
+// and the lockstep waits would shift it): the first angle at or past each multiple of
+// angle_every device periods.  In lockstep that is every multiple exactly.
+bool BusSide::angle_due(const AngleReport& angle) {
+  if (!angle.valid) return false;
+  const auto every = static_cast<std::uint64_t>(cfg_.angle_every);
+  const auto period = static_cast<std::uint64_t>(
+      std::llround(static_cast<double>(angle.device_time_ns) * 1e-9 * cfg_.control_rate_Hz));
+  if (period < next_angle_period_) return false;
+  next_angle_period_ = (period / every + 1) * every;
+  return true;
 }
 
 void BusSide::retry_if_due(double t_wall_s) {

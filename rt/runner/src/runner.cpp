@@ -1,5 +1,8 @@
 #include "gyro/runner/runner.hpp"
 
+#include <algorithm>
+#include <cmath>
+
 namespace gyro {
 
 using bus::CommandCode;
@@ -186,7 +189,9 @@ void Runner::step_operate(const Eigen::Vector2d& q_m) {
   operate_.update(q_m, bus_.device_time_s(), drive_, n_);
   if (!operate_.running()) return;
   res_.operate_start_device_s = operate_.release_device_s();
+  if (!operate_.angle_valid()) return;
   res_.phi_rad = operate_.phi_rad();
+  res_.phi_device_s = operate_.phi_device_s();
   res_.a_m = operate_.a_m();
   res_.b_m = operate_.b_m();
 }
@@ -199,7 +204,8 @@ void Runner::step_operate(const Eigen::Vector2d& q_m) {
 void Runner::write(double t_wall_s, bool fresh) {
   if (fresh || state_ == RunState::Fault) {
     AngleReport angle;
-    angle.valid = state_ == RunState::Operate && operate_.running();
+    angle.valid = state_ == RunState::Operate && operate_.angle_valid();
+    angle.device_time_ns = static_cast<std::uint64_t>(std::llround(std::max(0.0, res_.phi_device_s) * 1e9));
     angle.phi_rad = res_.phi_rad;
     angle.a_m = res_.a_m;
     angle.b_m = res_.b_m;

@@ -34,6 +34,10 @@ const params::Table<RunnerConfig>& runner_table() {
     t.real("estimator_accel_noise_m_per_s2", &R::estimator_accel_noise_m_per_s2, "m/s^2", positive(),
            "estimator process noise: too low biases P under rotation, too high passes sensor noise on");
     t.real("feedback_rate_per_s", &R::feedback_rate_per_s, "1/s", positive(), "quadrature loop: ellipticity decay rate");
+    t.real("quadrature_integral_rate_per_s", &R::quadrature_integral_rate_per_s, "1/s", nonneg(),
+           "quadrature loop's integral term (cancels a frequency split's drag; damping sqrt(feedback_rate_per_s / (4 this))); 0: off");
+    t.real("angle_window_s", &R::angle_window_s, "s", positive(),
+           "angle read-out: demodulation window; AngleOutput refers to its centre, half of it back");
     t.real("v_feedback_max_V", &R::v_feedback_max_V, "V", positive(), "largest quadrature feedback voltage");
     t.flag("auto_operate", &R::auto_operate, "TRIM done: OPERATE without a command");
     t.integer<int>("status_every", &R::status_every, "periods", params::between(1, 1e9), "periods between Status frames (and on change)");
@@ -44,6 +48,8 @@ const params::Table<RunnerConfig>& runner_table() {
       if (!(rec >= 0 && rec <= 1e8))
         check.fail(c.record_s >= c.verify_record_s ? "record_s" : "verify_record_s",
                    "times loop.control_rate_Hz must be at most 1e8 samples");
+      const double win = c.angle_window_s * c.control_rate_Hz;
+      if (!(win >= 1 && win <= 1e7)) check.fail("angle_window_s", "times loop.control_rate_Hz must be 1 to 1e7 samples");
     });
     return t;
   }();

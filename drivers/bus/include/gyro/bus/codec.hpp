@@ -22,7 +22,8 @@
 //                                8:f32 kn_N_per_m 12:f32 alpha_rad 16:f32 Q 20:u16 rsv
 //                                22:u16 crc
 //  AngleOutput        0x220  32  0:u8 seq 1:u8 flags 2:u16 rsv 4:u64 device_time_ns
-//                                12:f32 phi_rad 16:f32 ideal_rad 20:f32 a_m 24:f32 b_m
+//                                12:f32 phi_rad 16:f32 ideal_rad (0: unknown to the
+//                                runner; DeviceTruth carries it) 20:f32 a_m 24:f32 b_m
 //                                28:u16 rsv 30:u16 crc
 //
 // Electrode order in the value types: 0..3 = x1..x4, 4..7 = y1..y4; the wire order is
@@ -112,9 +113,13 @@ inline constexpr std::uint8_t kAngleValid = 0x01;
 struct AngleOutput {
   std::uint8_t seq = 0;
   std::uint8_t flags = 0;
-  std::uint64_t device_time_ns = 0;
-  double phi_rad = 0;    // precession (pattern) angle, unwrapped
-  double ideal_rad = 0;  // the ideal angle, -integral of Omega dt
+  std::uint64_t device_time_ns = 0;  // the device time phi refers to (gyro-rt: its read-out
+                                     // window's centre, runner.angle_window_s / 2 back)
+  double phi_rad = 0;    // precession (pattern) angle since OPERATE's release, unwrapped
+  // The ideal angle -integral of Omega dt, where the sender knows Omega.  0: unknown to
+  // the sender; gyro-rt always sends 0 (it measures the rate, it is not told it), and the
+  // emulator's DeviceTruth frame carries the ideal angle at the same device times.
+  double ideal_rad = 0;
   double a_m = 0, b_m = 0;  // semi-axes
 };
 

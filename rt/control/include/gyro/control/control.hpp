@@ -9,6 +9,8 @@
 #pragma once
 
 #include <Eigen/Dense>
+#include <cstddef>
+#include <vector>
 
 #include "gyro/model/electrostatics.hpp"
 #include "gyro/model/plant.hpp"
@@ -46,6 +48,54 @@ struct EnergyController {
   Eigen::Vector2d force(const State& u, double m_kg) const {
     return m_kg * gain_per_s * (delta_E(u) / E0) * Eigen::Vector2d(u[2], u[3]);
   }
+};
+
+// The runner's quadrature loop: eq. (13) on the angular momentum P averaged over one
+// carrier period, with an integral term: xi4 = -gamma1 (P_avg + integral_rate int P_avg dt).
+//  - The average: P of an elliptical orbit is constant, but the estimator's noise in P at
+//    twice the carrier frequency, multiplied by the displacement, is a force across the
+//    pattern in phase with the velocity, which turns the pattern: a random walk of the
+//    angle, and with the loop's delay a drag proportional to the gain (the rotating
+//    frame's P = -Omega r^2 has a 2 omega part).  The mean over exactly one period (a
+//    boxcar with a fractional last weight) removes 2 omega and keeps the DC the loop needs.
+//  - The integral: a proportional loop leaves b/a ~ dw sin 2(theta - alpha) / (2 rate)
+//    for a frequency split dw, and that ellipticity makes the pattern drift at about
+//    dw b/a (lock-in for the paper's 1 % at 1000 deg/s).  The integral supplies the
+//    skew stiffness that cancels the split's quadrature, so b -> 0 up to the split's
+//    change as the pattern turns.  The loop's damping is sqrt(rate / (4 integral_rate)).
+// Configure time allocates the ring for the longest period (min_omega); reset() and
+// update() are real-time safe.
+struct QuadratureLoopConfig {
+  double dt_s = 0;                  // sample period
+  double min_omega_rad_per_s = 0;   // the lowest carrier reset() will be given (sizes the ring)
+  double gamma1 = 0;                // proportional gain (QuadratureFeedback::for_decay_rate)
+  double integral_rate_per_s = 0;   // 0: proportional only
+  double integral_limit_m2_per_s = kInf;  // |integral| clamp (anti-windup)
+};
+
+class QuadratureLoop {
+ public:
+  QuadratureLoop() = default;
+  // Throws std::invalid_argument on a bad configuration.
+  explicit QuadratureLoop(const QuadratureLoopConfig& cfg);
+  // Start over (empty average, integral 0) at the carrier omega (the trimmed device's
+  // frequency).  False, and the average spans the whole ring, when omega is below
+  // min_omega_rad_per_s or not finite.
+  bool reset(double omega_rad_per_s);
+  // The force (N) for this period from the state estimate; `P_offset` is added to the
+  // measured P before the average (e.g. Omega r^2, to act on the inertial P).
+  Eigen::Vector2d update(const State& u, double P_offset_m2_per_s = 0);
+  double P_mean_m2_per_s() const { return P_mean_; }
+  double integral_m2_per_s() const { return integral_; }
+  double xi4_N_per_m() const { return xi4_; }
+  double period_samples() const { return n_frac_; }  // samples in one carrier period
+
+ private:
+  QuadratureLoopConfig cfg_;
+  std::vector<double> ring_;  // the last n_ + 1 values of P (capacity: the longest period)
+  std::size_t size_ = 0, head_ = 0, filled_ = 0, n_ = 0;
+  double n_frac_ = 0, tail_w_ = 0;  // one period = n_ samples + tail_w_ of the one before
+  double P_mean_ = 0, integral_ = 0, xi4_ = 0;
 };
 
 enum class ControlStatus { Ok, Saturated, Singular };

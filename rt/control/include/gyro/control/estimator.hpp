@@ -32,12 +32,19 @@ class StateEstimator {
   // with the measured deflection.  Non-finite samples are rejected (prediction only).
   EstimatorStatus update(const Eigen::Vector2d& q_meas_m, const Eigen::Vector2d& F_applied_N);
   const State& state() const { return u_; }
+  // The free prediction half a period ahead: the state at the centre of the coming
+  // zero-order hold, which is where a force computed now acts on average.  A force law
+  // evaluated on state() instead acts dt/2 late, omega dt/2 of phase (6.8 deg at 7.5 kHz
+  // and 200 kHz): a skew stiffness applied that late has a part in phase with the
+  // velocity, across the pattern, which turns it (docs/design.md §3).  Real-time safe.
+  State mid_hold() const;
   // Steady-state gain per axis: (position, velocity) correction per metre of innovation.
   const Eigen::Vector2d& gain() const { return L_; }
 
  private:
   EstimatorConfig cfg_;
   Eigen::Matrix2d Phi_ = Eigen::Matrix2d::Identity();  // per-axis transition
+  Eigen::Matrix2d Phi_half_ = Eigen::Matrix2d::Identity();  // ... over dt / 2
   Eigen::Vector2d Gam_ = Eigen::Vector2d::Zero();       // per-axis force input (per unit F/m)
   Eigen::Vector2d L_ = Eigen::Vector2d::Zero();
   State u_ = State::Zero();

@@ -29,9 +29,13 @@ enum class BusEvent : std::uint8_t {
   BusOff,   // an error frame reported bus-off: nothing we send arrives
 };
 
-// AngleOutput content; `valid` only while OPERATE runs its dual-stage loop.
+// AngleOutput content; `valid` only while OPERATE runs its dual-stage loop and the
+// read-out's window is full.  The angle refers to device_time_ns (the read-out window's
+// centre), which the frame carries; frames go out for the device periods that are
+// multiples of angle_every (the emulator's DeviceTruth frames use the same periods).
 struct AngleReport {
   bool valid = false;
+  std::uint64_t device_time_ns = 0;
   double phi_rad = 0, a_m = 0, b_m = 0;
 };
 
@@ -56,7 +60,10 @@ class BusSide {
   // stalled (waiting for its identification) is not the device's silence.
   void restart_silence_clock(double t_wall_s) { last_sample_wall_s_ = t_wall_s; }
   // Re-arm: the source may have restarted (its sequence starts again); accept it afresh.
-  void accept_new_source() { gate_.reset(); }
+  void accept_new_source() {
+    gate_.reset();
+    next_angle_period_ = 0;  // its device time starts again too
+  }
 
   // ---- write ----
   void status_changed() { status_due_ = true; }   // a Status frame with the next write
@@ -75,6 +82,7 @@ class BusSide {
  private:
   bool use_sample(const bus::CapacitanceSample& s, double t_wall_s);
   template <class Msg> bool send(const Msg& msg, bus::CanFrame& f);
+  bool angle_due(const AngleReport& angle);
 
   const RunnerConfig& cfg_;
   const bus::FrameCodec& codec_;
@@ -91,6 +99,7 @@ class BusSide {
   bool drive_sent_ = false;       // a drive frame went out (a retry repeats it)
   bus::CanFrame last_drive_frame_{};
   std::uint8_t status_seq_ = 0, params_seq_ = 0, angle_seq_ = 0;
+  std::uint64_t next_angle_period_ = 0;  // the next device period due an AngleOutput
   bool status_due_ = true, params_due_ = false, params_verified_ = false;
   const Identified* params_ = nullptr;
 };

@@ -46,7 +46,8 @@ struct RunnerResults {
   TrimSolution trim;
   Identified verify;                // on the trimmed device
   double operate_start_device_s = -1;
-  double phi_rad = 0;               // precession angle since the start of OPERATE
+  double phi_rad = 0;               // precession angle since the start of OPERATE ...
+  double phi_device_s = -1;         // ... at this device time (the read-out's window centre)
   double a_m = 0, b_m = 0;
   std::vector<double> record_x_m, record_y_m;  // the identification record (for plots)
   std::vector<bus::RunState> states;           // every state entered, in order
@@ -71,6 +72,7 @@ class Runner {
   const RunnerCounters& counters() const { return n_; }
   const RunnerResults& results() const { return res_; }
   double device_time_s() const { return bus_.device_time_s(); }
+  const Operate& operate() const { return operate_; }  // for inspection (tests, reports)
   // Commands can also come from the process (e.g. --auto-start), not only the bus.
   void command(bus::CommandCode c);
 

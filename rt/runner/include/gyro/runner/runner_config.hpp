@@ -45,6 +45,13 @@ struct RunnerConfig {
   // sensor noise into the feedback.  150 balances both at 1 nm and 300 rad/s (README).
   double estimator_accel_noise_m_per_s2 = 150.0;
   double feedback_rate_per_s = 1e4;  // quadrature loop: ellipticity decay rate
+  // Its integral term (gyro/control/control.hpp QuadratureLoop): cancels a frequency
+  // split's quadrature so that the split cannot drag the pattern.  The loop's damping is
+  // sqrt(feedback_rate / (4 integral_rate)): 0.71 at 5000 with 1e4.
+  double quadrature_integral_rate_per_s = 5000.0;
+  // The angle read-out's window (gyro/control/angle_readout.hpp): noise falls as its
+  // square root; the AngleOutput frames refer to its centre, half of it back.
+  double angle_window_s = 2e-3;
   double v_feedback_max_V = 5.0;
   bool auto_operate = true;          // TRIM done -> OPERATE without a command
   // Lockstep: device time stops while the runner does not answer, so the runner waits
