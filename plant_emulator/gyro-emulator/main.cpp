@@ -211,6 +211,7 @@ json stats_json(const emu::Emulator& emu, const bus::Transport& tr, const Loop& 
   j["time_scale"] = c.emulator.time_scale;
   j["frames_received"] = s.frames_received;
   j["frames_sent"] = ts.frames_sent;
+  j["truth_frames"] = s.truth_frames;
   j["samples"] = {{"produced", s.samples_produced}, {"queued", s.samples_queued},
                   {"resends", s.resends}, {"overrange", s.overrange_samples},
                   {"outbox_overflow", s.outbox_overflow}};

@@ -29,17 +29,21 @@ struct Harness {
   double wall = 0;
   std::uint16_t drive_seq = 0;
 
-  // Everything due at `wall`, decoded (a frame that does not decode is counted in bad).
+  // Every sample due at `wall`, decoded (a frame that does not decode is counted in
+  // bad); the DeviceTruth frames go to `truths`.
   std::vector<bus::CapacitanceSample> take() {
     std::vector<bus::CapacitanceSample> v;
     bus::CanFrame f;
     while (emu.pop_output(wall, f)) {
       bus::CapacitanceSample s;
-      if (codec.decode(f, s) == bus::CodecStatus::Ok) v.push_back(s);
+      bus::DeviceTruth t;
+      if (codec.kind(f) == bus::FrameKind::Truth && codec.decode(f, t) == bus::CodecStatus::Ok) truths.push_back(t);
+      else if (codec.decode(f, s) == bus::CodecStatus::Ok) v.push_back(s);
       else ++bad;
     }
     return v;
   }
+  std::vector<bus::DeviceTruth> truths;
   bus::CanFrame drive_frame(std::uint16_t answers, const std::array<double, 8>& V = {},
                             bus::DriveMode mode = bus::DriveMode::Operate) {
     bus::DriveVoltages d;

@@ -133,3 +133,40 @@ TEST(EmulatorCommands, TruePatternAngleFollowsTheIdealAngleAtItsOwnTime) {
   EXPECT_LT(h.emu.true_pattern_angle_rad(), -2.3);
   EXPECT_NEAR(h.emu.true_pattern().a_m(), 0.1e-6, 1e-9);
 }
+
+// DeviceTruth frames: one for each device period that is a multiple of truth_every, with
+// the truth and -int Omega dt of that period; none with truth_every = 0.
+TEST(EmulatorCommands, DeviceTruthFramesCarryTheTruthOfTheirPeriod) {
+  auto c = config();
+  c.emulator.x0_m = 0.1e-6;
+  c.model.rotation = RotationProfile::constant(400.0);
+  c.emulator.truth_every = 100;
+  Harness h(c);
+  h.emu.start(0);
+  h.take();
+  std::vector<double> ideal{h.emu.ideal_angle_rad()}, truth;  // by device period
+  for (int i = 0; i < 1000; ++i) {
+    h.drive(h.emu.last_sample_seq());
+    h.take();
+    ideal.push_back(h.emu.ideal_angle_rad());
+    if (h.emu.periods() >= h.emu.truth_delay_periods()) truth.push_back(h.emu.true_pattern_angle_rad());
+  }
+  EXPECT_EQ(h.bad, 0);
+  ASSERT_GE(h.truths.size(), 9u);
+  EXPECT_EQ(h.emu.stats().truth_frames, h.truths.size());
+  for (std::size_t i = 0; i < h.truths.size(); ++i) {
+    const bus::DeviceTruth& t = h.truths[i];
+    EXPECT_EQ(t.seq, i);
+    EXPECT_EQ(t.device_time_ns % 500000u, 0u);  // 100 periods of 5 us
+    const auto k = static_cast<std::size_t>(t.device_time_ns / 5000u);
+    EXPECT_NEAR(t.ideal_rad, ideal[k], 1e-6);
+    EXPECT_NEAR(t.theta_true_rad, truth[k], 1e-6);
+    EXPECT_FLOAT_EQ(t.Omega_rad_s, 400.0f);
+    EXPECT_NEAR(t.a_m, 0.1e-6, 1e-9);
+  }
+  c.emulator.truth_every = 0;
+  Harness off(c);
+  off.emu.start(0);
+  off.run(500);
+  EXPECT_TRUE(off.truths.empty());
+}

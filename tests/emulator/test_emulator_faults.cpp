@@ -94,6 +94,7 @@ TEST(EmulatorFaults, ALongDelayHoldsEveryFrameInOrderUpToTheOutboxLimit) {
   c.emulator.mode = Mode::Realtime;
   c.emulator.control_rate_Hz = 20000;
   c.emulator.deadline_s = 100;
+  c.emulator.truth_every = 0;  // the outbox holds the samples only
   Harness h(c);
   h.command(bus::CommandCode::InjectFault, 2, 0, 0, 8.0);  // every sample 8 s late
   h.emu.start(0);

@@ -856,8 +856,10 @@ def case_flood_third_node(check, rig):
     rc, rj, ej = rig.stop()
     c = counters(rj)
     check(n > 20000, f"{n} frames flooded")
-    got = c["bad_by_status"]["UnknownId"] + c["foreign_frames"]
-    check(0 < got <= n + 100, f"runner counted {got} of them (unknown IDs + foreign); the rest lost to its full socket")
+    # The emulator's DeviceTruth frames are foreign to the runner too.
+    got = c["bad_by_status"]["UnknownId"] + c["foreign_frames"] - ej.get("truth_frames", 0)
+    check(0 < got <= n + 100, f"runner counted {got} of them (unknown IDs + foreign, less the emulator's "
+          f"truth frames); the rest lost to its full socket")
     check(c["drive_resends"] >= 0 and c["samples_lost"] == 0, f"retries {c['drive_resends']}, samples lost 0")
     nominal_sequence(check, rj)
     identified_ok(check, rj)

@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <map>
 #include <memory>
 #include <vector>
 
@@ -36,6 +37,7 @@ RotationProfile realistic_rotation() {
 
 struct AngleFrame {
   double t_s, phi_rad;
+  std::uint64_t device_time_ns;
 };
 
 // The runner on node 0, the emulator behind node 1, node 2 listens (angle frames).
@@ -50,6 +52,8 @@ struct Loop {
   std::vector<double> truth_rad;  // by device period (the truth refers to truth_delay_periods() back)
   std::vector<double> ideal_rad;  // -int Omega dt by device period
   std::vector<AngleFrame> frames;
+  std::map<std::uint64_t, bus::DeviceTruth> truth_frames;  // the emulator's, by device_time_ns
+  std::uint64_t angle_frames_without_truth = 0;            // after the first truth frame
 
   explicit Loop(const RotationProfile& rot) {
     ecfg.model.device = paper_device(0.10, 10);
@@ -78,12 +82,17 @@ struct Loop {
     bus::CanFrame f;
     while (emu->pop_output(wall, f)) mb.node(1).send(f);
   }
+  // What a third node sees: the runner's angle frames and the emulator's truth frames.
   void listen() {
     bus::CanFrame f;
     bus::AngleOutput a;
-    while (mb.node(2).receive(f, std::chrono::nanoseconds(0)) == bus::IoStatus::Ok)
+    bus::DeviceTruth t;
+    while (mb.node(2).receive(f, std::chrono::nanoseconds(0)) == bus::IoStatus::Ok) {
       if (codec.kind(f) == bus::FrameKind::Angle && codec.decode(f, a) == bus::CodecStatus::Ok)
-        frames.push_back({1e-9 * static_cast<double>(a.device_time_ns), a.phi_rad});
+        frames.push_back({1e-9 * static_cast<double>(a.device_time_ns), a.phi_rad, a.device_time_ns});
+      else if (codec.kind(f) == bus::FrameKind::Truth && codec.decode(f, t) == bus::CodecStatus::Ok)
+        truth_frames[t.device_time_ns] = t;
+    }
   }
   void step(int n = 1) {
     for (int i = 0; i < n; ++i) {
@@ -112,6 +121,8 @@ struct AngleRun {
   double truth0_deg = 0;                       // the truth at the release (0 mod 180)
   double device_drag_deg = 0;  // the device's angle - (-int Omega dt) at the perturbation
   double end_ms = 0, end_ideal_deg = 0, end_err_deg = 0;  // the last frame against -int Omega dt
+  std::size_t with_truth_frame = 0;   // of those frames, with a DeviceTruth at the same time ...
+  double truth_frame_vs_truth_deg = 0;  // ... which carries the truth (float32 on the wire)
   double wall_s = 0;
 };
 
@@ -148,7 +159,12 @@ AngleRun run_angle_case(const RotationProfile& rot, double operate_s = 0.1) {
     if (a.t_s - t0 < 10e-3 || a.t_s > static_cast<double>(L.truth_rad.size() - 1) / L.ecfg.emulator.control_rate_Hz)
       continue;
     ++r.frames_after_10ms;
-    const double err = std::abs(a.phi_rad - (L.truth_rad.at(L.period(a.t_s)) - truth0));
+    const double truth = L.truth_rad.at(L.period(a.t_s));
+    const double err = std::abs(a.phi_rad - (truth - truth0));
+    if (const auto it = L.truth_frames.find(a.device_time_ns); it != L.truth_frames.end()) {
+      ++r.with_truth_frame;
+      r.truth_frame_vs_truth_deg = std::max(r.truth_frame_vs_truth_deg, rad2deg(std::abs(it->second.theta_true_rad - truth)));
+    }
     if (err > r.max_err_deg * kPi / 180) {
       r.max_err_deg = rad2deg(err);
       r.max_err_at_ms = 1e3 * (a.t_s - t0);
@@ -164,9 +180,9 @@ AngleRun run_angle_case(const RotationProfile& rot, double operate_s = 0.1) {
   r.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   std::printf("%zu angle frames after 10 ms of OPERATE: max |phi - truth| = %.4f deg (at %.1f ms); the device's "
               "own angle - (-int Omega dt) at the perturbation: %.4f deg; the last frame at %.1f ms: "
-              "-int Omega dt = %.3f deg, phi - that = %.4f deg (%.3f %%); %.2f s wall\n",
+              "-int Omega dt = %.3f deg, phi - that = %.4f deg (%.3f %%); %zu with a DeviceTruth frame; %.2f s wall\n",
               r.frames_after_10ms, r.max_err_deg, r.max_err_at_ms, r.device_drag_deg, r.end_ms, r.end_ideal_deg,
-              r.end_err_deg, 100 * r.end_err_deg / r.end_ideal_deg, r.wall_s);
+              r.end_err_deg, 100 * r.end_err_deg / r.end_ideal_deg, r.with_truth_frame, r.wall_s);
   return r;
 }
 
@@ -179,6 +195,8 @@ TEST(OperateAngle, EveryFrameFollowsTheDeviceUnderARealisticRateAndThePerturbati
   const AngleRun r = run_angle_case(realistic_rotation());
   EXPECT_NEAR(r.truth0_deg, 0.0, 0.5) << "the truth restarts from the principal value at rest";
   EXPECT_GE(r.frames_after_10ms, 85u);
+  EXPECT_EQ(r.with_truth_frame, r.frames_after_10ms) << "angle and truth frames share device times";
+  EXPECT_LT(r.truth_frame_vs_truth_deg, 1e-4);
   EXPECT_LT(r.max_err_deg, 0.2);
   EXPECT_LT(std::abs(r.device_drag_deg), 0.5);  // -44 deg by then
   // After the 1 % the integral cancels the split's quadrature as the pattern turns; what

@@ -18,8 +18,10 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <utility>
+#include <vector>
 
 #include "gyro/bus/candump.hpp"
 #include "gyro/bus/codec.hpp"
@@ -165,6 +167,8 @@ class Session {
   }
 
   std::vector<std::string> states;
+  std::vector<std::pair<std::uint64_t, double>> angles;  // the runner's AngleOutput: device time, phi
+  std::map<std::uint64_t, double> truths;                 // the emulator's DeviceTruth: device time, theta
   double t_dev = 0, t_perturb = -1;
   bool perturbed = false;
   int kernel_fdf = -1;  // see BusLog
@@ -227,6 +231,9 @@ void Session::on_message(const bus::Message& m) {
     }
   } else if (const auto* a = std::get_if<bus::AngleOutput>(&m)) {
     on_angle(*a);
+    angles.emplace_back(a->device_time_ns, a->phi_rad);
+  } else if (const auto* t = std::get_if<bus::DeviceTruth>(&m)) {
+    truths[t->device_time_ns] = t->theta_true_rad;
   } else if (const auto* c = std::get_if<bus::CapacitanceSample>(&m)) {
     t_dev = static_cast<double>(c->device_time_ns) * 1e-9;
   }
@@ -299,6 +306,29 @@ struct Codes {
   int rt = -1, emu = -1;  // -1: did not exit within its timeout (a hang)
 };
 
+// The runner's angle frames against the emulator's truth frames of the same device time,
+// from 10 ms after the release (both count from x: the only offset is the truth's branch,
+// a multiple of pi, taken at the first pair).
+json angle_against_truth(const Session& s, double t_release_s) {
+  std::size_t n = 0, matched = 0;
+  double worst = 0, worst_t = -1, branch = NAN;
+  for (const auto& [ns, phi] : s.angles) {
+    const double t = 1e-9 * static_cast<double>(ns);
+    const auto it = s.truths.find(ns);
+    if (it == s.truths.end()) continue;
+    if (std::isnan(branch)) branch = kPi * std::round((it->second - phi) / kPi);
+    if (t_release_s < 0 || t < t_release_s + 10e-3) continue;
+    ++matched;
+    const double err = std::abs(phi - (it->second - branch));
+    if (err > worst) worst = err, worst_t = t;
+  }
+  for (const auto& a : s.angles)
+    if (t_release_s >= 0 && 1e-9 * static_cast<double>(a.first) >= t_release_s + 10e-3) ++n;
+  return {{"angle_frames_after_10ms", n}, {"with_truth_frame", matched}, {"truth_frames", s.truths.size()},
+          {"max_abs_phi_minus_truth_deg", matched ? rad2deg(worst) : NAN},
+          {"at_device_s", worst_t}};
+}
+
 // The report from both processes' JSON and what this node saw.
 json report_json(const Monitor& m, const Session& s, const ModelConfig& mc, const Codes& rc, const json& rj,
                  const json& ej) {
@@ -319,7 +349,7 @@ json report_json(const Monitor& m, const Session& s, const ModelConfig& mc, cons
                        {"angle_error_deg", rad2deg(phi - ideal)},
                        {"angle_error_rel", ideal != 0 ? (phi - ideal) / ideal : 0.0},
                        {"perturbation_added", s.perturbed}, {"perturbation_device_s", s.t_perturb},
-                       {"start_device_s", t0}};
+                       {"start_device_s", t0}, {"against_truth", angle_against_truth(s, t0)}};
   const json rb = rj.value("bus", json::object());
   const char* fd_flags = m.use == "socketcan" && s.kernel_fdf == 1 ? "kernel sets FDF" : "BRS/ESI";
   report["bus"] = {{"frames_sent", rb.value("frames_sent", 0)}, {"frames_received", rb.value("frames_received", 0)},
@@ -351,6 +381,11 @@ void print_report(const json& report, const Monitor& m) {
               "(1 %% perturbation added half way)\n",
               1e3 * op["duration_s"].get<double>(), op["angle_deg"].get<double>(),
               op["ideal_angle_deg"].get<double>(), 100 * op["angle_error_rel"].get<double>());
+  const json& at = op["against_truth"];
+  std::printf("angle frames against the emulator's DeviceTruth: max |phi - truth| %.4f deg over %zu of %zu frames "
+              "after 10 ms of OPERATE\n",
+              at["max_abs_phi_minus_truth_deg"].is_number() ? at["max_abs_phi_minus_truth_deg"].get<double>() : NAN,
+              at["with_truth_frame"].get<std::size_t>(), at["angle_frames_after_10ms"].get<std::size_t>());
   const json& rb = report["bus"];
   std::printf("bus: %llu frames logged, lost %d, bad %d; loop %.0f periods/s\n",
               static_cast<unsigned long long>(rb["log_lines"].get<std::size_t>()), rb.value("frames_lost", -1),

@@ -51,6 +51,7 @@ Emulator::Emulator(const EmulatorConfig& cfg)
   u_ << o.x0_m, 0, 0, 0;
   // The truth's window holds periods up to twice the mechanical one (k >= kn / 4).
   truth_ = AveragedPattern(static_cast<std::size_t>(std::ceil(2 * kPi / (dev_.omega_n() * dt_))), dt_);
+  truth_ideal_.assign(truth_.delay_samples() + 1, {0.0, 0.0});
   update_truth();
 }
 
@@ -71,6 +72,7 @@ void Emulator::update_truth() {
   const double W = plant_->rotation().rate(t);
   const Eigen::Vector2d v(u_[2] - W * u_[1], u_[3] + W * u_[0]);  // qdot + Omega J q
   truth_.update(u_.head<2>(), v, w2 > 0 ? std::sqrt(w2) : 0.0);
+  truth_ideal_[periods_ % truth_ideal_.size()] = {ideal_angle_rad(), W};
   if (!truth_.ready() || !(std::abs(truth_.a_m()) >= kTruthMinAmplitude_m)) truth_angle_.reset(truth_.phi_rad());
   else truth_angle_.update(truth_.phi_rad());
 }
@@ -142,6 +144,39 @@ void Emulator::produce_sample() {
   ++stats_.samples_produced;
 }
 
+// The truth for the device period the truth now refers to, when it is a multiple of
+// truth_every (lockstep and realtime: once a period, after the sample).  Not subject to
+// the sample faults: it is the test's reference, not the device's output.  Real-time safe.
+void Emulator::send_truth_if_due(double wall_s) {
+  const std::uint64_t every = cfg_.emulator.truth_every, d = truth_.delay_samples();
+  if (every == 0 || periods_ < d || !truth_.ready()) return;
+  const std::uint64_t p = periods_ - d;
+  if (p % every != 0) return;
+  bus::DeviceTruth t;
+  t.seq = truth_seq_++;
+  t.device_time_ns = static_cast<std::uint64_t>(std::llround(static_cast<double>(p) * 1e9 / cfg_.emulator.control_rate_Hz));
+  t.theta_true_rad = true_pattern_angle_rad();
+  t.ideal_rad = truth_ideal_[p % truth_ideal_.size()][0];
+  t.Omega_rad_s = truth_ideal_[p % truth_ideal_.size()][1];
+  t.a_m = truth_.a_m();
+  bus::CanFrame f;
+  if (codec_.encode(t, f) != bus::CodecStatus::Ok) return;  // a non-finite state (counted elsewhere)
+  queue(f, wall_s);
+  ++stats_.truth_frames;
+}
+
+void Emulator::queue(const bus::CanFrame& f, double due) {
+  if (outbox_.full()) {
+    if (outbox_.capacity() < kOutboxMax) {
+      outbox_.set_capacity(std::min(kOutboxMax, 2 * outbox_.capacity()));  // rare: keeps the frames
+    } else {
+      outbox_.pop_front();
+      ++stats_.outbox_overflow;
+    }
+  }
+  outbox_.push_back({f, due});
+}
+
 void Emulator::emit(double wall_s, bool resend) {
   if (resend) ++stats_.resends;
   last_emit_wall_s_ = wall_s;
@@ -179,15 +214,7 @@ void Emulator::emit(double wall_s, bool resend) {
     due += faults_.delay_s;
     ++stats_.faults.delayed;
   }
-  if (outbox_.full()) {
-    if (outbox_.capacity() < kOutboxMax) {
-      outbox_.set_capacity(std::min(kOutboxMax, 2 * outbox_.capacity()));  // rare: keeps the frames
-    } else {
-      outbox_.pop_front();
-      ++stats_.outbox_overflow;
-    }
-  }
-  outbox_.push_back({f, due});
+  queue(f, due);
   ++stats_.samples_queued;
 }
 
@@ -330,6 +357,7 @@ void Emulator::handle_drive(const bus::CanFrame& f, double wall_s) {
     advance_one_period();
     produce_sample();
     emit(wall_s, false);
+    send_truth_if_due(wall_s);
   }
 }
 
@@ -362,6 +390,7 @@ void Emulator::tick(double wall_s) {
   advance_one_period();
   produce_sample();
   emit(wall_s, false);
+  send_truth_if_due(wall_s);
 }
 
 void Emulator::advance_one_period() {

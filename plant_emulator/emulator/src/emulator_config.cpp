@@ -19,6 +19,9 @@ const params::Table<EmulatorOptions>& emulator_table() {
     t.integer<std::uint64_t>("seed", &O::seed, "", params::nonneg(), "noise and fault draws");
     t.real("x0_m", &O::x0_m, "m", params::any(), "initial deflection along x, released at rest (below half the gap)");
     t.integer<std::size_t>("node", &O::node, "", params::between(0, 999999), "this node's index in bus.udp_ports");
+    t.integer<std::uint64_t>("truth_every", &O::truth_every, "periods", params::nonneg(),
+                             "a DeviceTruth frame (the true pattern angle) for each device period that is a multiple of "
+                             "this, as runner.angle_every's AngleOutput frames (0: none)");
     t.real("resend_s", &O::resend_s, "s", params::positive(), "lockstep: re-send the last sample after this long without a drive");
     return t;
   }();

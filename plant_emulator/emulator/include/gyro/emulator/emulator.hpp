@@ -29,6 +29,10 @@
 //    deadline_s after the emulator must not find the deadline bit in its first sample.
 //  - commands (Command frames): SetRotationProfile, AddPerturbation, InjectFault, Stop
 //    (see on_frame); StartCalibration/Operate/Rearm are the runner's and are ignored.
+//  - truth (both): a DeviceTruth frame (docs/frontend.md §4) for every device period that
+//    is a multiple of emulator.truth_every, once the truth for it is known (the truth's
+//    window centre, truth_delay_periods() later): the true pattern angle, -int Omega dt
+//    and Omega at that period.  The sample faults do not touch it.
 //  - status, params and angle frames (other nodes' traffic) are ignored; frames that do
 //    not decode are counted by CodecStatus, never acted on.
 #pragma once
@@ -40,6 +44,7 @@
 #include <optional>
 #include <random>
 #include <string>
+#include <vector>
 
 #include <boost/circular_buffer.hpp>
 
@@ -88,6 +93,7 @@ struct EmulatorStats {
   std::uint64_t pull_ins = 0;          // the mass reached the gap (held at the stop)
   std::uint64_t integrator_errors = 0; // non-finite state (reset to rest)
   std::uint64_t outbox_overflow = 0;   // queued frames dropped because the outbox was full
+  std::uint64_t truth_frames = 0;      // DeviceTruth frames queued
   FaultStats faults;
 
   std::uint64_t bad_frames_total() const {
@@ -193,6 +199,8 @@ class Emulator {
   void advance_one_period();
   void produce_sample();
   void emit(double wall_s, bool resend);
+  void queue(const bus::CanFrame& f, double due_wall_s);
+  void send_truth_if_due(double wall_s);
   void trip(double wall_s);
   void rebuild_plant();
   void update_truth();
@@ -212,6 +220,10 @@ class Emulator {
   std::uint64_t periods_ = 0;
   AveragedPattern truth_;           // the plant's averaged orbit (update_truth)
   PatternAngleTracker truth_angle_; // its angle, unwrapped
+  // -int Omega dt and Omega for the last delay + 1 periods: the truth frame's values at
+  // the truth's own (past) time.  Allocated at construction.
+  std::vector<std::array<double, 2>> truth_ideal_;
+  std::uint8_t truth_seq_ = 0;
 
   ElectrodeVoltages commanded_{};  // last valid drive (clamped; zeros for Safe)
   ElectrodeVoltages applied_{};    // what acts on the plant (zeros while tripped)

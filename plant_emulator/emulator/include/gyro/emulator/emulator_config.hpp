@@ -29,6 +29,9 @@ struct EmulatorOptions {
   double x0_m = 0;                      // initial deflection along x (released at rest)
   std::size_t node = 1;                 // this node's index in bus.udp_ports
   double resend_s = 0.1;                // lockstep re-send interval
+  // A DeviceTruth frame for every device period that is a multiple of this (0: none).
+  // The default is runner.angle_every's, so the truth and the angle frames share times.
+  std::uint64_t truth_every = 200;
 
   double dt_s() const { return 1.0 / control_rate_Hz; }
   double period_wall_s() const { return dt_s() / time_scale; }
