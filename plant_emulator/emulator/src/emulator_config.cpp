@@ -19,9 +19,10 @@ const params::Table<EmulatorOptions>& emulator_table() {
     t.integer<std::uint64_t>("seed", &O::seed, "", params::nonneg(), "noise and fault draws");
     t.real("x0_m", &O::x0_m, "m", params::any(), "initial deflection along x, released at rest (below half the gap)");
     t.integer<std::size_t>("node", &O::node, "", params::between(0, 999999), "this node's index in bus.udp_ports");
+    t.integer<std::uint64_t>("truth_every", &O::truth_every, "periods", params::nonneg(),
+                             "a DeviceTruth frame (the true pattern angle) for each period that is a multiple of this: "
+                             "device periods in sample mode (as runner.angle_every), ticks in front-end mode (0: none)");
     t.real("resend_s", &O::resend_s, "s", params::positive(), "lockstep: re-send the last sample after this long without a drive");
-    t.integer<std::uint32_t>("truth_every", &O::truth_every, "", params::between(0, 1000000),
-                             "front-end mode: a DeviceTruth frame every this many ticks (0: never)");
     return t;
   }();
   return t;
