@@ -1,2 +1,5 @@
 gyro_test(test_control gyro_studies)
 gyro_test(test_estimator gyro_studies)
+gyro_test(test_pattern_angle gyro_control)
+gyro_test(test_retrim gyro_control gyro_trim)
+gyro_test(test_frontend_loops gyro_control gyro_trim)

@@ -44,3 +44,20 @@ TEST(Trim, RefusesAnUnstableTrimAndSaysWhy) {
   EXPECT_THROW(solve_optimal_trim(device(), s.k_tuned_N_per_m + 0.01), TrimRefused);
   EXPECT_THROW(solve_trim(device(), std::nan("")), std::invalid_argument);
 }
+
+TEST(Trim, StatusVariantMatchesTheThrowingOne) {
+  const TrimSolution opt = solve_optimal_trim(device());
+  TrimSolution s;
+  ASSERT_EQ(solve_trim_status(device(0.11, 12), opt.v.V_DC, 0.05, s), TrimStatus::Ok);
+  const TrimSolution t = solve_trim(device(0.11, 12), opt.v.V_DC, 0.05);
+  EXPECT_EQ(s.v.v_xx, t.v.v_xx);
+  EXPECT_EQ(s.v.v_q, t.v.v_q);
+  EXPECT_EQ(s.k_tuned_N_per_m, t.k_tuned_N_per_m);
+  // A refusal is a status, not an exception; so is bad input.
+  EXPECT_EQ(solve_trim_status(device(0.72, 45), opt.v.V_DC, 0.05, s), TrimStatus::Refused);
+  EXPECT_THROW(solve_trim(device(0.72, 45), opt.v.V_DC, 0.05), TrimRefused);
+  EXPECT_EQ(solve_trim_status(device(), std::nan(""), 0.05, s), TrimStatus::BadInput);
+  DeviceParams bad = device();
+  bad.h_N_per_m = std::nan("");
+  EXPECT_EQ(solve_trim_status(bad, opt.v.V_DC, 0.05, s), TrimStatus::BadInput);
+}

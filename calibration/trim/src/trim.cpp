@@ -57,6 +57,27 @@ TrimSolution solve_trim(const DeviceParams& p, double V_DC, double margin) {
   return s;
 }
 
+namespace {
+bool usable(const DeviceParams& p, double V_DC, double margin) {
+  const auto& el = p.el;
+  const auto pos = [](double v) { return v > 0 && std::isfinite(v); };
+  return pos(p.m_kg) && pos(p.kn_N_per_m) && std::isfinite(p.h_N_per_m) && std::isfinite(p.alpha_rad) &&
+         std::isfinite(p.xi4_N_per_m) && std::isfinite(p.perturb_h_N_per_m) && std::isfinite(p.perturb_alpha_rad) &&
+         pos(el.g_m) && pos(el.d_m) && pos(el.t_m) && pos(el.N) && pos(el.eps0_F_per_m) && std::isfinite(V_DC) &&
+         V_DC >= 0 && std::isfinite(margin) && margin >= 0;
+}
+}  // namespace
+
+TrimStatus solve_trim_status(const DeviceParams& p, double V_DC, double margin, TrimSolution& out) noexcept {
+  if (!usable(p, V_DC, margin)) return TrimStatus::BadInput;
+  const TrimSolution s = trim_at(p, V_DC);
+  const auto& v = s.v;
+  if (!std::isfinite(v.v_xx) || !std::isfinite(v.v_yy) || !std::isfinite(v.v_q) || !s.K_total.allFinite())
+    return TrimStatus::BadInput;
+  out = s;
+  return s.k_tuned_N_per_m > margin ? TrimStatus::Ok : TrimStatus::Refused;
+}
+
 TrimSolution solve_optimal_trim(const DeviceParams& p, double margin) {
   check_inputs(p, margin);
   const auto& el = p.el;

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <Eigen/Dense>
+#include <cstdint>
 #include <stdexcept>
 
 #include "gyro/model/device.hpp"
@@ -28,6 +29,15 @@ struct TrimSolution {
 // `mech` supplies kn, h, alpha (identified) and the electrode geometry.
 // Throws TrimRefused if k_tuned <= margin_N_per_m; std::invalid_argument on bad input.
 TrimSolution solve_trim(const DeviceParams& mech, double V_DC, double margin_N_per_m = 0.0);
+
+// solve_trim without exceptions, for a loop that re-trims while it runs (front-end mode's
+// re-trim at the same bias): the same solution in `out`, and a refusal as a status instead
+// of TrimRefused.  BadInput: a non-finite or out-of-range field of `mech` (kn, h, alpha,
+// the geometry), V_DC or margin, or a non-finite solution.  Real-time safe: no
+// allocation, no exceptions.
+enum class TrimStatus : std::uint8_t { Ok, Refused, BadInput };
+TrimStatus solve_trim_status(const DeviceParams& mech, double V_DC, double margin_N_per_m,
+                             TrimSolution& out) noexcept;
 
 // Bias maximising trace(K) subject to (32)-(34), found numerically (Brent) on
 // (0, V_max], V_max being where the isotropic softening alone reaches kn.

@@ -1,0 +1,94 @@
+// rt/control/src/frontend_loops.cpp: the capture voltage, the PLL centre and the loop
+// gains from the nominal model, checked against the electrostatics and the averaged
+// dynamics they are derived from.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <complex>
+#include <cstdio>
+
+#include "gyro/control/frontend_loops.hpp"
+#include "gyro/trim/trim.hpp"
+
+using namespace gyro;
+
+TEST(FrontEndLoops, CaptureVoltageHoldsTheWantedDeflection) {
+  DriveVoltages dc;
+  dc.V_DC = 2.0;  // a calibration bias, nothing else
+  for (double h_rel : {0.0, 0.10})
+    for (double axis : {0.0, 0.7, kPi / 2}) {
+      const DeviceParams dev = paper_device(h_rel, 10);
+      const double v = capture_deflection_V(dev, dc, 1e-7, axis);
+      DriveVoltages w = dc;
+      w.v_x = v * std::cos(axis);
+      w.v_y = v * std::sin(axis);
+      // Along the axis, the exact electrostatic force at that deflection balances the spring.
+      const Eigen::Vector2d n(std::cos(axis), std::sin(axis)), q = 1e-7 * n;
+      const Eigen::Vector2d F = electrostatic_force(dev.el, q, electrode_voltages(w)) - dev.K() * q;
+      EXPECT_LT(std::abs(n.dot(F)), 1e-12 * dev.kn_N_per_m * 1e-7) << h_rel << " " << axis;
+      // The linear estimate on the isotropic stiffness is off by up to 20 % (the gap's
+      // nonlinearity at 5 % of it, the v^2 softening, the mismatch along the axis).
+      const double v_lin = stiffness_at_dc(dev, dc) * 1e-7 / force_per_volt_along(dev.el, dc, axis);
+      std::printf("h/kn %.2f axis %.2f rad: v %.4f V, linear %.4f V\n", h_rel, axis, v, v_lin);
+      if (h_rel == 0 && axis == 0) EXPECT_GT(std::abs(v / v_lin - 1), 0.05);
+      EXPECT_LT(std::abs(v / v_lin - 1), 0.2);
+    }
+  // At 0 V the feedback voltages exert no force: refused, not infinite.
+  EXPECT_THROW(capture_deflection_V(paper_device(), DriveVoltages{}, 1e-7, 0.0), std::invalid_argument);
+  EXPECT_THROW(capture_deflection_V(paper_device(), dc, 1.5e-6, 0.0), std::invalid_argument);
+}
+
+TEST(FrontEndLoops, PllCentreIsTheTunedFrequency) {
+  const TrimSolution s = solve_optimal_trim(paper_device(0.10, 10));
+  const double f = tuned_frequency_Hz(s.k_tuned_N_per_m, 4.1e-10);
+  EXPECT_NEAR(f, std::sqrt(s.k_tuned_N_per_m / 4.1e-10) / (2 * kPi), 1e-9);
+  EXPECT_GT(f, 7e3);  // the bias softens the 9.8 kHz device
+  EXPECT_LT(f, paper_device().natural_frequency_Hz());
+}
+
+namespace {
+// |L(j w)| of b (kp + ki/s) / s.
+double loop_magnitude(double b, const LoopGains& g, double w) {
+  const std::complex<double> s(0, w);
+  return std::abs(b * (g.kp + g.ki / s) / s);
+}
+}  // namespace
+
+TEST(FrontEndLoops, GainsPutTheCrossoverWhereAsked) {
+  const DeviceParams dev = paper_device(0.10, 10);
+  const TrimSolution s = solve_optimal_trim(dev);
+  const double G = mean_force_per_volt(dev.el, s.v), m = dev.m_kg, w = std::sqrt(s.k_tuned_N_per_m / m);
+  EXPECT_NEAR(G, 0.5 * (force_per_volt_along(dev.el, s.v, 0) + force_per_volt_along(dev.el, s.v, kPi / 2)), 1e-15);
+  const LoopGains e = energy_loop_gains(G, m, w, 10.0);
+  const LoopGains q = quadrature_loop_gains(G, m, w, 200.0);
+  // Crossover |L| = 1 about the asked frequency (the PI zero a quarter below adds 3 %).
+  EXPECT_NEAR(loop_magnitude(G / (2 * m * w), e, 2 * kPi * 10.0), 1.0, 0.04);
+  EXPECT_NEAR(loop_magnitude(G / (m * w), q, 2 * kPi * 200.0), 1.0, 0.04);
+  EXPECT_NEAR(e.ki / e.kp, 2 * kPi * 10.0 / 4, 1e-9);
+  EXPECT_GT(e.kp, 0);
+  EXPECT_GT(q.ki, 0);
+  EXPECT_THROW(energy_loop_gains(0.0, m, w, 10.0), std::invalid_argument);
+  EXPECT_THROW(quadrature_loop_gains(G, m, w, -1.0), std::invalid_argument);
+}
+
+TEST(FrontEndLoops, EnergyLoopClosesOnTheAveragedAmplitude) {
+  // da/dt = b u_E with the PI: from a = 0 the amplitude reaches 95 % of a_ref within about
+  // 3 / omega_c and does not overshoot by more than a PI with the zero at omega_c/4 does.
+  const DeviceParams dev = paper_device(0.10, 10);
+  const TrimSolution s = solve_optimal_trim(dev);
+  const double G = mean_force_per_volt(dev.el, s.v), m = dev.m_kg, w = std::sqrt(s.k_tuned_N_per_m / m);
+  const LoopGains g = energy_loop_gains(G, m, w, 10.0);
+  const double b = G / (2 * m * w), a_ref = 1e-7, dt = 1e-5;
+  double a = 0, integ = 0, peak = 0, t95 = -1;
+  for (int k = 0; k < 50000; ++k) {  // 0.5 s
+    const double e = a_ref - a;
+    integ += e * dt;
+    a += b * (g.kp * e + g.ki * integ) * dt;
+    peak = std::max(peak, a);
+    if (t95 < 0 && a >= 0.95 * a_ref) t95 = k * dt;
+  }
+  EXPECT_GT(t95, 0);
+  EXPECT_LT(t95, 3.0 / (2 * kPi * 10.0) * 1.5);
+  EXPECT_LT(peak, 1.35 * a_ref);
+  EXPECT_NEAR(a, a_ref, 1e-3 * a_ref);
+}

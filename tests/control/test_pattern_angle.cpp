@@ -1,0 +1,121 @@
+// rt/control/src/pattern_angle.cpp: theta from R and S, unwrapped across ticks, delay-
+// compensated, and the rate estimate, on synthetic telemetry at 2 kHz.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+
+#include "gyro/control/pattern_angle.hpp"
+
+using namespace gyro;
+
+namespace {
+constexpr double kOmegaCarrier = 2 * kPi * 9.2e3;  // the PLL's frequency (rad/s)
+constexpr double kTick = 0.5e-3;                   // 2 kHz telemetry
+
+// 1000 deg/s plus a 10 Hz, 200 deg/s sine: Omega(t) and the true pattern angle
+// theta(t) = theta0 - int Omega dt (angular gain 1).
+double rate(double t) { return deg2rad(1000 + 200 * std::sin(2 * kPi * 10 * t)); }
+double theta_true(double t, double theta0) {
+  return theta0 - deg2rad(1000 * t - 200 / (2 * kPi * 10) * (std::cos(2 * kPi * 10 * t) - 1));
+}
+// The frame at device time t: R and S refer to t - pi/omega (the carrier-period low-pass).
+void frame(double t, double theta0, double& R, double& S) {
+  const double a2 = 1e-14;  // a = 0.1 um, no quadrature
+  const double th = theta_true(t - kPi / kOmegaCarrier, theta0);
+  R = a2 * std::cos(2 * th);
+  S = a2 * std::sin(2 * th);
+}
+
+struct Errors {
+  double theta_deg = 0, measured_deg = 0, phi_deg = 0, rate_deg_s = 0;
+};
+
+Errors run(double seconds, double theta0) {
+  PatternAngleOutput out;
+  Errors e;
+  for (long k = 0; k * kTick <= seconds; ++k) {
+    const double t = k * kTick;
+    double R, S;
+    frame(t, theta0, R, S);
+    const AngleStatus st = out.update(R, S, kOmegaCarrier, kTick);
+    EXPECT_EQ(st, k == 0 ? AngleStatus::First : AngleStatus::Ok);
+    if (k < 2) continue;  // the rate needs two frames
+    e.theta_deg = std::max(e.theta_deg, std::abs(rad2deg(out.theta_rad() - theta_true(t, theta0))));
+    e.measured_deg = std::max(e.measured_deg, std::abs(rad2deg(out.measured_theta_rad() - theta_true(t, theta0))));
+    e.phi_deg = std::max(e.phi_deg, std::abs(rad2deg(out.phi_rad() - (theta_true(t, theta0) - theta0))));
+    e.rate_deg_s = std::max(e.rate_deg_s, std::abs(rad2deg(out.rate_rad_s() - rate(t))));
+  }
+  return e;
+}
+}  // namespace
+
+TEST(PatternAngle, TracksFastRotationWithoutWrapErrors) {
+  // 1 s at up to 1200 deg/s: the angle wraps (mod pi) more than five times.
+  const Errors e = run(1.0, 0.3);
+  std::printf("max |theta error| %.5f deg (uncompensated %.4f deg), |phi error| %.5f deg, |rate error| %.2f deg/s\n",
+              e.theta_deg, e.measured_deg, e.phi_deg, e.rate_deg_s);
+  EXPECT_LT(e.theta_deg, 0.01);
+  EXPECT_LT(e.phi_deg, 0.01);
+  // The compensation is what brings it there: half a carrier period at 1200 deg/s is 0.065 deg.
+  EXPECT_GT(e.measured_deg, 0.03);
+  // The rate lags by about rate_tau_s + dt/2 + pi/omega (1.3 ms of a 12 600 deg/s^2 sine).
+  EXPECT_LT(e.rate_deg_s, 25.0);
+}
+
+TEST(PatternAngle, StartsNearTheBranchCut) {
+  // theta0 just below +pi/2: atan2 flips sign at the first step; phi must not jump by pi.
+  const Errors e = run(0.1, kPi / 2 - 1e-4);
+  EXPECT_LT(e.phi_deg, 0.01);
+}
+
+TEST(PatternAngle, ResetMakesTheNextFrameTheReference) {
+  PatternAngleOutput out;
+  double R, S;
+  for (int k = 0; k < 100; ++k) {
+    frame(k * kTick, 0.2, R, S);
+    out.update(R, S, kOmegaCarrier, kTick);
+  }
+  EXPECT_GT(std::abs(out.phi_rad()), 0.5);
+  out.reset();
+  frame(100 * kTick, 0.2, R, S);
+  EXPECT_EQ(out.update(R, S, kOmegaCarrier, kTick), AngleStatus::First);
+  EXPECT_EQ(out.phi_rad(), 0.0);
+  for (int k = 101; k <= 300; ++k) {
+    frame(k * kTick, 0.2, R, S);
+    out.update(R, S, kOmegaCarrier, kTick);
+  }
+  const double want = theta_true(300 * kTick, 0.2) - theta_true(100 * kTick, 0.2);
+  EXPECT_NEAR(rad2deg(out.phi_rad()), rad2deg(want), 0.01);
+}
+
+TEST(PatternAngle, WeakPatternIsCarriedOnWithTheRate) {
+  PatternAngleOutput out({.rate_tau_s = 1e-3, .min_pattern_m2 = 1e-16});
+  double R, S;
+  EXPECT_EQ(out.update(0, 0, kOmegaCarrier, kTick), AngleStatus::Weak);  // no reference yet
+  EXPECT_FALSE(out.started());
+  for (int k = 0; k < 50; ++k) {
+    frame(k * kTick, 0.0, R, S);
+    out.update(R, S, kOmegaCarrier, kTick);
+  }
+  const double rate_before = out.rate_rad_s(), theta_before = out.theta_rad();
+  EXPECT_EQ(out.update(1e-18, 0, kOmegaCarrier, kTick), AngleStatus::Weak);
+  EXPECT_EQ(out.rate_rad_s(), rate_before);
+  EXPECT_NEAR(out.theta_rad(), theta_before - rate_before * kTick, 1e-12);
+}
+
+TEST(PatternAngle, BadInputChangesNothing) {
+  PatternAngleOutput out;
+  double R, S;
+  frame(0, 0.1, R, S);
+  out.update(R, S, kOmegaCarrier, kTick);
+  frame(kTick, 0.1, R, S);
+  out.update(R, S, kOmegaCarrier, kTick);
+  const double th = out.theta_rad(), r = out.rate_rad_s();
+  EXPECT_EQ(out.update(std::nan(""), S, kOmegaCarrier, kTick), AngleStatus::BadInput);
+  EXPECT_EQ(out.update(R, S, 0.0, kTick), AngleStatus::BadInput);
+  EXPECT_EQ(out.update(R, S, kOmegaCarrier, 0.0), AngleStatus::BadInput);
+  EXPECT_EQ(out.theta_rad(), th);
+  EXPECT_EQ(out.rate_rad_s(), r);
+  EXPECT_THROW(PatternAngleOutput({.rate_tau_s = 0}), std::invalid_argument);
+}
