@@ -9,6 +9,7 @@ add_library(gyro_runner
   src/runner_config.cpp
   src/runner.cpp
   src/bus_side.cpp
+  src/report_frames.cpp
   src/procedure.cpp
   src/record_phase.cpp
   src/calibrate.cpp

@@ -21,7 +21,8 @@ BusSide::BusSide(const RunnerConfig& cfg, const bus::FrameCodec& codec, bus::Tra
       bus_(bus),
       n_(n),
       gate_(cfg.lockstep),
-      retry_(cfg.lockstep ? cfg.lockstep_retry_s : 0.0) {}
+      retry_(cfg.lockstep ? cfg.lockstep_retry_s : 0.0),
+      report_(cfg, codec, bus, n) {}
 
 // ---- read -------------------------------------------------------------------------------
 
@@ -92,50 +93,17 @@ bool BusSide::use_sample(const bus::CapacitanceSample& s, double t_wall_s) {
 
 // ---- write ------------------------------------------------------------------------------
 
-template <class Msg>
-bool BusSide::send(const Msg& msg, bus::CanFrame& f) {
-  if (codec_.encode(msg, f) != CodecStatus::Ok) {
-    ++n_.send_errors;
-    return false;
-  }
-  if (bus_.send(f) == bus::IoStatus::Ok) ++n_.frames_sent; else ++n_.send_errors;
-  return true;
-}
-
 void BusSide::write(double t_wall_s, bus::DriveVoltages drive, bus::RunState state, FaultCode fault,
                     const AngleReport& angle) {
   bus::CanFrame f;
   drive.seq = drive_seq_++;
   drive.answers_seq = lockstep::answers(sample_.seq);
-  if (send(drive, f)) {
+  if (report_.send(drive, f)) {
     last_drive_frame_ = f;  // what a lockstep retry repeats
     drive_sent_ = true;
   }
   retry_.on_drive(t_wall_s);
-  if (status_due_ || n_.periods % static_cast<std::uint64_t>(cfg_.status_every) == 0) {
-    bus::StatusReport s;
-    s.seq = status_seq_++;
-    s.state = state;
-    s.fault_code = static_cast<std::uint16_t>(fault);
-    s.periods = static_cast<std::uint32_t>(n_.periods);
-    s.frames_received = static_cast<std::uint32_t>(n_.frames_received);
-    s.frames_lost = static_cast<std::uint32_t>(n_.samples_lost);
-    s.bad_frames = static_cast<std::uint32_t>(n_.bad_frames);
-    s.stale_samples = static_cast<std::uint32_t>(n_.stale_samples);
-    send(s, f);
-    status_due_ = false;
-  }
-  if (params_due_ && params_) {
-    bus::IdentifiedParams p;
-    p.seq = params_seq_++;
-    p.flags = bus::kParamsValid | (params_verified_ ? bus::kParamsVerified : 0);
-    p.h_N_per_m = params_->h_N_per_m;
-    p.kn_N_per_m = params_->kn_N_per_m;
-    p.alpha_rad = params_->alpha_rad;
-    p.Q = std::isfinite(params_->Q) ? params_->Q : 0.0;
-    send(p, f);
-    params_due_ = false;
-  }
+  report_.write(state, fault);
   if (angle.valid && n_.periods % static_cast<std::uint64_t>(cfg_.angle_every) == 0) {
     bus::AngleOutput a;
     a.seq = angle_seq_++;
@@ -145,14 +113,14 @@ void BusSide::write(double t_wall_s, bus::DriveVoltages drive, bus::RunState sta
     a.ideal_rad = 0.0;  // the runner does not know the applied rate
     a.a_m = angle.a_m;
     a.b_m = angle.b_m;
-    send(a, f);
+    report_.send(a, f);
   }
 }
 
 void BusSide::retry_if_due(double t_wall_s) {
   if (!retry_.due(t_wall_s, drive_sent_, gate_.have_sample())) return;
   // Our drive or the sample answering it was lost (or is late): say it again.
-  if (bus_.send(last_drive_frame_) == bus::IoStatus::Ok) ++n_.frames_sent; else ++n_.send_errors;
+  report_.send_frame(last_drive_frame_);
   ++n_.drive_resends;
   retry_.on_drive(t_wall_s);
 }

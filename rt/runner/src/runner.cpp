@@ -1,5 +1,7 @@
 #include "gyro/runner/runner.hpp"
 
+#include "gyro/runner/commands.hpp"
+
 namespace gyro {
 
 using bus::CommandCode;
@@ -86,27 +88,20 @@ bool Runner::read(double t_wall_s, std::chrono::nanoseconds wait) {
 
 void Runner::on_command(const bus::Command& c) {
   ++n_.commands;
-  auto refuse = [&] { ++n_.commands_refused; };
-  switch (c.code) {
-    case CommandCode::StartCalibration:
-      if (state_ != RunState::Idle) return refuse();
-      enter(RunState::Calibrate);
-      return;
-    case CommandCode::Operate:
-      if (!(state_ == RunState::Trim && trim_.phase() == Trim::Phase::Done)) return refuse();
-      enter(RunState::Operate);
-      return;
-    case CommandCode::Rearm:
-      if (state_ != RunState::Fault) return refuse();
+  switch (command_action(state_, trim_.phase() == Trim::Phase::Done, c.code)) {
+    case CommandAction::Refuse: ++n_.commands_refused; return;
+    case CommandAction::StartCalibration: enter(RunState::Calibrate); return;
+    case CommandAction::Operate: enter(RunState::Operate); return;
+    case CommandAction::Rearm:
       fault_ = FaultCode::None;
       bus_.accept_new_source();
       enter(RunState::Idle);
       return;
-    case CommandCode::Stop:
+    case CommandAction::Stop:
       stop_ = true;
       enter(RunState::Idle);
       return;
-    default:
+    case CommandAction::NotOurs:
       --n_.commands;  // addressed to the emulator
       ++n_.foreign_frames;
       return;

@@ -18,7 +18,7 @@ ProcedureStatus Trim::update(const Eigen::Vector2d& q_m, const Identified& id, b
   switch (clock_.phase()) {
     case Phase::Settle:
       if (clock_.n() == 0) {
-        st.fault = enter_trim(id);
+        st.fault = solve_checked_trim(cfg_, id, trim_);
         if (st.fault != FaultCode::None) return st;
         st.trim_applied = true;
       }
@@ -55,28 +55,34 @@ ProcedureStatus Trim::update(const Eigen::Vector2d& q_m, const Identified& id, b
   return st;
 }
 
-// The solver throws when it refuses (k_tuned <= margin, no real solution): that is the
-// library's interface, caught here once at the state's entry, never in the periods after.
-FaultCode Trim::enter_trim(const Identified& id) {
-  DeviceParams mech = cfg_.nominal;
+DeviceParams identified_mechanics(const RunnerConfig& cfg, const Identified& id) {
+  DeviceParams mech = cfg.nominal;
   mech.kn_N_per_m = id.kn_N_per_m;
   mech.h_N_per_m = id.h_N_per_m;
   mech.alpha_rad = id.alpha_rad;
+  return mech;
+}
+
+FaultCode check_trim(const RunnerConfig& cfg, const TrimSolution& t) {
+  // The solver refuses k_tuned <= margin; never apply one that slipped through.
+  if (!(t.k_tuned_N_per_m > cfg.trim_margin_N_per_m)) return FaultCode::TrimRefused;
+  // A trim the electrodes cannot carry within the limit would be applied clipped, i.e.
+  // wrong: refuse it rather than drive a mis-trimmed device.
+  const ElectrodeVoltages V = electrode_voltages(t.v);
+  double vmax = 0;
+  for (int k = 0; k < 4; ++k) vmax = std::max({vmax, std::abs(V.Vx[k]), std::abs(V.Vy[k])});
+  return vmax > cfg.voltage_limit_V || !std::isfinite(vmax) ? FaultCode::TrimRefused : FaultCode::None;
+}
+
+// The solver throws when it refuses (k_tuned <= margin, no real solution): that is the
+// library's interface, caught here once at the state's entry, never in the periods after.
+FaultCode solve_checked_trim(const RunnerConfig& cfg, const Identified& id, TrimSolution& out) {
   try {
-    trim_ = solve_optimal_trim(mech, cfg_.trim_margin_N_per_m);
+    out = solve_optimal_trim(identified_mechanics(cfg, id), cfg.trim_margin_N_per_m);
   } catch (const std::exception&) {
     return FaultCode::TrimRefused;
   }
-  const TrimSolution& t = trim_;  // kept (for reports) even when refused below
-  // The solver refuses k_tuned <= margin; never apply one that slipped through.
-  if (!(t.k_tuned_N_per_m > cfg_.trim_margin_N_per_m)) return FaultCode::TrimRefused;
-  // A trim the electrodes cannot carry within the limit would be applied clipped, i.e.
-  // wrong: refuse it rather than drive a mis-trimmed device.
-  const ElectrodeVoltages Vff = electrode_voltages(t.v);
-  double vmax = 0;
-  for (int k = 0; k < 4; ++k) vmax = std::max({vmax, std::abs(Vff.Vx[k]), std::abs(Vff.Vy[k])});
-  if (vmax > cfg_.voltage_limit_V) return FaultCode::TrimRefused;
-  return FaultCode::None;
+  return check_trim(cfg, out);  // kept (for reports) even when refused
 }
 
 // Deflect along x with the feedback voltage (linear at rest) on top of the trim.

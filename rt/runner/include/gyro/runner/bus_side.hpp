@@ -16,6 +16,7 @@
 #include "gyro/bus/lockstep.hpp"
 #include "gyro/bus/transport.hpp"
 #include "gyro/identification/identification.hpp"
+#include "gyro/runner/report_frames.hpp"
 #include "gyro/runner/runner_config.hpp"
 #include "gyro/runner/runner_status.hpp"
 
@@ -59,13 +60,9 @@ class BusSide {
   void accept_new_source() { gate_.reset(); }
 
   // ---- write ----
-  void status_changed() { status_due_ = true; }   // a Status frame with the next write
+  void status_changed() { report_.status_changed(); }  // a Status frame with the next write
   // An IdentifiedParams frame with the next write.  `id` must outlive that write.
-  void params_ready(const Identified* id, bool verified) {
-    params_ = id;
-    params_verified_ = verified;
-    params_due_ = true;
-  }
+  void params_ready(const Identified* id, bool verified) { report_.params_ready(id, verified); }
   // The drive answering the sample in use, and the frames due this period.
   void write(double t_wall_s, bus::DriveVoltages drive, bus::RunState state, FaultCode fault,
              const AngleReport& angle);
@@ -74,7 +71,6 @@ class BusSide {
 
  private:
   bool use_sample(const bus::CapacitanceSample& s, double t_wall_s);
-  template <class Msg> bool send(const Msg& msg, bus::CanFrame& f);
 
   const RunnerConfig& cfg_;
   const bus::FrameCodec& codec_;
@@ -90,9 +86,8 @@ class BusSide {
   std::uint16_t drive_seq_ = 0;
   bool drive_sent_ = false;       // a drive frame went out (a retry repeats it)
   bus::CanFrame last_drive_frame_{};
-  std::uint8_t status_seq_ = 0, params_seq_ = 0, angle_seq_ = 0;
-  bool status_due_ = true, params_due_ = false, params_verified_ = false;
-  const Identified* params_ = nullptr;
+  std::uint8_t angle_seq_ = 0;
+  ReportFrames report_;  // Status and IdentifiedParams, and the sending of every frame
 };
 
 }  // namespace gyro

@@ -17,6 +17,20 @@
 
 namespace gyro {
 
+// The trim for an identified device, checked: solved at the optimal bias (TrimRefused
+// caught: this runs once per state entry, never in the periods after), refused when it
+// leaves the tuned stiffness at or below trim_margin_N_per_m or needs more than
+// voltage_limit_V on any electrode.  `out` holds the solution even when refused (for
+// reports).  Both modes' TRIM use it.
+FaultCode solve_checked_trim(const RunnerConfig& cfg, const Identified& id, TrimSolution& out);
+// The refusals of a solution already solved (the front end's re-trim at the same bias
+// uses it on solve_trim_status's result): k_tuned above the margin and every electrode
+// within voltage_limit_V.  Real-time safe.
+FaultCode check_trim(const RunnerConfig& cfg, const TrimSolution& t);
+// The identified device as the trim solver takes it: the nominal geometry and mass with
+// the identified k_n, h and alpha.  Real-time safe.
+DeviceParams identified_mechanics(const RunnerConfig& cfg, const Identified& id);
+
 class Trim {
  public:
   // Settle: the trim solved (entry, first period) and applied, held for settle_s.
@@ -34,7 +48,6 @@ class Trim {
   const Identified& verification() const { return job_.result(); }
 
  private:
-  FaultCode enter_trim(const Identified& id);  // the entry action: solve, check, apply
   void deflect(bus::DriveVoltages& drive, RunnerCounters& n);
   void hold(bus::DriveVoltages& drive, RunnerCounters& n) const {
     drive_voltages(drive, trim_.v, cfg_.voltage_limit_V, bus::DriveMode::Excite, n.voltage_clamps);
