@@ -14,6 +14,10 @@ add_library(gyro_runner
   src/record_phase.cpp
   src/calibrate.cpp
   src/trim.cpp
-  src/operate.cpp)
+  src/operate.cpp
+  src/frontend_bus_side.cpp
+  src/frontend_capture.cpp
+  src/frontend_procedures.cpp
+  src/frontend_runner.cpp)
 target_include_directories(gyro_runner PUBLIC include)
 target_link_libraries(gyro_runner PUBLIC gyro_control gyro_identification gyro_trim gyro_bus Threads::Threads)

@@ -16,6 +16,9 @@ const char* to_string(FaultCode f) {
     case FaultCode::VerificationFailed: return "trim verification failed";
     case FaultCode::DeflectionOutOfRange: return "deflection out of range";
     case FaultCode::BusOff: return "bus-off";
+    case FaultCode::TransferFailed: return "record transfer failed";
+    case FaultCode::CaptureFailed: return "capture failed";
+    case FaultCode::FrontEndDeadline: return "front-end deadline";
   }
   return "?";
 }

@@ -6,6 +6,35 @@
 
 namespace gyro {
 
+namespace {
+// The keys of front-end mode (docs/frontend.md §8).
+void frontend_keys(params::Table<RunnerConfig>& t) {
+  using R = RunnerConfig;
+  using params::nonneg;
+  using params::positive;
+  t.real("calibrate_bias_V", &R::calibrate_bias_V, "V", positive(),
+         "front end: CALIBRATE's DC bias (the capture's feedback voltages need one to exert a force)");
+  t.real("transfer_gap_s", &R::transfer_gap_s, "s", positive(),
+         "front end: no record segment for this long: ask for the missing blocks");
+  t.integer<int>("transfer_retries", &R::transfer_retries, "", params::between(0, 100),
+                 "front end: request rounds (and StartCapture repeats) before the calibration fails");
+  t.real("capture_start_s", &R::capture_start_s, "s", positive(),
+         "front end: the capture must show in the telemetry within this (device s), else StartCapture again");
+  t.real("fe_energy_crossover_Hz", &R::fe_energy_crossover_Hz, "Hz", positive(), "front end: energy loop crossover");
+  t.real("fe_quad_crossover_Hz", &R::fe_quad_crossover_Hz, "Hz", positive(), "front end: quadrature loop crossover");
+  t.real("fe_loop_zero_ratio", &R::fe_loop_zero_ratio, "1", positive(),
+         "front end: the loops' PI zero at crossover / this");
+  t.real("fe_pll_bandwidth_Hz", &R::fe_pll_bandwidth_Hz, "Hz", positive(), "front end: the PLL's bandwidth");
+  t.real("angle_rate_tau_s", &R::angle_rate_tau_s, "s", positive(), "front end: low-pass of the rate estimate");
+  t.flag("retrim", &R::retrim, "front end: OPERATE moves the fitted mismatch into the trim");
+  t.real("retrim_tau_s", &R::retrim_tau_s, "s", positive(), "front end: time constant of the re-trim fit");
+  t.real("retrim_hold_s", &R::retrim_hold_s, "s", nonneg(),
+         "front end: quadrature efforts not used this long after a re-trim");
+  t.real("retrim_min_h_rel", &R::retrim_min_h_rel, "1", nonneg(), "front end: smaller re-trim corrections are not sent");
+  t.real("fe_safe_every_s", &R::fe_safe_every_s, "s", positive(), "front end: IDLE/FAULT send SetMode Safe this often");
+}
+}  // namespace
+
 const params::Table<RunnerConfig>& runner_table() {
   static const auto t = [] {
     params::Table<RunnerConfig> t("runner", "gyro-rt: calibration, trim and operation of the device over the bus");
@@ -38,6 +67,7 @@ const params::Table<RunnerConfig>& runner_table() {
     t.flag("auto_operate", &R::auto_operate, "TRIM done: OPERATE without a command");
     t.integer<int>("status_every", &R::status_every, "periods", params::between(1, 1e9), "periods between Status frames (and on change)");
     t.integer<int>("angle_every", &R::angle_every, "periods", params::between(1, 1e9), "periods between AngleOutput frames");
+    frontend_keys(t);
     t.rule([](const RunnerConfig& c, const params::Check& check) {
       // Checked before any cast: a huge record_s * rate as size_t is UB (and no record fits).
       const double rec = std::ceil(std::max(c.record_s, c.verify_record_s) * c.control_rate_Hz);
@@ -55,6 +85,7 @@ void validate(const RunnerConfig& cfg) {
   if (!(cfg.control_rate_Hz > 0 && std::isfinite(cfg.control_rate_Hz)))
     throw std::invalid_argument("loop.control_rate_Hz: must be finite and > 0");
   runner_table().validate(cfg);
+  bus::frontend_table().validate(cfg.frontend);
 }
 
 std::vector<const params::TableBase*> runner_tables() {
@@ -78,6 +109,7 @@ RunnerSetup read_runner_setup(const params::Document& doc) {
   s.bus = bus::read_bus_config(doc);
   s.loop = bus::read_loop_config(doc);
   s.frontend = bus::read_frontend_config(doc);
+  rc.frontend = s.frontend;
   rc.control_rate_Hz = s.loop.control_rate_Hz;
   rc.lockstep = s.loop.lockstep();
   doc.read(runner_table(), rc);  // after the loop: its rules use the control rate

@@ -50,6 +50,9 @@ struct RunnerResults {
   double a_m = 0, b_m = 0;
   std::vector<double> record_x_m, record_y_m;  // the identification record (for plots)
   std::vector<bus::RunState> states;           // every state entered, in order
+  double record_fs_Hz = 0;          // the record's sample rate (front-end mode: the inner rate)
+  double rate_rad_s = 0;            // front-end mode: the rate estimate in OPERATE
+  std::string fault_reason;         // what the latched fault was, in words (front-end mode)
 };
 
 class Runner {

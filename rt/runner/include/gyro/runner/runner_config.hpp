@@ -13,8 +13,9 @@
 
 namespace gyro {
 
-// Every field but `nominal`, `control_rate_Hz` and `lockstep` is a key of [runner] (see
-// runner_table()); those three come from [device]/[electrodes] and [loop].
+// Every field but `nominal`, `control_rate_Hz`, `lockstep` and `frontend` is a key of
+// [runner] (see runner_table()); those come from [device]/[electrodes], [loop] and
+// [frontend].
 struct RunnerConfig {
   DeviceParams nominal;              // m, nominal kn and the electrode geometry
   double control_rate_Hz = 200e3;    // [loop]: one sample and one drive frame per period
@@ -53,6 +54,27 @@ struct RunnerConfig {
   int status_every = 2000;           // periods between Status frames (and on change)
   int angle_every = 200;             // periods between AngleOutput frames
   std::size_t node = 0;              // this node's index in bus.udp_ports (gyro-rt)
+
+  // ---- front-end mode (docs/frontend.md §8; FrontEndRunner) ----
+  bus::FrontEndLinkConfig frontend;  // [frontend]: the tick rate, the record, the re-trim rate
+  // CALIBRATE's DC bias on every electrode (v_xx = v_yy = v_q = 0).  The front end
+  // deflects through its feedback voltages, whose force is linear in the bias: at 0 V they
+  // exert none.  The bias softens the device isotropically (by 4 eps0 t g V^2 / d^3, 2.7 %
+  // at 2 V), which the runner adds back to the identified k_n; h and alpha are untouched.
+  double calibrate_bias_V = 2.0;
+  double transfer_gap_s = 0.05;      // no ISO-TP segment this long: ask for the missing blocks
+  int transfer_retries = 3;          // request rounds (and StartCapture repeats) before FAULT
+  double capture_start_s = 0.1;      // the capture must show in the telemetry within this
+  double fe_energy_crossover_Hz = 10.0;   // energy loop crossover (frontend_loops.hpp)
+  double fe_quad_crossover_Hz = 200.0;    // quadrature loop crossover
+  double fe_loop_zero_ratio = 4.0;        // both loops' PI zero at crossover / this
+  double fe_pll_bandwidth_Hz = 50.0;      // SetPll's bandwidth
+  double angle_rate_tau_s = 1e-3;         // the rate estimate's low-pass (pattern_angle.hpp)
+  bool retrim = true;                     // OPERATE: move the fitted mismatch into the trim
+  double retrim_tau_s = 0.05;             // the fit's time constant (retrim.hpp)
+  double retrim_hold_s = 0.02;            // samples not used after a re-trim (the loop settles)
+  double retrim_min_h_rel = 1e-5;         // smaller corrections are not sent
+  double fe_safe_every_s = 0.05;          // IDLE/FAULT: SetMode Safe again this often (wall s)
 };
 
 const params::Table<RunnerConfig>& runner_table();

@@ -15,6 +15,10 @@ enum class FaultCode : std::uint16_t {
   VerificationFailed = 4,
   DeflectionOutOfRange = 5,
   BusOff = 6,                // an error frame reported bus-off (CAN_ERR_BUSOFF)
+  // front-end mode (docs/frontend.md §6, §8)
+  TransferFailed = 7,        // a record's blocks still missing after transfer_retries requests
+  CaptureFailed = 8,         // the front end did not run the capture (transfer_retries repeats)
+  FrontEndDeadline = 9,      // the front end reported its own deadline (electrodes at 0 V)
 };
 const char* to_string(FaultCode f);
 
@@ -36,6 +40,16 @@ struct RunnerCounters {
   std::uint64_t voltage_clamps = 0;
   std::uint64_t frames_sent = 0, send_errors = 0;
   std::uint64_t faults = 0;
+  // front-end mode: "samples" above are the telemetry frames used, "samples_lost" the
+  // gaps in their sequence outside a record transfer (which thins them on purpose)
+  std::uint64_t fe_commands_sent = 0;   // FeCommand frames
+  std::uint64_t dc_frames_sent = 0;     // DcVoltages frames
+  std::uint64_t answer_resends = 0;     // lockstep: a repeated telemetry answered again
+  std::uint64_t block_requests = 0;     // RequestBlocks commands
+  std::uint64_t capture_repeats = 0;    // StartCapture sent again (not seen in the telemetry)
+  std::uint64_t isotp_frames = 0;       // ISO-TP frames handed to the record channel
+  std::uint64_t retrims = 0;            // re-trims applied in OPERATE
+  std::uint64_t fe_refused_ticks = 0;   // telemetry with "a command was refused"
 };
 
 }  // namespace gyro
