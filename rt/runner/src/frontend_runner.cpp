@@ -136,6 +136,7 @@ void FrontEndRunner::fault(FaultCode f) {
   // requests (CRC mismatch)"); the code's name otherwise.
   const bool from_capture = capture_.phase() == FeCapture::Phase::Failed && !capture_.failure_reason().empty();
   res_.fault_reason = from_capture ? capture_.failure_reason().c_str() : to_string(f);
+  out_.clear();
   enter(RunState::Fault);
 }
 
@@ -159,6 +160,9 @@ void FrontEndRunner::update(bool fresh, double t_wall_s) {
     case RunState::Trim: step_trim(tm, t_wall_s); break;
     case RunState::Operate: step_operate(tm); break;
   }
+  // A state left this period for IDLE or FAULT: its procedure's frames are dropped, Safe
+  // goes out instead.
+  if ((state_ == RunState::Idle || state_ == RunState::Fault) && safe_due_) safe(tm, t_wall_s);
   fe_.blocks = capture_.assembler().block_count();
   fe_.block_requests = capture_.assembler().requests_made();
 }
