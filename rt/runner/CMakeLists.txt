@@ -22,4 +22,5 @@ add_library(gyro_runner
 # front-end mode: frontend_runner (the state machine), frontend_bus_side, frontend_capture
 # (capture, record transfer, identification), frontend_procedures (CALIBRATE, TRIM, OPERATE)
 target_include_directories(gyro_runner PUBLIC include)
-target_link_libraries(gyro_runner PUBLIC gyro_control gyro_identification gyro_trim gyro_bus Threads::Threads)
+target_link_libraries(gyro_runner PUBLIC gyro_control gyro_identification gyro_trim gyro_bus Threads::Threads
+  PRIVATE tomlplusplus::tomlplusplus)

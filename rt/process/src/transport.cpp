@@ -15,6 +15,9 @@ std::unique_ptr<bus::Transport> open_transport(const bus::BusConfig& cfg, std::s
 }
 
 std::vector<std::uint32_t> runner_ids(const bus::BusConfig& cfg) { return {cfg.ids.sample, cfg.ids.command}; }
+std::vector<std::uint32_t> frontend_runner_ids(const bus::BusConfig& cfg) {
+  return {cfg.ids.telemetry, cfg.ids.command};
+}
 std::vector<std::uint32_t> emulator_ids(const bus::BusConfig& cfg) { return {cfg.ids.command, cfg.ids.drive}; }
 
 }  // namespace gyro::process

@@ -100,6 +100,7 @@ ProcedureStatus FeCapture::starting(const bus::FeTelemetry* tm, double t_dev_s, 
     sent_dev_s_ = t_dev_s;
     asm_.start(id_, t_wall_s);
     send_start(out);
+    ++repeats_;
   }
   return {};
 }

@@ -163,6 +163,7 @@ void FrontEndRunner::update(bool fresh, double t_wall_s) {
   // A state left this period for IDLE or FAULT: its procedure's frames are dropped, Safe
   // goes out instead.
   if ((state_ == RunState::Idle || state_ == RunState::Fault) && safe_due_) safe(tm, t_wall_s);
+  n_.capture_repeats = capture_.repeats();
   fe_.blocks = capture_.assembler().block_count();
   fe_.block_requests = capture_.assembler().requests_made();
 }

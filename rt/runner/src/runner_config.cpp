@@ -4,6 +4,8 @@
 #include <cmath>
 #include <stdexcept>
 
+#include <toml++/toml.h>
+
 namespace gyro {
 
 namespace {
@@ -32,6 +34,16 @@ void frontend_keys(params::Table<RunnerConfig>& t) {
          "front end: quadrature efforts not used this long after a re-trim");
   t.real("retrim_min_h_rel", &R::retrim_min_h_rel, "1", nonneg(), "front end: smaller re-trim corrections are not sent");
   t.real("fe_safe_every_s", &R::fe_safe_every_s, "s", positive(), "front end: IDLE/FAULT send SetMode Safe this often");
+  t.rule([](const RunnerConfig& c, const params::Check& check) {
+    // The bias softens the device isotropically by 4 eps0 t g V^2 / d^3: it must leave
+    // more than the trim margin, or the calibration itself would pull the mass in.
+    const ElectrodeGeometry& el = c.nominal.el;
+    const double soft = 4 * el.eps0_F_per_m * el.t_m * el.g_m / (el.d_m * el.d_m * el.d_m) * c.calibrate_bias_V *
+                        c.calibrate_bias_V;
+    if (!(soft < c.nominal.kn_N_per_m - c.trim_margin_N_per_m))
+      check.fail("calibrate_bias_V", "softens the device by " + std::to_string(soft) +
+                                         " N/m, more than k_n - trim_margin_N_per_m leaves");
+  });
 }
 }  // namespace
 
@@ -97,6 +109,17 @@ std::vector<const params::TableBase*> runner_tables() {
   return t;
 }
 
+namespace {
+// The emulator's DeviceTruth rate for the bus budget: [emulator] truth_every (ticks per
+// frame, 0: never) when the file has it, else docs/frontend.md §7's 100 Hz.  Read raw:
+// the [emulator] table is the emulator's, the runner only looks.
+double truth_rate_Hz(const params::Document& doc, const bus::FrontEndLinkConfig& fe) {
+  const auto every = doc.root()["emulator"]["truth_every"].value<std::int64_t>();
+  if (!every) return 100.0;
+  return *every > 0 ? fe.loop_rate_Hz / static_cast<double>(*every) : 0.0;
+}
+}  // namespace
+
 RunnerSetup read_runner_setup(const params::Document& doc) {
   RunnerSetup s;
   const ModelConfig mc = read_model_config(doc);
@@ -110,6 +133,7 @@ RunnerSetup read_runner_setup(const params::Document& doc) {
   s.loop = bus::read_loop_config(doc);
   s.frontend = bus::read_frontend_config(doc);
   rc.frontend = s.frontend;
+  s.truth_rate_Hz = truth_rate_Hz(doc, s.frontend);
   rc.control_rate_Hz = s.loop.control_rate_Hz;
   rc.lockstep = s.loop.lockstep();
   doc.read(runner_table(), rc);  // after the loop: its rules use the control rate

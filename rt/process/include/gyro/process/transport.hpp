@@ -25,5 +25,8 @@ std::unique_ptr<bus::Transport> open_transport(const bus::BusConfig& cfg, std::s
 // The frames each process listens to on SocketCAN.
 std::vector<std::uint32_t> runner_ids(const bus::BusConfig& cfg);    // samples, commands
 std::vector<std::uint32_t> emulator_ids(const bus::BusConfig& cfg);  // commands, drives
+// Front-end mode's runner: telemetry and commands (the record's ISO-TP frames go to the
+// kernel's CAN_ISOTP socket, not to this one).
+std::vector<std::uint32_t> frontend_runner_ids(const bus::BusConfig& cfg);
 
 }  // namespace gyro::process

@@ -54,6 +54,7 @@ class FeCapture {
   const std::string& failure_reason() const { return reason_; }
   const bus::RecordAssembler& assembler() const { return asm_; }
   double capture_V() const { return v_V_; }
+  std::uint64_t repeats() const { return repeats_; }  // StartCapture said again, all captures
 
  private:
   void send_start(FeOutbox& out);
@@ -69,6 +70,7 @@ class FeCapture {
   double v_V_ = 0, axis_rad_ = 0, record_s_ = 0, kn_prior_ = 0;
   double sent_dev_s_ = 0;      // device time of the last StartCapture
   int starts_ = 0;             // StartCapture sent for this record
+  std::uint64_t repeats_ = 0;
   FaultCode fault_ = FaultCode::None;
   std::string reason_;
   bus::RecordAssembler asm_;

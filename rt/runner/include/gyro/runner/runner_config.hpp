@@ -90,6 +90,7 @@ struct RunnerSetup {
   bus::BusConfig bus;
   bus::LoopConfig loop;
   bus::FrontEndLinkConfig frontend;
+  double truth_rate_Hz = 100.0;  // DeviceTruth frames a second on the bus (the budget only)
 };
 // The tables of the runner's file, in order: [device] [electrodes] [rotation] [bus]
 // [loop] [frontend] [runner].
