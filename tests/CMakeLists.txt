@@ -36,6 +36,7 @@ add_subdirectory(discrepancy)
 add_subdirectory(control)
 add_subdirectory(studies)
 gyro_test(test_rt_alloc gyro_runner gyro_emulator)
+target_include_directories(test_rt_alloc PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})  # runner/frontend_script.hpp
 add_subdirectory(bus)       # one file per drivers/bus source, test_lockstep, test_socketcan
 add_subdirectory(runner)    # one test program per rt/runner source
 add_subdirectory(emulator)  # ... per plant_emulator/emulator source

@@ -15,6 +15,7 @@
 #include "gyro/bus/record_transfer.hpp"
 #include "gyro/emulator/emulator.hpp"
 #include "gyro/runner/runner.hpp"
+#include "runner/frontend_script.hpp"
 
 namespace {
 std::atomic<bool> g_counting{false};
@@ -119,6 +120,34 @@ TEST(RealTime, OperateCycleAndEmulatorPeriodDoNotAllocate) {
   EXPECT_EQ(l.run->counters().periods - periods0, 20000u);
   EXPECT_EQ(l.run->counters().samples - samples0, 20000u);
   EXPECT_EQ(allocations, 0u) << "heap allocations in 20000 OPERATE periods (runner + emulator)";
+}
+
+// Front-end mode: the runner's OPERATE ticks (telemetry in, angle and rate, the re-trim
+// fit and its folds into the trim, AngleRate, DcVoltages and Status out) allocate nothing.
+// Only the runner's cycle() is counted; the scripted front end is test code.
+TEST(RealTime, FrontEndOperateTicksDoNotAllocate) {
+  gyro::test::FeBench b;
+  b.step(5);
+  b.run->command(bus::CommandCode::StartCalibration);
+  ASSERT_TRUE(b.run_until(bus::RunState::Operate, 80000)) << b.run->results().fault_reason;
+  b.fe->rate_rad_s = deg2rad(1000);
+  b.fe->truth.perturb_h_N_per_m = 0.005 * b.truth.kn_N_per_m;  // something to re-trim
+  b.step(100);
+  std::uint64_t allocations = 0;
+  const auto retrims0 = b.run->counters().retrims;
+  for (int k = 0; k < 4000; ++k) {  // 2 s of ticks
+    {
+      CountAllocations c;
+      b.run->cycle(b.wall);
+      allocations += c.count();
+    }
+    b.fe->serve(b.wall);
+    b.drain_third_node();  // its queue would grow (an allocation of the test's bus, not the runner's)
+    b.wall += b.wall_step;
+  }
+  EXPECT_EQ(b.run->state(), bus::RunState::Operate);
+  EXPECT_GT(b.run->counters().retrims, retrims0);
+  EXPECT_EQ(allocations, 0u) << "heap allocations in 4000 front-end OPERATE ticks";
 }
 
 // The front end's record transfer in user space (FrameIsoTpChannel: IsoTpSender and

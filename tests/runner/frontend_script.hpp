@@ -286,6 +286,11 @@ struct FeBench {
       wall += wall_step;
     }
   }
+  void drain_third_node() {
+    bus::CanFrame f;
+    while (mb.node(2).receive(f, std::chrono::nanoseconds(0)) == bus::IoStatus::Ok) {
+    }
+  }
   bool run_until(RunState s, int max_steps) {
     for (int i = 0; i < max_steps && run->state() != s; ++i) step();
     return run->state() == s;
