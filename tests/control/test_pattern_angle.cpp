@@ -12,6 +12,9 @@ using namespace gyro;
 namespace {
 constexpr double kOmegaCarrier = 2 * kPi * 9.2e3;  // the PLL's frequency (rad/s)
 constexpr double kTick = 0.5e-3;                   // 2 kHz telemetry
+constexpr double kInner = 200e3;                   // the front end's inner rate
+// The averages' delay: n = floor(f_inner / f_ref) inner samples (docs/frontend.md §3).
+const double kDelay = std::floor(kInner * 2 * kPi / kOmegaCarrier) / kInner;
 
 // 1000 deg/s plus a 10 Hz, 200 deg/s sine: Omega(t) and the true pattern angle
 // theta(t) = theta0 - int Omega dt (angular gain 1).
@@ -19,10 +22,10 @@ double rate(double t) { return deg2rad(1000 + 200 * std::sin(2 * kPi * 10 * t));
 double theta_true(double t, double theta0) {
   return theta0 - deg2rad(1000 * t - 200 / (2 * kPi * 10) * (std::cos(2 * kPi * 10 * t) - 1));
 }
-// The frame at device time t: R and S refer to t - pi/omega (the carrier-period low-pass).
+// The frame at device time t: R and S refer to t minus the averages' delay.
 void frame(double t, double theta0, double& R, double& S) {
   const double a2 = 1e-14;  // a = 0.1 um, no quadrature
-  const double th = theta_true(t - kPi / kOmegaCarrier, theta0);
+  const double th = theta_true(t - kDelay, theta0);
   R = a2 * std::cos(2 * th);
   S = a2 * std::sin(2 * th);
 }
@@ -32,7 +35,7 @@ struct Errors {
 };
 
 Errors run(double seconds, double theta0) {
-  PatternAngleOutput out;
+  PatternAngleOutput out({.rate_tau_s = 1e-3, .inner_rate_Hz = kInner});
   Errors e;
   for (long k = 0; k * kTick <= seconds; ++k) {
     const double t = k * kTick;
@@ -57,8 +60,8 @@ TEST(PatternAngle, TracksFastRotationWithoutWrapErrors) {
               e.theta_deg, e.measured_deg, e.phi_deg, e.rate_deg_s);
   EXPECT_LT(e.theta_deg, 0.01);
   EXPECT_LT(e.phi_deg, 0.01);
-  // The compensation is what brings it there: half a carrier period at 1200 deg/s is 0.065 deg.
-  EXPECT_GT(e.measured_deg, 0.03);
+  // The compensation is what brings it there: the 105 us delay at 1200 deg/s is 0.13 deg.
+  EXPECT_GT(e.measured_deg, 0.1);
   // The rate lags by about rate_tau_s + dt/2 + pi/omega (1.3 ms of a 12 600 deg/s^2 sine).
   EXPECT_LT(e.rate_deg_s, 25.0);
 }
@@ -70,7 +73,7 @@ TEST(PatternAngle, StartsNearTheBranchCut) {
 }
 
 TEST(PatternAngle, ResetMakesTheNextFrameTheReference) {
-  PatternAngleOutput out;
+  PatternAngleOutput out({.rate_tau_s = 1e-3, .inner_rate_Hz = kInner});
   double R, S;
   for (int k = 0; k < 100; ++k) {
     frame(k * kTick, 0.2, R, S);
@@ -90,7 +93,7 @@ TEST(PatternAngle, ResetMakesTheNextFrameTheReference) {
 }
 
 TEST(PatternAngle, WeakPatternIsCarriedOnWithTheRate) {
-  PatternAngleOutput out({.rate_tau_s = 1e-3, .min_pattern_m2 = 1e-16});
+  PatternAngleOutput out({.rate_tau_s = 1e-3, .inner_rate_Hz = 0, .min_pattern_m2 = 1e-16});
   double R, S;
   EXPECT_EQ(out.update(0, 0, kOmegaCarrier, kTick), AngleStatus::Weak);  // no reference yet
   EXPECT_FALSE(out.started());
@@ -118,4 +121,12 @@ TEST(PatternAngle, BadInputChangesNothing) {
   EXPECT_EQ(out.theta_rad(), th);
   EXPECT_EQ(out.rate_rad_s(), r);
   EXPECT_THROW(PatternAngleOutput({.rate_tau_s = 0}), std::invalid_argument);
+  EXPECT_THROW(PatternAngleOutput({.rate_tau_s = 1e-3, .inner_rate_Hz = -1}), std::invalid_argument);
+}
+
+TEST(PatternAngle, DelayIsWholeInnerSamplesOfOnePeriod) {
+  const PatternAngleOutput out({.rate_tau_s = 1e-3, .inner_rate_Hz = kInner});
+  // 9.2 kHz: 21.7 samples a period, so 21 samples.
+  EXPECT_NEAR(out.delay_s(kOmegaCarrier), 21 / kInner, 1e-15);
+  EXPECT_NEAR(PatternAngleOutput().delay_s(kOmegaCarrier), 1 / 9.2e3, 1e-15);
 }

@@ -89,10 +89,12 @@ struct ScriptedFrontEnd {
     node.send(f);
     ++telemetry_sent;
   }
-  // The pattern x = a cos(theta) cos psi, y = a sin(theta) cos psi, as averaged half a
-  // reference period before the frame's time (docs/frontend.md §3).
+  // The pattern x = a cos(theta) cos psi, y = a sin(theta) cos psi, as averaged the
+  // averages' delay before the frame's time: floor(f_inner / f_ref) inner samples
+  // (docs/frontend.md §3).
   void fill_pattern(bus::FeTelemetry& t) const {
-    const double th = theta(t_s() - kPi / omega_rad_s);
+    const double delay = std::floor(link.inner_rate_Hz * 2 * kPi / omega_rad_s) / link.inner_rate_Hz;
+    const double th = theta(t_s() - delay);
     t.Cx_m = a_m * std::cos(th);
     t.Cy_m = a_m * std::sin(th);
     t.omega_rad_s = omega_rad_s;
@@ -198,13 +200,10 @@ struct ScriptedFrontEnd {
 
   // The ring-down at the DC voltages from the static deflection of v (cos axis, sin axis).
   void make_record() {
-    DriveVoltages held = dc_trim();
-    DriveVoltages defl = held;
-    defl.v_x = cap_v * std::cos(cap_axis);
-    defl.v_y = cap_v * std::sin(cap_axis);
-    const Eigen::Matrix2d K = truth.K() + electrostatic_stiffness_at_rest(truth.el, electrode_voltages(defl));
-    const Eigen::Vector2d q0 =
-        K.inverse() * electrostatic_force(truth.el, Eigen::Vector2d::Zero(), electrode_voltages(defl));
+    const DriveVoltages held = dc_trim();
+    const ElectrodeVoltages defl = capture_voltages(held, cap_v, cap_axis);  // docs/frontend.md §5
+    const Eigen::Matrix2d K = truth.K() + electrostatic_stiffness_at_rest(truth.el, defl);
+    const Eigen::Vector2d q0 = K.inverse() * electrostatic_force(truth.el, Eigen::Vector2d::Zero(), defl);
     Plant plant(truth, RotationProfile{});
     ExponentialIntegrator integ;
     State u(q0.x(), q0.y(), 0, 0);

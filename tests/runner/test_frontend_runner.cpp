@@ -39,7 +39,7 @@ TEST(FrontEndRunner, CalibrateTrimOperateSendsTheCommandsInOrder) {
   for (double v : b.fe->dcs[0].V) EXPECT_NEAR(v, b.cfg.calibrate_bias_V, 1e-6);
   const auto& start = b.fe->commands[2];
   EXPECT_EQ(start.arg_u8, 1);                        // record id 1
-  EXPECT_GT(start.arg[0], 1.0);                      // volts: the deflection at 2 V bias
+  EXPECT_GT(start.arg[0], 5.0);                      // volts: the pull of x1, x2 at 0 V DC
   EXPECT_EQ(start.arg[2], static_cast<float>(b.cfg.record_s));
   EXPECT_NEAR(b.fe->commands[1].arg[0], b.cfg.settle_s, 1e-9);
   const auto& id = b.run->results().id;
@@ -211,4 +211,20 @@ TEST(FrontEndRunner, RetrimMovesAPersistingMismatchIntoTheTrim) {
   EXPECT_LT(last, 0.02 * first);
   EXPECT_EQ(b.run->state(), RunState::Operate);
   EXPECT_NE(b.fe->answers.back().flags & bus::kAngleRateRetrim, 0);
+}
+
+TEST(FrontEndRunner, ACalibrationBiasIsGivenBackToKn) {
+  FeBench b;
+  b.cfg.calibrate_bias_V = 2.0;
+  b.build();
+  b.step(5);
+  b.run->command(bus::CommandCode::StartCalibration);
+  ASSERT_TRUE(b.run_until(RunState::Trim, 40000)) << b.run->results().fault_reason;
+  for (double v : b.fe->dcs.at(0).V) EXPECT_NEAR(v, 2.0, 1e-6);
+  // The record rang 2.7 % softer; the identified k_n is the suspension's.
+  EXPECT_NEAR(b.run->results().id.kn_N_per_m, b.truth.kn_N_per_m, 1e-3 * b.truth.kn_N_per_m);
+  EXPECT_NEAR(100 * b.run->results().id.h_rel(), 10.0, 0.02);
+  // A bias that softens the device beyond the trim margin is refused at configure time.
+  b.cfg.calibrate_bias_V = 12.0;
+  EXPECT_THROW(validate(b.cfg), std::invalid_argument);
 }

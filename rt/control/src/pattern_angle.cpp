@@ -8,8 +8,16 @@ namespace gyro {
 PatternAngleOutput::PatternAngleOutput(const PatternAngleConfig& cfg) : cfg_(cfg) {
   if (!(cfg.rate_tau_s > 0 && std::isfinite(cfg.rate_tau_s)))
     throw std::invalid_argument("PatternAngleOutput: rate_tau_s must be finite and > 0");
+  if (!(cfg.inner_rate_Hz >= 0 && std::isfinite(cfg.inner_rate_Hz)))
+    throw std::invalid_argument("PatternAngleOutput: inner_rate_Hz must be finite and >= 0");
   if (!(cfg.min_pattern_m2 >= 0 && std::isfinite(cfg.min_pattern_m2)))
     throw std::invalid_argument("PatternAngleOutput: min_pattern_m2 must be finite and >= 0");
+}
+
+double PatternAngleOutput::delay_s(double omega) const {
+  const double period_s = 2 * kPi / omega;
+  if (!(cfg_.inner_rate_Hz > 0)) return period_s;
+  return std::floor(period_s * cfg_.inner_rate_Hz) / cfg_.inner_rate_Hz;  // n whole inner samples
 }
 
 void PatternAngleOutput::reset() {
@@ -47,11 +55,11 @@ AngleStatus PatternAngleOutput::update(double R, double S, double omega, double 
       }
     }
   }
-  // The values refer to half a carrier period before the frame's time.
-  theta_rad_ = meas_.value() + theta_dot_ * (kPi / omega);
+  // The values refer to the averages' delay before the frame's time.
+  theta_rad_ = meas_.value() + theta_dot_ * delay_s(omega);
   if (!started_) {
     theta0_rad_ = theta_rad_;
-    delay0_s_ = kPi / omega;
+    delay0_s_ = delay_s(omega);
     started_ = true;
   }
   return st;

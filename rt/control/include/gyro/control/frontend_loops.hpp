@@ -36,15 +36,17 @@ double mean_force_per_volt(const ElectrodeGeometry& el, const DriveVoltages& dc)
 // The device's isotropic stiffness at the DC voltages: k_n + trace(K_e)/2 (N/m).  Pure.
 double stiffness_at_dc(const DeviceParams& dev, const DriveVoltages& dc);
 
-// StartCapture's deflection voltage (V): the v whose (v_x, v_y) = v (cos axis, sin axis)
-// on top of `dc` holds the device `mech` (its k_n, h, alpha: the nominal one before the
-// calibration, the identified one after) deflected along the axis by x_m.  Solved on the
-// exact electrostatics, the static balance along the axis n.F_el(x n; dc, v) =
-// n.K_mech x n: the gap's nonlinearity (0.1 um is 5 % of it), the v^2 softening and the
-// mismatch along the axis are in it (at a 2 V bias the linear v = k x / (n^T G n) on the
-// isotropic stiffness is off by up to 20 %).  Throws when the force per volt along the
-// axis is not positive (no bias: at 0 V the feedback voltages exert no force) or when no
-// balance exists below the gap.
+// The electrode voltages of a capture's hold (docs/frontend.md §5, r = 1): the DC
+// voltages `dc`, plus v sqrt(|cos axis|) on the x pair that pulls towards the axis (x1, x2
+// when cos axis >= 0, else x3, x4) and v sqrt(|sin axis|) on the y pair likewise.  Pure.
+ElectrodeVoltages capture_voltages(const DriveVoltages& dc, double v_V, double axis_rad);
+// StartCapture's deflection voltage (V): the v whose capture_voltages hold the device
+// `mech` (its k_n, h, alpha: the nominal one before the calibration, the identified one
+// after) deflected along the axis by x_m.  Solved on the exact electrostatics, the static
+// balance along the axis n.F_el(x n; V) = n.K_mech x n, by a secant from the estimate at
+// rest (F = eps0 t g (v^2 + 2 A v) / d^2 along x with A = V_DC + v_xx, and likewise).  At
+// 0 V DC this is the sample mode's balance k_n x0 = eps0 t g v^2 / (d - x0)^2.  Throws when
+// no balance exists below half the gap (the bias pulls the mass in).
 double capture_deflection_V(const DeviceParams& mech, const DriveVoltages& dc, double x_m, double axis_rad);
 // sqrt(k/m) / (2 pi): SetPll's centre frequency for the tuned stiffness.
 double tuned_frequency_Hz(double k_N_per_m, double m_kg);

@@ -2,17 +2,19 @@
 // telemetry frame's averaged variables R and S, the pattern angle theta = 1/2 atan2(S, R),
 // unwrapped across ticks (it is defined mod pi), delay-compensated, and a rate estimate.
 //
-// Delay.  The averaged variables are low-passed over one carrier period, so they refer to
-// the frame's device time minus half a carrier period, pi/omega.  The output angle is the
+// Delay.  The averaged variables are low-passed by two moving averages in cascade, each
+// over one reference period, so they refer to the frame's device time minus n inner
+// samples, n = floor(f_inner / f_ref), f_ref = omega / 2 pi from the same frame (one
+// carrier period within one inner sample, docs/frontend.md §3).  The output angle is the
 // measured one moved forward by that delay with the rate estimate: theta(t) =
-// theta_meas + theta_dot pi/omega.  The angle itself is not filtered, so it does not lag;
+// theta_meas + theta_dot delay.  The angle itself is not filtered, so it does not lag;
 // only the small compensation uses the filtered rate (its lag of ~rate_tau_s costs
-// |theta_ddot| rate_tau_s pi/omega, 2e-4 deg for a 10 Hz, 200 deg/s sine).
+// |theta_ddot| rate_tau_s delay, 4e-4 deg for a 10 Hz, 200 deg/s sine).
 //
 // Rate.  rate_rad_s estimates the rotation rate Omega = -theta_dot (angular gain 1): the
 // tick-to-tick difference of the measured angle through a first-order low-pass of time
 // constant rate_tau_s.  Its first value is the first difference itself (no start-up
-// transient).  It refers to about rate_tau_s + dt/2 + pi/omega before the frame's time.
+// transient).  It refers to about rate_tau_s + dt/2 + the delay before the frame's time.
 //
 // Pure and real-time safe: explicit dt, no allocation, no exceptions, a status out.
 #pragma once
@@ -25,6 +27,9 @@ namespace gyro {
 
 struct PatternAngleConfig {
   double rate_tau_s = 1e-3;      // low-pass of the rate estimate (> 0)
+  // The front end's inner rate, for the averages' delay n / f_inner (0: the delay is one
+  // reference period, 2 pi / omega, exactly).
+  double inner_rate_Hz = 0;
   // A pattern with sqrt(R^2 + S^2) = a^2 - q^2 below this has no usable angle: the angle
   // is carried on with the rate estimate instead (status Weak).
   double min_pattern_m2 = 0;
@@ -53,6 +58,8 @@ class PatternAngleOutput {
   double rate_rad_s() const { return -theta_dot_; }            // estimate of Omega
   double measured_theta_rad() const { return meas_.value(); }  // unwrapped, not compensated
   bool started() const { return started_; }
+  // The averages' delay for a reference at omega (s).
+  double delay_s(double omega_rad_s) const;
 
  private:
   PatternAngleConfig cfg_;
