@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <random>
 
 #include "gyro/control/pattern_angle.hpp"
 
@@ -35,7 +36,7 @@ struct Errors {
 };
 
 Errors run(double seconds, double theta0) {
-  PatternAngleOutput out({.rate_tau_s = 1e-3, .inner_rate_Hz = kInner});
+  PatternAngleOutput out({.bandwidth_Hz = 80, .inner_rate_Hz = kInner});
   Errors e;
   for (long k = 0; k * kTick <= seconds; ++k) {
     const double t = k * kTick;
@@ -47,7 +48,7 @@ Errors run(double seconds, double theta0) {
     e.theta_deg = std::max(e.theta_deg, std::abs(rad2deg(out.theta_rad() - theta_true(t, theta0))));
     e.measured_deg = std::max(e.measured_deg, std::abs(rad2deg(out.measured_theta_rad() - theta_true(t, theta0))));
     e.phi_deg = std::max(e.phi_deg, std::abs(rad2deg(out.phi_rad() - (theta_true(t, theta0) - theta0))));
-    e.rate_deg_s = std::max(e.rate_deg_s, std::abs(rad2deg(out.rate_rad_s() - rate(t))));
+    if (k >= 20) e.rate_deg_s = std::max(e.rate_deg_s, std::abs(rad2deg(out.rate_rad_s() - rate(t))));  // after 10 ms
   }
   return e;
 }
@@ -62,8 +63,8 @@ TEST(PatternAngle, TracksFastRotationWithoutWrapErrors) {
   EXPECT_LT(e.phi_deg, 0.01);
   // The compensation is what brings it there: the 105 us delay at 1200 deg/s is 0.13 deg.
   EXPECT_GT(e.measured_deg, 0.1);
-  // The rate lags by about rate_tau_s + dt/2 + pi/omega (1.3 ms of a 12 600 deg/s^2 sine).
-  EXPECT_LT(e.rate_deg_s, 25.0);
+  // The tracker's rate follows the sine within about 3 (f/bandwidth)^2 of its 200 deg/s.
+  EXPECT_LT(e.rate_deg_s, 10.0);
 }
 
 TEST(PatternAngle, StartsNearTheBranchCut) {
@@ -73,7 +74,7 @@ TEST(PatternAngle, StartsNearTheBranchCut) {
 }
 
 TEST(PatternAngle, ResetMakesTheNextFrameTheReference) {
-  PatternAngleOutput out({.rate_tau_s = 1e-3, .inner_rate_Hz = kInner});
+  PatternAngleOutput out({.bandwidth_Hz = 80, .inner_rate_Hz = kInner});
   double R, S;
   for (int k = 0; k < 100; ++k) {
     frame(k * kTick, 0.2, R, S);
@@ -93,7 +94,7 @@ TEST(PatternAngle, ResetMakesTheNextFrameTheReference) {
 }
 
 TEST(PatternAngle, WeakPatternIsCarriedOnWithTheRate) {
-  PatternAngleOutput out({.rate_tau_s = 1e-3, .inner_rate_Hz = 0, .min_pattern_m2 = 1e-16});
+  PatternAngleOutput out({.bandwidth_Hz = 80, .inner_rate_Hz = 0, .min_pattern_m2 = 1e-16});
   double R, S;
   EXPECT_EQ(out.update(0, 0, kOmegaCarrier, kTick), AngleStatus::Weak);  // no reference yet
   EXPECT_FALSE(out.started());
@@ -103,8 +104,9 @@ TEST(PatternAngle, WeakPatternIsCarriedOnWithTheRate) {
   }
   const double rate_before = out.rate_rad_s(), theta_before = out.theta_rad();
   EXPECT_EQ(out.update(1e-18, 0, kOmegaCarrier, kTick), AngleStatus::Weak);
-  EXPECT_EQ(out.rate_rad_s(), rate_before);
-  EXPECT_NEAR(out.theta_rad(), theta_before - rate_before * kTick, 1e-12);
+  // The prediction: the angle moves on at the rate (and the acceleration, 220 rad/s^2 at most).
+  EXPECT_NEAR(out.rate_rad_s(), rate_before, 0.2);
+  EXPECT_NEAR(out.theta_rad(), theta_before - rate_before * kTick, 1e-4);
 }
 
 TEST(PatternAngle, BadInputChangesNothing) {
@@ -120,12 +122,34 @@ TEST(PatternAngle, BadInputChangesNothing) {
   EXPECT_EQ(out.update(R, S, kOmegaCarrier, 0.0), AngleStatus::BadInput);
   EXPECT_EQ(out.theta_rad(), th);
   EXPECT_EQ(out.rate_rad_s(), r);
-  EXPECT_THROW(PatternAngleOutput({.rate_tau_s = 0}), std::invalid_argument);
-  EXPECT_THROW(PatternAngleOutput({.rate_tau_s = 1e-3, .inner_rate_Hz = -1}), std::invalid_argument);
+  EXPECT_THROW(PatternAngleOutput({.bandwidth_Hz = 0}), std::invalid_argument);
+  EXPECT_THROW(PatternAngleOutput({.bandwidth_Hz = 80, .inner_rate_Hz = -1}), std::invalid_argument);
+}
+
+TEST(PatternAngle, TheTrackerReducesTheMeasurementNoise) {
+  // 0.14 deg rms a tick on the measured angle (1 nm of read-out noise on a 0.1 um pattern).
+  PatternAngleOutput out({.bandwidth_Hz = 80, .inner_rate_Hz = kInner});
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> noise(0, deg2rad(0.14));
+  double se_out = 0, se_meas = 0;
+  long n = 0;
+  for (long k = 0; k < 4000; ++k) {
+    const double t = k * kTick, th = theta_true(t - kDelay, 0.3) + noise(rng);
+    out.update(std::cos(2 * th), std::sin(2 * th), kOmegaCarrier, kTick);
+    if (k < 100) continue;
+    const double e_out = out.theta_rad() - theta_true(t, 0.3), e_meas = th - theta_true(t - kDelay, 0.3);
+    se_out += e_out * e_out;
+    se_meas += e_meas * e_meas;
+    ++n;
+  }
+  const double ratio = std::sqrt(se_out / se_meas);
+  std::printf("noise: output rms / measurement rms = %.3f\n", ratio);
+  EXPECT_LT(ratio, 0.75);
+  EXPECT_GT(ratio, 0.3);  // a filter this fast cannot do much better
 }
 
 TEST(PatternAngle, DelayIsWholeInnerSamplesOfOnePeriod) {
-  const PatternAngleOutput out({.rate_tau_s = 1e-3, .inner_rate_Hz = kInner});
+  const PatternAngleOutput out({.bandwidth_Hz = 80, .inner_rate_Hz = kInner});
   // 9.2 kHz: 21.7 samples a period, so 21 samples.
   EXPECT_NEAR(out.delay_s(kOmegaCarrier), 21 / kInner, 1e-15);
   EXPECT_NEAR(PatternAngleOutput().delay_s(kOmegaCarrier), 1 / 9.2e3, 1e-15);

@@ -92,7 +92,7 @@ ProcedureStatus FeTrim::update(const bus::FeTelemetry* tm, const Identified& id,
 
 FeOperate::FeOperate(const RunnerConfig& cfg)
     : cfg_(cfg),
-      angle_({.rate_tau_s = cfg.angle_rate_tau_s,
+      angle_({.bandwidth_Hz = cfg.angle_bandwidth_Hz,
               .inner_rate_Hz = cfg.frontend.inner_rate_Hz,
               .min_pattern_m2 = 0.05 * cfg.operate_amplitude_m * 0.05 * cfg.operate_amplitude_m}),
       est_({.tau_s = cfg.retrim_tau_s, .regularization = 0.02}) {}

@@ -27,7 +27,8 @@ void frontend_keys(params::Table<RunnerConfig>& t) {
   t.real("fe_loop_zero_ratio", &R::fe_loop_zero_ratio, "1", positive(),
          "front end: the loops' PI zero at crossover / this");
   t.real("fe_pll_bandwidth_Hz", &R::fe_pll_bandwidth_Hz, "Hz", positive(), "front end: the PLL's bandwidth");
-  t.real("angle_rate_tau_s", &R::angle_rate_tau_s, "s", positive(), "front end: low-pass of the rate estimate");
+  t.real("angle_bandwidth_Hz", &R::angle_bandwidth_Hz, "Hz", positive(),
+         "front end: the angle and rate tracker's bandwidth (noise against lag on a changing rate)");
   t.flag("retrim", &R::retrim, "front end: OPERATE moves the fitted mismatch into the trim");
   t.real("retrim_tau_s", &R::retrim_tau_s, "s", positive(), "front end: time constant of the re-trim fit");
   t.real("retrim_hold_s", &R::retrim_hold_s, "s", nonneg(),

@@ -2,19 +2,32 @@
 // telemetry frame's averaged variables R and S, the pattern angle theta = 1/2 atan2(S, R),
 // unwrapped across ticks (it is defined mod pi), delay-compensated, and a rate estimate.
 //
+// Tracking.  The measured angle is noisy (1 nm of read-out noise leaves about 0.14 deg a
+// tick on a 0.1 um pattern) and the rotation may change quickly (a 10 Hz, 200 deg/s sine
+// has a jerk of 8e5 deg/s^3), so the filter must not lag a changing rate.  A third-order
+// tracker (angle, rate, acceleration; the alpha-beta-gamma filter) follows a constant
+// acceleration with no error in steady state.  Its three poles sit together at
+// p = exp(-2 pi bandwidth_Hz dt), which gives the gains in closed form:
+//   alpha = 1 - p^3,  beta = (3 q^2 - 1.5 q^3) / dt,  gamma = q^3 / dt^2,  q = 1 - p.
+// Its error on a sine of frequency f is about (f / bandwidth)^3 of the sine's angle
+// (80 Hz: 0.006 deg for the 10 Hz, 200 deg/s sine), and its noise about 0.65 of the
+// measurement's.  The measurement is unwrapped around the prediction (mod pi).
+//
 // Delay.  The averaged variables are low-passed by two moving averages in cascade, each
 // over one reference period, so they refer to the frame's device time minus n inner
 // samples, n = floor(f_inner / f_ref), f_ref = omega / 2 pi from the same frame (one
-// carrier period within one inner sample, docs/frontend.md §3).  The output angle is the
-// measured one moved forward by that delay with the rate estimate: theta(t) =
-// theta_meas + theta_dot delay.  The angle itself is not filtered, so it does not lag;
-// only the small compensation uses the filtered rate (its lag of ~rate_tau_s costs
-// |theta_ddot| rate_tau_s delay, 4e-4 deg for a 10 Hz, 200 deg/s sine).
+// carrier period within one inner sample, docs/frontend.md §3).  The output is the
+// tracked angle moved forward by that delay D: theta(t) = theta + theta_dot D +
+// theta_ddot D^2 / 2.
 //
-// Rate.  rate_rad_s estimates the rotation rate Omega = -theta_dot (angular gain 1): the
-// tick-to-tick difference of the measured angle through a first-order low-pass of time
-// constant rate_tau_s.  Its first value is the first difference itself (no start-up
-// transient).  It refers to about rate_tau_s + dt/2 + the delay before the frame's time.
+// Rate.  rate_rad_s = -(theta_dot + theta_ddot D), the tracker's at the frame's time: the
+// estimate of Omega (angular gain 1).  On a sine its error is about 3 (f / bandwidth)^2 of
+// the sine's rate (9 deg/s for the 10 Hz, 200 deg/s sine at 80 Hz).
+//
+// Start.  The first frame (after reset()) is the reference of phi and starts the angle;
+// the second starts the rate from the difference of the two (so the tracker does not have
+// to find 1000 deg/s from zero) and gives the reference its delay compensation; the third
+// starts the acceleration from the second difference.
 //
 // Pure and real-time safe: explicit dt, no allocation, no exceptions, a status out.
 #pragma once
@@ -26,12 +39,12 @@
 namespace gyro {
 
 struct PatternAngleConfig {
-  double rate_tau_s = 1e-3;      // low-pass of the rate estimate (> 0)
+  double bandwidth_Hz = 80;      // the tracker's three poles (> 0)
   // The front end's inner rate, for the averages' delay n / f_inner (0: the delay is one
   // reference period, 2 pi / omega, exactly).
   double inner_rate_Hz = 0;
   // A pattern with sqrt(R^2 + S^2) = a^2 - q^2 below this has no usable angle: the angle
-  // is carried on with the rate estimate instead (status Weak).
+  // is carried on by the tracker's prediction instead (status Weak).
   double min_pattern_m2 = 0;
 };
 
@@ -55,18 +68,20 @@ class PatternAngleOutput {
 
   double theta_rad() const { return theta_rad_; }  // unwrapped, at the frame's device time
   double phi_rad() const { return theta_rad_ - theta0_rad_; }  // since reset()
-  double rate_rad_s() const { return -theta_dot_; }            // estimate of Omega
-  double measured_theta_rad() const { return meas_.value(); }  // unwrapped, not compensated
+  double rate_rad_s() const { return rate_rad_s_; }            // estimate of Omega, at the frame's time
+  double measured_theta_rad() const { return z_; }             // unwrapped, not filtered or compensated
   bool started() const { return started_; }
   // The averages' delay for a reference at omega (s).
   double delay_s(double omega_rad_s) const;
 
  private:
+  void set_gains(double dt_s);
   PatternAngleConfig cfg_;
-  PatternAngleTracker meas_;  // the measured angle, unwrapped (mod pi)
-  bool started_ = false, have_rate_ = false;
-  double theta_dot_ = 0;
-  double theta_rad_ = 0, theta0_rad_ = 0;
+  bool started_ = false, have_rate_ = false, have_acc_ = false;
+  double th_ = 0, w_ = 0, acc_ = 0;   // the tracker: angle at the measurement's time, rate, acceleration
+  double z_ = 0;                      // the last measurement, unwrapped
+  double gain_dt_ = -1, k0_ = 0, k1_ = 0, k2_ = 0;
+  double theta_rad_ = 0, theta0_rad_ = 0, rate_rad_s_ = 0;
   double delay0_s_ = 0;  // the reference frame's delay, compensated with the first rate
 };
 

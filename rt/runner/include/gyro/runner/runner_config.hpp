@@ -69,7 +69,7 @@ struct RunnerConfig {
   double fe_quad_crossover_Hz = 200.0;    // quadrature loop crossover
   double fe_loop_zero_ratio = 4.0;        // both loops' PI zero at crossover / this
   double fe_pll_bandwidth_Hz = 50.0;      // SetPll's bandwidth
-  double angle_rate_tau_s = 1e-3;         // the rate estimate's low-pass (pattern_angle.hpp)
+  double angle_bandwidth_Hz = 80.0;       // the angle and rate tracker's poles (pattern_angle.hpp)
   bool retrim = true;                     // OPERATE: move the fitted mismatch into the trim
   double retrim_tau_s = 0.05;             // the fit's time constant (retrim.hpp)
   double retrim_hold_s = 0.02;            // samples not used after a re-trim (the loop settles)
