@@ -207,7 +207,9 @@ Eigen::Vector2d FrontEndBoard::loop_feedback(const Averaged& a) {
   const double cm = demod_.cos_mid(), sm = demod_.sin_mid();
   const double p = (cn * a.Cx_m + sn * a.Cy_m) * cm + (cn * a.Sx_m + sn * a.Sy_m) * sm;
   const double along = -u_E_ * sm, across = u_Q_ * p;
-  return {along * cn - across * sn, along * sn + across * cn};
+  // The voltages whose force is the wanted one: G v along n and across it, at the mean
+  // force per volt (see the header: G is anisotropic once the trim makes A and B differ).
+  return fb_shape_ * Eigen::Vector2d(along * cn - across * sn, along * sn + across * cn);
 }
 
 // The electrode voltages for the next interval.  Real-time safe.
@@ -300,10 +302,24 @@ bool FrontEndBoard::start_capture(std::uint8_t id, double v, double axis, double
   return true;
 }
 
+// trace(G)/2 G^-1 for the DC voltages' force per volt G (docs/frontend.md §2: A, B and v_q
+// read back from x1, x2 and y1; the table makes the others follow).  The identity where G
+// is not invertible with a positive diagonal (no bias: the loops have no linear force).
+Eigen::Matrix2d FrontEndBoard::feedback_shape(const ElectrodeGeometry& el, const std::array<double, 8>& V) {
+  DriveVoltages v;
+  v.v_xx = 0.5 * (V[0] + V[1]);
+  v.v_yy = 0.5 * (V[4] + V[5]);
+  v.v_q = 0.5 * (V[0] - V[1]);
+  const Eigen::Matrix2d G = feedback_force_map(el, v);
+  if (!(G(0, 0) > 0 && G(1, 1) > 0 && G.determinant() > 0)) return Eigen::Matrix2d::Identity();
+  return 0.5 * G.trace() * G.inverse();
+}
+
 bool FrontEndBoard::set_dc_voltages(const std::array<double, 8>& V) {
   for (double v : V)
     if (!std::isfinite(v) || std::abs(v) > cfg_.voltage_limit_V) return refuse();
   dc_ = V;
+  fb_shape_ = feedback_shape(dev_.el, V);
   return true;
 }
 

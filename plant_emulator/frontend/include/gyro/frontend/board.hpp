@@ -30,6 +30,14 @@
 //    by half a sample (9 deg at 20 samples a period), and a force across the pattern that
 //    lags the displacement has a part in phase with the velocity, which precesses the
 //    pattern like a Coriolis force.  The rebuilt one has no lag and no read-out noise.
+//    Then (v_x, v_y) is shaped by trace(G)/2 G^-1, G the force per volt of the DC voltages
+//    (docs/frontend.md §2), so that the force G v is the wanted one: along the pattern in
+//    phase with the velocity (energy) and across it in phase with the displacement
+//    (quadrature), with the mean force per volt.  Unshaped, a trim with A != B (the
+//    paper's 10 % device: G_xx / G_yy = 1.6) turns the energy loop's force off the pattern
+//    by up to 13 deg, and its part across, in phase with the velocity, precesses the
+//    pattern: 12 deg in the 60 ms the energy loop takes to grow it from 10 nm under
+//    1000 deg/s, 0.5 deg shaped.
 //  The loops' integrals run only in Run with electrodes driven; they are reset by their
 //  command and on entering Run.
 //
@@ -191,6 +199,7 @@ class FrontEndBoard {
   Eigen::Vector2d loop_feedback(const Averaged& a);
   void apply(const Eigen::Vector2d& v_fb_V, double defl_fraction);
   bool refuse();
+  static Eigen::Matrix2d feedback_shape(const ElectrodeGeometry& el, const std::array<double, 8>& V);
   void enter_run();
   void rebuild_plant();
   std::uint16_t status_bits() const;
@@ -208,6 +217,7 @@ class FrontEndBoard {
   Capture capture_;
   Mode mode_ = Mode::Safe;
   std::array<double, 8> dc_{};  // DC voltages, x1..x4, y1..y4
+  Eigen::Matrix2d fb_shape_ = Eigen::Matrix2d::Identity();  // trace(G)/2 G^-1 of dc_
   ElectrodeVoltages applied_{};
   bool tripped_ = false;
   // loops
