@@ -12,6 +12,8 @@ PatternAngleOutput::PatternAngleOutput(const PatternAngleConfig& cfg) : cfg_(cfg
     throw std::invalid_argument("PatternAngleOutput: inner_rate_Hz must be finite and >= 0");
   if (!(cfg.min_pattern_m2 >= 0 && std::isfinite(cfg.min_pattern_m2)))
     throw std::invalid_argument("PatternAngleOutput: min_pattern_m2 must be finite and >= 0");
+  if (!(cfg.start_pattern_m2 >= 0 && std::isfinite(cfg.start_pattern_m2)))
+    throw std::invalid_argument("PatternAngleOutput: start_pattern_m2 must be finite and >= 0");
 }
 
 double PatternAngleOutput::delay_s(double omega) const {
@@ -39,8 +41,9 @@ AngleStatus PatternAngleOutput::update(double R, double S, double omega, double 
   if (!std::isfinite(R) || !std::isfinite(S) || !(omega > 0 && std::isfinite(omega)) ||
       (started_ && !(dt > 0 && std::isfinite(dt))))
     return AngleStatus::BadInput;
-  const bool weak = !(std::hypot(R, S) > cfg_.min_pattern_m2);
-  if (!started_ && weak) return AngleStatus::Weak;  // no reference yet
+  const double pattern = std::hypot(R, S);
+  const bool weak = !(pattern > cfg_.min_pattern_m2);
+  if (!started_ && (weak || !(pattern >= cfg_.start_pattern_m2))) return AngleStatus::Weak;  // no reference yet
   const double z = 0.5 * std::atan2(S, R);  // mod pi
   AngleStatus st = AngleStatus::Ok;
   if (!started_) {

@@ -94,7 +94,8 @@ FeOperate::FeOperate(const RunnerConfig& cfg)
     : cfg_(cfg),
       angle_({.bandwidth_Hz = cfg.angle_bandwidth_Hz,
               .inner_rate_Hz = cfg.frontend.inner_rate_Hz,
-              .min_pattern_m2 = 0.05 * cfg.operate_amplitude_m * 0.05 * cfg.operate_amplitude_m}),
+              .min_pattern_m2 = 0.05 * cfg.operate_amplitude_m * 0.05 * cfg.operate_amplitude_m,
+              .start_pattern_m2 = 0.5 * cfg.operate_amplitude_m * 0.5 * cfg.operate_amplitude_m}),
       est_({.tau_s = cfg.retrim_tau_s, .regularization = 0.02}) {}
 
 void FeOperate::reset(const TrimSolution& trim, const Identified& mech) {
@@ -150,11 +151,12 @@ ProcedureStatus FeOperate::update(const bus::FeTelemetry* tm, double dt_s, doubl
   return {.fault = fold(out)};
 }
 
-// The effort means a stiffness only while the loop runs, locked and unsaturated, on a
-// pattern near its amplitude.
+// The effort means a stiffness only while the loop runs unsaturated on a pattern near its
+// amplitude.  Not the PLL's lock: Q/E and the rebuilt displacement the loop acts on do not
+// depend on the reference's phase, and a fresh mismatch (1 % at 30 deg) unlocks the PLL
+// until the re-trim has taken it out.
 bool FeOperate::retrim_valid(const bus::FeTelemetry& tm) const {
-  return tm.mode == bus::FeMode::Run && (tm.status & bus::kFePllLocked) && !(tm.status & bus::kFeQuadSaturated) &&
-         a_m_ >= 0.5 * cfg_.operate_amplitude_m;
+  return tm.mode == bus::FeMode::Run && !(tm.status & bus::kFeQuadSaturated) && a_m_ >= 0.5 * cfg_.operate_amplitude_m;
 }
 
 // At retrim_rate_Hz: the fitted residual into the trim, solved at the same bias (no throw).
@@ -172,6 +174,10 @@ FaultCode FeOperate::fold(FeOutbox& out) {
   dc_ += c;
   ds_ += s;
   out.set_dc(trim_.v);
+  // The loop's integral held the effort the new trim now supplies: start it again with
+  // the trim (its command resets it), rather than let it pull the other way while it
+  // unwinds.
+  if (cfg_.retrim_reset_quad) out.push(FeCommandCode::SetQuadLoop, 1, 0.0, set_.quadrature.kp, set_.quadrature.ki);
   est_.moved_into_trim(c, s, cfg_.retrim_hold_s);
   est_.set_force_map(feedback_force_map(cfg_.nominal.el, trim_.v));
   return FaultCode::None;

@@ -34,6 +34,8 @@ void frontend_keys(params::Table<RunnerConfig>& t) {
   t.real("retrim_hold_s", &R::retrim_hold_s, "s", nonneg(),
          "front end: quadrature efforts not used this long after a re-trim");
   t.real("retrim_min_h_rel", &R::retrim_min_h_rel, "1", nonneg(), "front end: smaller re-trim corrections are not sent");
+  t.flag("retrim_reset_quad", &R::retrim_reset_quad,
+         "front end: each re-trim sends SetQuadLoop again, so the loop's integral does not pull against the new trim");
   t.real("fe_safe_every_s", &R::fe_safe_every_s, "s", positive(), "front end: IDLE/FAULT send SetMode Safe this often");
   t.rule([](const RunnerConfig& c, const params::Check& check) {
     // The bias softens the device isotropically by 4 eps0 t g V^2 / d^3: it must leave

@@ -24,7 +24,8 @@
 // estimate of Omega (angular gain 1).  On a sine its error is about 3 (f / bandwidth)^2 of
 // the sine's rate (9 deg/s for the 10 Hz, 200 deg/s sine at 80 Hz).
 //
-// Start.  The first frame (after reset()) is the reference of phi and starts the angle;
+// Start.  The first frame with a pattern of start_pattern_m2 (after reset()) is the
+// reference of phi and starts the angle;
 // the second starts the rate from the difference of the two (so the tracker does not have
 // to find 1000 deg/s from zero) and gives the reference its delay compensation; the third
 // starts the acceleration from the second difference.
@@ -46,6 +47,10 @@ struct PatternAngleConfig {
   // A pattern with sqrt(R^2 + S^2) = a^2 - q^2 below this has no usable angle: the angle
   // is carried on by the tracker's prediction instead (status Weak).
   double min_pattern_m2 = 0;
+  // The reference waits for a pattern at least this large (sqrt(R^2 + S^2), m^2): its
+  // angle's noise stays in phi for good (1 nm of noise: 0.14 deg at 0.1 um, 1.4 deg at
+  // 10 nm).  Below min_pattern_m2 it is min_pattern_m2.
+  double start_pattern_m2 = 0;
 };
 
 enum class AngleStatus : std::uint8_t {

@@ -66,14 +66,22 @@ struct RunnerConfig {
   int transfer_retries = 3;          // request rounds (and StartCapture repeats) before FAULT
   double capture_start_s = 0.1;      // the capture must show in the telemetry within this
   double fe_energy_crossover_Hz = 10.0;   // energy loop crossover (frontend_loops.hpp)
-  double fe_quad_crossover_Hz = 200.0;    // quadrature loop crossover
+  // Quadrature loop crossover.  High, because a mismatch turns a quadrature the loop leaves
+  // into angle: under 1000 deg/s a fresh 1 % mismatch drifts the pattern by about
+  // Delta_omega^2 Omega / (2 omega_c^2 / 4) rad/s, 17 deg/s at 1 kHz, until the re-trim
+  // takes it out.  Limited by the averages' one-period delay (36 deg of phase at 1 kHz) and
+  // by the PLL: beyond about 1.5 kHz the loop drags the pattern (measured on our board).
+  double fe_quad_crossover_Hz = 1000.0;
   double fe_loop_zero_ratio = 4.0;        // both loops' PI zero at crossover / this
-  double fe_pll_bandwidth_Hz = 50.0;      // SetPll's bandwidth
+  // SetPll's bandwidth: wide enough to stay locked while a fresh mismatch modulates the
+  // pattern's frequency as it turns (50 Hz lost the lock after a 1 % step; 200 Hz held it).
+  double fe_pll_bandwidth_Hz = 200.0;
   double angle_bandwidth_Hz = 80.0;       // the angle and rate tracker's poles (pattern_angle.hpp)
   bool retrim = true;                     // OPERATE: move the fitted mismatch into the trim
-  double retrim_tau_s = 0.05;             // the fit's time constant (retrim.hpp)
+  double retrim_tau_s = 0.02;             // the fit's time constant (retrim.hpp)
   double retrim_hold_s = 0.02;            // samples not used after a re-trim (the loop settles)
   double retrim_min_h_rel = 1e-5;         // smaller corrections are not sent
+  bool retrim_reset_quad = true;          // with each re-trim, SetQuadLoop again (its integral reset)
   double fe_safe_every_s = 0.05;          // IDLE/FAULT: SetMode Safe again this often (wall s)
 };
 
