@@ -35,7 +35,7 @@ add_subdirectory(records)
 add_subdirectory(discrepancy)
 add_subdirectory(control)
 add_subdirectory(studies)
-gyro_test(test_rt_alloc gyro_runner gyro_emulator)
+gyro_test(test_rt_alloc gyro_runner gyro_emulator gyro_frontend)
 target_include_directories(test_rt_alloc PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})  # runner/frontend_script.hpp
 add_subdirectory(bus)       # one file per drivers/bus source, test_lockstep, test_socketcan
 add_subdirectory(runner)    # one test program per rt/runner source

@@ -1,6 +1,7 @@
 // The real-time paths do not allocate in steady state (ros2_control's rule; README
 // "Reliability"): the runner's cycle() in OPERATE and the emulator's lockstep period
 // (on_frame -> advance -> queue -> pop_output), stepped together over an in-process bus.
+// The front-end board's tick() (plant, read-out, PLL, loops, capture) and its settings.
 // This binary replaces the global operator new to count every heap allocation made while
 // the count is on.  (The identification in CALIBRATE allocates by design, off the loop,
 // and is not counted.)
@@ -14,6 +15,7 @@
 #include "gyro/bus/message_channel.hpp"
 #include "gyro/bus/record_transfer.hpp"
 #include "gyro/emulator/emulator.hpp"
+#include "gyro/frontend/board.hpp"
 #include "gyro/runner/runner.hpp"
 #include "runner/frontend_script.hpp"
 
@@ -148,6 +150,40 @@ TEST(RealTime, FrontEndOperateTicksDoNotAllocate) {
   EXPECT_EQ(b.run->state(), bus::RunState::Operate);
   EXPECT_GT(b.run->counters().retrims, retrims0);
   EXPECT_EQ(allocations, 0u) << "heap allocations in 4000 front-end OPERATE ticks";
+}
+
+// The front-end board: ticks in Run with both loops, its settings, and a whole capture
+// (settle .. record into the reserved record, record_consumed) allocate nothing.
+TEST(RealTime, FrontEndBoardTickDoesNotAllocate) {
+  fe::FrontEndBoardConfig c;
+  c.device = paper_device(0.001, 30);
+  c.device.set_Q(1e4);
+  c.rotation = RotationProfile::constant(300);
+  fe::FrontEndBoard b(c);
+  ASSERT_TRUE(b.set_dc_voltages({3, 3, 3, 3, 3, 3, 3, 3}));
+  ASSERT_TRUE(b.set_mode(fe::Mode::Run));
+  b.tick();
+  std::uint64_t allocations = 0;
+  {
+    CountAllocations n;
+    b.set_pll(b.omega_eff_rad_s() / (2 * kPi), 200);
+    b.set_energy_loop(1e-7, 3e6, 2e8);
+    b.set_quad_loop(true, 1e6, 1e8);
+    b.set_mode(fe::Mode::Run);
+    for (int i = 0; i < 200; ++i) b.tick();
+    b.set_mode(fe::Mode::Hold);
+    b.set_dc_voltages({0, 0, 0, 0, 0, 0, 0, 0});
+    b.set_capture_timing(0.5e-3, 1e-3, 0.5e-3);
+    b.start_capture(1, 5, 0, 0.05);
+    for (int i = 0; i < 200 && !b.record_ready(); ++i) b.tick();
+    b.record_consumed();
+    b.set_energy_loop(std::nan(""), 0, 0);  // refused
+    b.tick();
+    allocations = n.count();
+  }
+  EXPECT_EQ(b.stats().records, 1u);
+  EXPECT_EQ(b.stats().refused, 1u);
+  EXPECT_EQ(allocations, 0u) << "heap allocations in the front-end board's ticks and settings";
 }
 
 // The front end's record transfer in user space (FrameIsoTpChannel: IsoTpSender and
