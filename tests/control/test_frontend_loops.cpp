@@ -11,22 +11,27 @@
 
 using namespace gyro;
 
-TEST(FrontEndLoops, CaptureVoltagesPullTowardsTheAxis) {
+TEST(FrontEndLoops, CaptureVoltagesAreTheFeedbackPattern) {
   DriveVoltages dc;
   dc.V_DC = 3.0;
   dc.v_q = 0.1;
-  const ElectrodeVoltages V = capture_voltages(dc, 2.0, deg2rad(120));  // cos < 0, sin > 0
-  const ElectrodeVoltages V0 = electrode_voltages(dc);
-  EXPECT_EQ(V.Vx[0], V0.Vx[0]);
-  EXPECT_NEAR(V.Vx[2], V0.Vx[2] + 2.0 * std::sqrt(0.5), 1e-12);  // x3, x4 pull towards -x
-  EXPECT_NEAR(V.Vx[3], V0.Vx[3] + 2.0 * std::sqrt(0.5), 1e-12);
-  EXPECT_NEAR(V.Vy[0], V0.Vy[0] + 2.0 * std::sqrt(std::sqrt(3) / 2), 1e-12);
-  EXPECT_EQ(V.Vy[3], V0.Vy[3]);
+  const ElectrodeVoltages V = capture_voltages(dc, 2.0, deg2rad(120));
+  DriveVoltages w = dc;
+  w.v_x = 2.0 * std::cos(deg2rad(120));
+  w.v_y = 2.0 * std::sin(deg2rad(120));
+  const ElectrodeVoltages W = electrode_voltages(w);
+  for (int k = 0; k < 4; ++k) {
+    EXPECT_EQ(V.Vx[k], W.Vx[k]);
+    EXPECT_EQ(V.Vy[k], W.Vy[k]);
+  }
+  EXPECT_NEAR(V.Vx[0] - V.Vx[2], 2 * (dc.v_q + w.v_x), 1e-12);  // (+, +, -, -) on top of the table
 }
 
 TEST(FrontEndLoops, CaptureVoltageHoldsTheWantedDeflection) {
   const TrimSolution trim = solve_optimal_trim(paper_device(0.10, 10));
-  for (const DriveVoltages& dc : {DriveVoltages{}, trim.v})
+  DriveVoltages bias;
+  bias.V_DC = 3.0;
+  for (const DriveVoltages& dc : {bias, trim.v})
     for (double h_rel : {0.0, 0.10})
       for (double axis : {0.0, 0.7, kPi / 2, -2.0}) {
         const DeviceParams dev = paper_device(h_rel, 10);
@@ -35,15 +40,14 @@ TEST(FrontEndLoops, CaptureVoltageHoldsTheWantedDeflection) {
         const Eigen::Vector2d n(std::cos(axis), std::sin(axis)), q = 1e-7 * n;
         const Eigen::Vector2d F = electrostatic_force(dev.el, q, capture_voltages(dc, v, axis)) - dev.K() * q;
         EXPECT_LT(std::abs(n.dot(F)), 1e-9 * dev.kn_N_per_m * 1e-7) << dc.V_DC << " " << h_rel << " " << axis;
-        EXPECT_GT(v, 0);
+        // The linear estimate on the isotropic stiffness is off by up to 20 %.
+        const double v_lin = stiffness_at_dc(dev, dc) * 1e-7 / force_per_volt_along(dev.el, dc, axis);
+        EXPECT_LT(std::abs(v / v_lin - 1), 0.2);
+        if (h_rel == 0 && dc.V_DC == 3.0 && axis == 0) EXPECT_GT(std::abs(v / v_lin - 1), 0.02);
       }
-  // At 0 V DC: the sample mode's static balance k x0 = eps0 t g v^2 / (d - x0)^2.
-  const DeviceParams dev = paper_device();
-  const auto& el = dev.el;
-  const double x0 = 1e-7, v = capture_deflection_V(dev, DriveVoltages{}, x0, 0.0);
-  EXPECT_NEAR(v * v, dev.kn_N_per_m * x0 * (el.d_m - x0) * (el.d_m - x0) / (el.eps0_F_per_m * el.t_m * el.g_m),
-              1e-6 * v * v);
-  EXPECT_THROW(capture_deflection_V(dev, DriveVoltages{}, 1.5e-6, 0.0), std::invalid_argument);
+  // At 0 V DC the feedback pattern exerts no force: refused, not infinite.
+  EXPECT_THROW(capture_deflection_V(paper_device(), DriveVoltages{}, 1e-7, 0.0), std::invalid_argument);
+  EXPECT_THROW(capture_deflection_V(paper_device(), bias, 1.5e-6, 0.0), std::invalid_argument);
 }
 
 TEST(FrontEndLoops, PllCentreIsTheTunedFrequency) {

@@ -6,3 +6,4 @@ gyro_test(test_runner_trim gyro_runner)  # rt/runner/src/trim.cpp
 gyro_test(test_operate gyro_runner)
 gyro_test(test_procedure gyro_runner)
 gyro_test(test_frontend_runner gyro_runner)
+gyro_test(test_frontend_e2e gyro_runner gyro_emulator)

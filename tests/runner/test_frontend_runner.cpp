@@ -39,7 +39,7 @@ TEST(FrontEndRunner, CalibrateTrimOperateSendsTheCommandsInOrder) {
   for (double v : b.fe->dcs[0].V) EXPECT_NEAR(v, b.cfg.calibrate_bias_V, 1e-6);
   const auto& start = b.fe->commands[2];
   EXPECT_EQ(start.arg_u8, 1);                        // record id 1
-  EXPECT_GT(start.arg[0], 5.0);                      // volts: the pull of x1, x2 at 0 V DC
+  EXPECT_GT(start.arg[0], 1.0);                      // volts: the deflection at a 3 V bias
   EXPECT_EQ(start.arg[2], static_cast<float>(b.cfg.record_s));
   EXPECT_NEAR(b.fe->commands[1].arg[0], b.cfg.settle_s, 1e-9);
   const auto& id = b.run->results().id;

@@ -37,17 +37,10 @@ double stiffness_at_dc(const DeviceParams& dev, const DriveVoltages& dc) {
 }
 
 ElectrodeVoltages capture_voltages(const DriveVoltages& dc, double v, double axis) {
-  DriveVoltages held = dc;
-  held.v_x = held.v_y = 0;
-  ElectrodeVoltages V = electrode_voltages(held);
-  const double c = std::cos(axis), s = std::sin(axis);
-  const double wx = v * std::sqrt(std::abs(c)), wy = v * std::sqrt(std::abs(s));
-  const std::size_t x0 = c >= 0 ? 0 : 2, y0 = s >= 0 ? 0 : 2;  // the pair that pulls towards the axis
-  V.Vx[x0] += wx;
-  V.Vx[x0 + 1] += wx;
-  V.Vy[y0] += wy;
-  V.Vy[y0 + 1] += wy;
-  return V;
+  DriveVoltages w = dc;
+  w.v_x = v * std::cos(axis);
+  w.v_y = v * std::sin(axis);
+  return electrode_voltages(w);
 }
 
 namespace {
@@ -62,23 +55,23 @@ double capture_imbalance(const DeviceParams& mech, const DriveVoltages& dc, doub
 double capture_deflection_V(const DeviceParams& mech, const DriveVoltages& dc, double x, double axis) {
   if (!std::isfinite(x) || !std::isfinite(axis) || !(x > 0 && x < 0.5 * mech.el.d_m))
     throw std::invalid_argument("capture: the deflection must be positive and below half the gap");
-  const auto& el = mech.el;
-  // The estimate at rest: along the axis the pair adds eps0 t g (w^2 + 2 A w) / d^2 per axis.
-  const double c2 = std::cos(axis) * std::cos(axis);
-  const double A = c2 * (dc.V_DC + dc.v_xx) + (1 - c2) * (dc.V_DC + dc.v_yy);
-  const double F = stiffness_at_dc(mech, dc) * x, e = el.eps0_F_per_m * el.t_m * el.g_m / (el.d_m * el.d_m);
-  double v0 = -A + std::sqrt(std::max(0.0, A * A + F / e)), v1 = 1.05 * v0 + 1e-3;
+  const double G = force_per_volt_along(mech.el, dc, axis);
+  if (!(G > 0 && std::isfinite(G)))
+    throw std::invalid_argument("capture: no force per volt along the axis (a bias is needed: at 0 V DC the "
+                                "feedback voltages exert no force)");
+  // Secant from the linear estimate; the imbalance is smooth and monotonic in v there.
+  double v0 = stiffness_at_dc(mech, dc) * x / G, v1 = 1.05 * v0;
   double f0 = capture_imbalance(mech, dc, x, axis, v0), f1 = capture_imbalance(mech, dc, x, axis, v1);
   const double tol = 1e-12 * mech.kn_N_per_m * x;
   for (int it = 0; it < 60 && std::abs(f1) > tol; ++it) {
     if (f1 == f0) break;
-    const double v2 = std::max(0.0, v1 - f1 * (v1 - v0) / (f1 - f0));
+    const double v2 = v1 - f1 * (v1 - v0) / (f1 - f0);
     v0 = v1;
     f0 = f1;
     v1 = v2;
     f1 = capture_imbalance(mech, dc, x, axis, v1);
   }
-  if (!std::isfinite(v1) || !(std::abs(f1) <= 1e3 * tol))
+  if (!std::isfinite(v1) || !(v1 > 0) || !(std::abs(f1) <= 1e3 * tol))
     throw std::invalid_argument("capture: no static balance at that deflection (the bias pulls the mass in)");
   return v1;
 }

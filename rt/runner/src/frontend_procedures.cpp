@@ -174,6 +174,14 @@ FaultCode FeOperate::fold(FeOutbox& out) {
   dc_ += c;
   ds_ += s;
   out.set_dc(trim_.v);
+  // v_q's own softening moves the tuned frequency with the trim (a 1 % mismatch at 30 deg
+  // on the paper's device: v_q -5.2 -> -6.3 V, 7.6 % lower): the PLL starts again there,
+  // or it loses the pattern and the loops act on a displacement rebuilt at the wrong phase.
+  const double f = tuned_frequency_Hz(trim_.k_tuned_N_per_m, cfg_.nominal.m_kg);
+  if (std::abs(f / set_.pll_Hz - 1) > 1e-4) {
+    set_.pll_Hz = f;
+    out.push(FeCommandCode::SetPll, 0, set_.pll_Hz, set_.pll_bandwidth_Hz);
+  }
   // The loop's integral held the effort the new trim now supplies: start it again with
   // the trim (its command resets it), rather than let it pull the other way while it
   // unwinds.

@@ -152,6 +152,7 @@ void FrontEndRunner::update(bool fresh, double t_wall_s) {
   if (tm) {
     fe_.a_m = std::sqrt(std::max(0.0, bus::averaged_variables(*tm).E));
     fe_.u_Q_V_per_m = tm->u_Q_V_per_m;
+    fe_.status = tm->status;
   }
   switch (state_) {
     case RunState::Idle:

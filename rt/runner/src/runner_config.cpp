@@ -14,8 +14,8 @@ void frontend_keys(params::Table<RunnerConfig>& t) {
   using R = RunnerConfig;
   using params::nonneg;
   using params::positive;
-  t.real("calibrate_bias_V", &R::calibrate_bias_V, "V", nonneg(),
-         "front end: CALIBRATE's DC bias on every electrode (its softening is added back to k_n)");
+  t.real("calibrate_bias_V", &R::calibrate_bias_V, "V", positive(),
+         "front end: CALIBRATE's DC bias on every electrode (the capture's force is linear in it; its softening is added back to k_n)");
   t.real("transfer_gap_s", &R::transfer_gap_s, "s", positive(),
          "front end: no record segment for this long: ask for the missing blocks");
   t.integer<int>("transfer_retries", &R::transfer_retries, "", params::between(0, 100),

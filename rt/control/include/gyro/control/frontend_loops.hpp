@@ -37,16 +37,18 @@ double mean_force_per_volt(const ElectrodeGeometry& el, const DriveVoltages& dc)
 double stiffness_at_dc(const DeviceParams& dev, const DriveVoltages& dc);
 
 // The electrode voltages of a capture's hold (docs/frontend.md §5, r = 1): the DC
-// voltages `dc`, plus v sqrt(|cos axis|) on the x pair that pulls towards the axis (x1, x2
-// when cos axis >= 0, else x3, x4) and v sqrt(|sin axis|) on the y pair likewise.  Pure.
+// voltages `dc` with (v_x, v_y) = v (cos axis, sin axis) on the feedback voltages' signs
+// (§2).  Pure.
 ElectrodeVoltages capture_voltages(const DriveVoltages& dc, double v_V, double axis_rad);
 // StartCapture's deflection voltage (V): the v whose capture_voltages hold the device
 // `mech` (its k_n, h, alpha: the nominal one before the calibration, the identified one
 // after) deflected along the axis by x_m.  Solved on the exact electrostatics, the static
-// balance along the axis n.F_el(x n; V) = n.K_mech x n, by a secant from the estimate at
-// rest (F = eps0 t g (v^2 + 2 A v) / d^2 along x with A = V_DC + v_xx, and likewise).  At
-// 0 V DC this is the sample mode's balance k_n x0 = eps0 t g v^2 / (d - x0)^2.  Throws when
-// no balance exists below half the gap (the bias pulls the mass in).
+// balance along the axis n.F_el(x n; V) = n.K_mech x n, by a secant from the linear
+// v = k x / (n^T G n) (G the force per volt of `dc`, k the stiffness at `dc`): the gap's
+// nonlinearity, the v^2 softening and the mismatch along the axis are in it (the linear
+// one is off by up to 20 % at a 2 V bias and 0.1 um).  Throws when the force per volt along
+// the axis is not positive (no bias: at 0 V DC the feedback pattern exerts no force) or
+// when no balance exists below half the gap.
 double capture_deflection_V(const DeviceParams& mech, const DriveVoltages& dc, double x_m, double axis_rad);
 // sqrt(k/m) / (2 pi): SetPll's centre frequency for the tuned stiffness.
 double tuned_frequency_Hz(double k_N_per_m, double m_kg);

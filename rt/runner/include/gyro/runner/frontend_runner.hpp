@@ -40,6 +40,7 @@ struct FrontEndReport {
   std::uint64_t retrims = 0;
   double retrim_c_N_per_m = 0, retrim_s_N_per_m = 0;  // moved into the trim so far
   double a_m = 0, u_Q_V_per_m = 0;              // the last telemetry's amplitude and effort
+  std::uint16_t status = 0;                     // ... and its status bits
   std::uint8_t record_id = 0;                   // the last capture's
   std::size_t blocks = 0;                       // ... its block count
   int block_requests = 0;                       // ... and the request rounds it took

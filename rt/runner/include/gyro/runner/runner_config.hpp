@@ -57,11 +57,12 @@ struct RunnerConfig {
 
   // ---- front-end mode (docs/frontend.md §8; FrontEndRunner) ----
   bus::FrontEndLinkConfig frontend;  // [frontend]: the tick rate, the record, the re-trim rate
-  // CALIBRATE's DC bias on every electrode (v_xx = v_yy = v_q = 0); 0 V by default, as
-  // docs/frontend.md §8 has it (the capture pulls with one pair of electrodes, §5).  A bias
-  // softens the device isotropically (by 4 eps0 t g V^2 / d^3, 2.7 % at 2 V), which the
-  // runner adds back to the identified k_n; h and alpha are untouched.
-  double calibrate_bias_V = 0.0;
+  // CALIBRATE's DC bias on every electrode (v_xx = v_yy = v_q = 0).  The capture deflects
+  // through the feedback voltages' pattern (docs/frontend.md §5), whose force is linear in
+  // the bias: at 0 V it exerts none.  The bias softens the device isotropically (by
+  // 4 eps0 t g V^2 / d^3, 6 % at 3 V), which the runner adds back to the identified k_n;
+  // h and alpha are untouched.
+  double calibrate_bias_V = 3.0;
   double transfer_gap_s = 0.05;      // no ISO-TP segment this long: ask for the missing blocks
   int transfer_retries = 3;          // request rounds (and StartCapture repeats) before FAULT
   double capture_start_s = 0.1;      // the capture must show in the telemetry within this
