@@ -44,11 +44,11 @@ Errors run(double seconds, double theta0) {
     frame(t, theta0, R, S);
     const AngleStatus st = out.update(R, S, kOmegaCarrier, kTick);
     EXPECT_EQ(st, k == 0 ? AngleStatus::First : AngleStatus::Ok);
-    if (k < 2) continue;  // the rate needs two frames
+    if (k < 20) continue;  // the tracker settles the sine's acceleration in (10 ms)
     e.theta_deg = std::max(e.theta_deg, std::abs(rad2deg(out.theta_rad() - theta_true(t, theta0))));
     e.measured_deg = std::max(e.measured_deg, std::abs(rad2deg(out.measured_theta_rad() - theta_true(t, theta0))));
     e.phi_deg = std::max(e.phi_deg, std::abs(rad2deg(out.phi_rad() - (theta_true(t, theta0) - theta0))));
-    if (k >= 20) e.rate_deg_s = std::max(e.rate_deg_s, std::abs(rad2deg(out.rate_rad_s() - rate(t))));  // after 10 ms
+    e.rate_deg_s = std::max(e.rate_deg_s, std::abs(rad2deg(out.rate_rad_s() - rate(t))));
   }
   return e;
 }
@@ -90,6 +90,25 @@ TEST(PatternAngle, ResetMakesTheNextFrameTheReference) {
     out.update(R, S, kOmegaCarrier, kTick);
   }
   const double want = theta_true(300 * kTick, 0.2) - theta_true(100 * kTick, 0.2);
+  EXPECT_NEAR(rad2deg(out.phi_rad()), rad2deg(want), 0.01);
+}
+
+TEST(PatternAngle, TheReferenceCanWaitForTheTracker) {
+  PatternAngleOutput out({.bandwidth_Hz = 80, .inner_rate_Hz = kInner, .reference_frames = 5});
+  double R, S;
+  for (int k = 0; k <= 200; ++k) {
+    frame(k * kTick, 0.2, R, S);
+    const AngleStatus st = out.update(R, S, kOmegaCarrier, kTick);
+    if (k < 5) {
+      EXPECT_EQ(st, AngleStatus::Settling) << k;
+      EXPECT_FALSE(out.started());
+    }
+    if (k == 5) {
+      EXPECT_EQ(st, AngleStatus::First);
+      EXPECT_EQ(out.phi_rad(), 0.0);
+    }
+  }
+  const double want = theta_true(200 * kTick, 0.2) - theta_true(5 * kTick, 0.2);
   EXPECT_NEAR(rad2deg(out.phi_rad()), rad2deg(want), 0.01);
 }
 

@@ -14,6 +14,7 @@ PatternAngleOutput::PatternAngleOutput(const PatternAngleConfig& cfg) : cfg_(cfg
     throw std::invalid_argument("PatternAngleOutput: min_pattern_m2 must be finite and >= 0");
   if (!(cfg.start_pattern_m2 >= 0 && std::isfinite(cfg.start_pattern_m2)))
     throw std::invalid_argument("PatternAngleOutput: start_pattern_m2 must be finite and >= 0");
+  if (cfg.reference_frames < 0) throw std::invalid_argument("PatternAngleOutput: reference_frames must be >= 0");
 }
 
 double PatternAngleOutput::delay_s(double omega) const {
@@ -23,7 +24,8 @@ double PatternAngleOutput::delay_s(double omega) const {
 }
 
 void PatternAngleOutput::reset() {
-  started_ = have_rate_ = have_acc_ = false;
+  tracking_ = started_ = have_rate_ = false;
+  frames_ = 0;
   w_ = acc_ = rate_rad_s_ = 0;
 }
 
@@ -39,16 +41,16 @@ void PatternAngleOutput::set_gains(double dt) {
 
 AngleStatus PatternAngleOutput::update(double R, double S, double omega, double dt) {
   if (!std::isfinite(R) || !std::isfinite(S) || !(omega > 0 && std::isfinite(omega)) ||
-      (started_ && !(dt > 0 && std::isfinite(dt))))
+      (tracking_ && !(dt > 0 && std::isfinite(dt))))
     return AngleStatus::BadInput;
   const double pattern = std::hypot(R, S);
   const bool weak = !(pattern > cfg_.min_pattern_m2);
-  if (!started_ && (weak || !(pattern >= cfg_.start_pattern_m2))) return AngleStatus::Weak;  // no reference yet
+  if (!tracking_ && (weak || !(pattern >= cfg_.start_pattern_m2))) return AngleStatus::Weak;  // nothing to track yet
   const double z = 0.5 * std::atan2(S, R);  // mod pi
   AngleStatus st = AngleStatus::Ok;
-  if (!started_) {
+  if (!tracking_) {
     th_ = z_ = z;  // the first branch of the unwrapping is the principal one
-    st = AngleStatus::First;
+    tracking_ = true;
   } else {
     // Predict over dt, then correct with the measurement unwrapped around the prediction.
     const double th_p = th_ + w_ * dt + 0.5 * acc_ * dt * dt, w_p = w_ + acc_ * dt;
@@ -62,16 +64,8 @@ AngleStatus PatternAngleOutput::update(double R, double S, double omega, double 
         // The second frame starts the rate; the reference had none to compensate its delay.
         w_ = (z_ - th_) / dt;
         th_ = z_;
-        theta0_rad_ += w_ * delay0_s_;
+        if (started_) theta0_rad_ += w_ * delay0_s_;  // a reference on the first frame
         have_rate_ = true;
-        have_acc_ = false;
-      } else if (!have_acc_) {
-        // The third starts the acceleration from the second difference.
-        const double w = (z_ - th_) / dt;
-        acc_ = (w - w_) / dt;
-        w_ = w;
-        th_ = z_;
-        have_acc_ = true;
       } else {
         set_gains(dt);
         const double r = z_ - th_p;
@@ -85,10 +79,14 @@ AngleStatus PatternAngleOutput::update(double R, double S, double omega, double 
   const double D = delay_s(omega);
   theta_rad_ = th_ + w_ * D + 0.5 * acc_ * D * D;
   rate_rad_s_ = -(w_ + acc_ * D);
-  if (!started_) {
+  // The reference: the reference_frames-th frame tracked (the first: 0).
+  if (!started_ && frames_++ == cfg_.reference_frames) {
     theta0_rad_ = theta_rad_;
     delay0_s_ = D;
     started_ = true;
+    st = AngleStatus::First;
+  } else if (!started_ && st == AngleStatus::Ok) {
+    st = AngleStatus::Settling;
   }
   return st;
 }

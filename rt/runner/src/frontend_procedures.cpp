@@ -95,7 +95,8 @@ FeOperate::FeOperate(const RunnerConfig& cfg)
       angle_({.bandwidth_Hz = cfg.angle_bandwidth_Hz,
               .inner_rate_Hz = cfg.frontend.inner_rate_Hz,
               .min_pattern_m2 = 0.05 * cfg.operate_amplitude_m * 0.05 * cfg.operate_amplitude_m,
-              .start_pattern_m2 = 0.5 * cfg.operate_amplitude_m * 0.5 * cfg.operate_amplitude_m}),
+              .start_pattern_m2 = 0.5 * cfg.operate_amplitude_m * 0.5 * cfg.operate_amplitude_m,
+              .reference_frames = cfg.angle_reference_frames}),
       est_({.tau_s = cfg.retrim_tau_s, .regularization = 0.02}) {}
 
 void FeOperate::reset(const TrimSolution& trim, const Identified& mech) {

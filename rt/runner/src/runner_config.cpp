@@ -29,6 +29,8 @@ void frontend_keys(params::Table<RunnerConfig>& t) {
   t.real("fe_pll_bandwidth_Hz", &R::fe_pll_bandwidth_Hz, "Hz", positive(), "front end: the PLL's bandwidth");
   t.real("angle_bandwidth_Hz", &R::angle_bandwidth_Hz, "Hz", positive(),
          "front end: the angle and rate tracker's bandwidth (noise against lag on a changing rate)");
+  t.integer<int>("angle_reference_frames", &R::angle_reference_frames, "frames", params::between(0, 100000),
+                 "front end: frames the angle is tracked before phi's reference (its noise stays in phi)");
   t.flag("retrim", &R::retrim, "front end: OPERATE moves the fitted mismatch into the trim");
   t.real("retrim_tau_s", &R::retrim_tau_s, "s", positive(), "front end: time constant of the re-trim fit");
   t.real("retrim_hold_s", &R::retrim_hold_s, "s", nonneg(),

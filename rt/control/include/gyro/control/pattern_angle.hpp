@@ -24,11 +24,13 @@
 // estimate of Omega (angular gain 1).  On a sine its error is about 3 (f / bandwidth)^2 of
 // the sine's rate (9 deg/s for the 10 Hz, 200 deg/s sine at 80 Hz).
 //
-// Start.  The first frame with a pattern of start_pattern_m2 (after reset()) is the
-// reference of phi and starts the angle;
+// Start.  The first frame with a pattern of start_pattern_m2 (after reset()) starts the
+// tracker, and the reference_frames-th after it is phi's reference;
 // the second starts the rate from the difference of the two (so the tracker does not have
-// to find 1000 deg/s from zero) and gives the reference its delay compensation; the third
-// starts the acceleration from the second difference.
+// to find 1000 deg/s from zero) and gives a first-frame reference its delay compensation.
+// The acceleration starts at zero: a second difference of noisy angles (0.14 deg a tick)
+// would start it 5e5 deg/s^2 off.  So the first ~3 / (2 pi bandwidth) settle a sine's
+// acceleration in (6 ms at 80 Hz), which reference_frames leaves out of phi.
 //
 // Pure and real-time safe: explicit dt, no allocation, no exceptions, a status out.
 #pragma once
@@ -51,11 +53,16 @@ struct PatternAngleConfig {
   // angle's noise stays in phi for good (1 nm of noise: 0.14 deg at 0.1 um, 1.4 deg at
   // 10 nm).  Below min_pattern_m2 it is min_pattern_m2.
   double start_pattern_m2 = 0;
+  // Frames tracked before the one that is phi's reference (0: the first).  The reference's
+  // error stays in phi for good: a few frames in, it has the tracker's noise (0.68 of the
+  // measurement's) instead of a raw measurement's.
+  int reference_frames = 0;
 };
 
 enum class AngleStatus : std::uint8_t {
   Ok,
-  First,     // the first frame after reset(): the reference of phi, no rate yet
+  First,     // the reference of phi (phi = 0 here)
+  Settling,  // tracked, before the reference (reference_frames)
   Weak,      // the pattern is too small: angle propagated with the last rate
   BadInput,  // non-finite R, S or omega, or dt <= 0: nothing changed
 };
@@ -75,14 +82,15 @@ class PatternAngleOutput {
   double phi_rad() const { return theta_rad_ - theta0_rad_; }  // since reset()
   double rate_rad_s() const { return rate_rad_s_; }            // estimate of Omega, at the frame's time
   double measured_theta_rad() const { return z_; }             // unwrapped, not filtered or compensated
-  bool started() const { return started_; }
+  bool started() const { return started_; }  // phi has its reference
   // The averages' delay for a reference at omega (s).
   double delay_s(double omega_rad_s) const;
 
  private:
   void set_gains(double dt_s);
   PatternAngleConfig cfg_;
-  bool started_ = false, have_rate_ = false, have_acc_ = false;
+  bool tracking_ = false, started_ = false, have_rate_ = false;
+  int frames_ = 0;  // tracked since reset()
   double th_ = 0, w_ = 0, acc_ = 0;   // the tracker: angle at the measurement's time, rate, acceleration
   double z_ = 0;                      // the last measurement, unwrapped
   double gain_dt_ = -1, k0_ = 0, k1_ = 0, k2_ = 0;

@@ -72,14 +72,22 @@ struct RunnerConfig {
   // takes it out.  Limited by the averages' one-period delay (36 deg of phase at 1 kHz) and
   // by the PLL: beyond about 1.5 kHz the loop drags the pattern (measured on our board).
   double fe_quad_crossover_Hz = 1000.0;
-  double fe_loop_zero_ratio = 4.0;        // both loops' PI zero at crossover / this
+  // Both loops' PI zero at crossover / this.  2 rather than the textbook 4: the integral
+  // is what keeps a mismatch's quadrature (and so the angle's drift, ~ 1 / ki) small while
+  // the re-trim has not yet taken it out; the quadrature loop keeps about 25 deg of phase
+  // margin at 1 kHz with the averages' delay.  Measured on the board: 0.08-0.19 % of the
+  // angle after Fig. 11's perturbation against 0.09-0.26 % with 4.
+  double fe_loop_zero_ratio = 2.0;
   // SetPll's bandwidth: wide enough to stay locked while a fresh mismatch modulates the
   // pattern's frequency as it turns (50 Hz lost the lock after a 1 % step; 200 Hz held it).
   double fe_pll_bandwidth_Hz = 200.0;
   double angle_bandwidth_Hz = 80.0;       // the angle and rate tracker's poles (pattern_angle.hpp)
+  int angle_reference_frames = 20;        // frames tracked before phi's reference (10 ms at 2 kHz)
   bool retrim = true;                     // OPERATE: move the fitted mismatch into the trim
   double retrim_tau_s = 0.02;             // the fit's time constant (retrim.hpp)
-  double retrim_hold_s = 0.02;            // samples not used after a re-trim (the loop settles)
+  // Efforts not used after a re-trim: the quadrature loop, its integral reset with the
+  // re-trim, settles onto the new trim within a few periods of its 1 kHz crossover.
+  double retrim_hold_s = 0.002;
   double retrim_min_h_rel = 1e-5;         // smaller corrections are not sent
   bool retrim_reset_quad = true;          // with each re-trim, SetQuadLoop again (its integral reset)
   double fe_safe_every_s = 0.05;          // IDLE/FAULT: SetMode Safe again this often (wall s)
