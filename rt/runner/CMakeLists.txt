@@ -9,10 +9,18 @@ add_library(gyro_runner
   src/runner_config.cpp
   src/runner.cpp
   src/bus_side.cpp
+  src/report_frames.cpp
   src/procedure.cpp
   src/record_phase.cpp
   src/calibrate.cpp
   src/trim.cpp
-  src/operate.cpp)
+  src/operate.cpp
+  src/frontend_bus_side.cpp
+  src/frontend_capture.cpp
+  src/frontend_procedures.cpp
+  src/frontend_runner.cpp)
+# front-end mode: frontend_runner (the state machine), frontend_bus_side, frontend_capture
+# (capture, record transfer, identification), frontend_procedures (CALIBRATE, TRIM, OPERATE)
 target_include_directories(gyro_runner PUBLIC include)
-target_link_libraries(gyro_runner PUBLIC gyro_control gyro_identification gyro_trim gyro_bus Threads::Threads)
+target_link_libraries(gyro_runner PUBLIC gyro_control gyro_identification gyro_trim gyro_bus Threads::Threads
+  PRIVATE tomlplusplus::tomlplusplus)

@@ -7,3 +7,5 @@ gyro_test(test_operate gyro_runner)
 gyro_test(test_procedure gyro_runner)
 # Operate against the emulator's truth (in process, lockstep): links the emulator too.
 gyro_test(test_operate_angle gyro_runner gyro_emulator)
+gyro_test(test_frontend_runner gyro_runner)
+gyro_test(test_frontend_e2e gyro_runner gyro_emulator)

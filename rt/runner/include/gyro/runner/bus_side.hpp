@@ -16,6 +16,7 @@
 #include "gyro/bus/lockstep.hpp"
 #include "gyro/bus/transport.hpp"
 #include "gyro/identification/identification.hpp"
+#include "gyro/runner/report_frames.hpp"
 #include "gyro/runner/runner_config.hpp"
 #include "gyro/runner/runner_status.hpp"
 
@@ -66,13 +67,9 @@ class BusSide {
   }
 
   // ---- write ----
-  void status_changed() { status_due_ = true; }   // a Status frame with the next write
+  void status_changed() { report_.status_changed(); }  // a Status frame with the next write
   // An IdentifiedParams frame with the next write.  `id` must outlive that write.
-  void params_ready(const Identified* id, bool verified) {
-    params_ = id;
-    params_verified_ = verified;
-    params_due_ = true;
-  }
+  void params_ready(const Identified* id, bool verified) { report_.params_ready(id, verified); }
   // The drive answering the sample in use, and the frames due this period.
   void write(double t_wall_s, bus::DriveVoltages drive, bus::RunState state, FaultCode fault,
              const AngleReport& angle);
@@ -81,7 +78,6 @@ class BusSide {
 
  private:
   bool use_sample(const bus::CapacitanceSample& s, double t_wall_s);
-  template <class Msg> bool send(const Msg& msg, bus::CanFrame& f);
   bool angle_due(const AngleReport& angle);
 
   const RunnerConfig& cfg_;
@@ -98,10 +94,9 @@ class BusSide {
   std::uint16_t drive_seq_ = 0;
   bool drive_sent_ = false;       // a drive frame went out (a retry repeats it)
   bus::CanFrame last_drive_frame_{};
-  std::uint8_t status_seq_ = 0, params_seq_ = 0, angle_seq_ = 0;
+  std::uint8_t angle_seq_ = 0;
   std::uint64_t next_angle_period_ = 0;  // the next device period due an AngleOutput
-  bool status_due_ = true, params_due_ = false, params_verified_ = false;
-  const Identified* params_ = nullptr;
+  ReportFrames report_;  // Status and IdentifiedParams, and the sending of every frame
 };
 
 }  // namespace gyro

@@ -13,8 +13,9 @@
 
 namespace gyro {
 
-// Every field but `nominal`, `control_rate_Hz` and `lockstep` is a key of [runner] (see
-// runner_table()); those three come from [device]/[electrodes] and [loop].
+// Every field but `nominal`, `control_rate_Hz`, `lockstep` and `frontend` is a key of
+// [runner] (see runner_table()); those come from [device]/[electrodes], [loop] and
+// [frontend].
 struct RunnerConfig {
   DeviceParams nominal;              // m, nominal kn and the electrode geometry
   double control_rate_Hz = 200e3;    // [loop]: one sample and one drive frame per period
@@ -60,6 +61,43 @@ struct RunnerConfig {
   int status_every = 2000;           // periods between Status frames (and on change)
   int angle_every = 200;             // periods between AngleOutput frames
   std::size_t node = 0;              // this node's index in bus.udp_ports (gyro-rt)
+
+  // ---- front-end mode (docs/frontend.md §8; FrontEndRunner) ----
+  bus::FrontEndLinkConfig frontend;  // [frontend]: the tick rate, the record, the re-trim rate
+  // CALIBRATE's DC bias on every electrode (v_xx = v_yy = v_q = 0); 0 V by default, as
+  // docs/frontend.md §8 has it (the capture pulls with one pair of electrodes, §5).  A bias
+  // softens the device isotropically (by 4 eps0 t g V^2 / d^3, 2.7 % at 2 V), which the
+  // runner adds back to the identified k_n; h and alpha are untouched.
+  double calibrate_bias_V = 0.0;
+  double transfer_gap_s = 0.05;      // no ISO-TP segment this long: ask for the missing blocks
+  int transfer_retries = 3;          // request rounds (and StartCapture repeats) before FAULT
+  double capture_start_s = 0.1;      // the capture must show in the telemetry within this
+  double fe_energy_crossover_Hz = 10.0;   // energy loop crossover (frontend_loops.hpp)
+  // Quadrature loop crossover.  High, because a mismatch turns a quadrature the loop leaves
+  // into angle: under 1000 deg/s a fresh 1 % mismatch drifts the pattern by about
+  // Delta_omega^2 Omega / (2 omega_c^2 / 4) rad/s, 17 deg/s at 1 kHz, until the re-trim
+  // takes it out.  Limited by the averages' one-period delay (36 deg of phase at 1 kHz) and
+  // by the PLL: beyond about 1.5 kHz the loop drags the pattern (measured on our board).
+  double fe_quad_crossover_Hz = 1000.0;
+  // Both loops' PI zero at crossover / this.  2 rather than the textbook 4: the integral
+  // is what keeps a mismatch's quadrature (and so the angle's drift, ~ 1 / ki) small while
+  // the re-trim has not yet taken it out; the quadrature loop keeps about 25 deg of phase
+  // margin at 1 kHz with the averages' delay.  Measured on the board: 0.08-0.19 % of the
+  // angle after Fig. 11's perturbation against 0.09-0.26 % with 4.
+  double fe_loop_zero_ratio = 2.0;
+  // SetPll's bandwidth: wide enough to stay locked while a fresh mismatch modulates the
+  // pattern's frequency as it turns (50 Hz lost the lock after a 1 % step; 200 Hz held it).
+  double fe_pll_bandwidth_Hz = 200.0;
+  double angle_bandwidth_Hz = 80.0;       // the angle and rate tracker's poles (pattern_angle.hpp)
+  int angle_reference_frames = 20;        // frames tracked before phi's reference (10 ms at 2 kHz)
+  bool retrim = true;                     // OPERATE: move the fitted mismatch into the trim
+  double retrim_tau_s = 0.02;             // the fit's time constant (retrim.hpp)
+  // Efforts not used after a re-trim: the quadrature loop, its integral reset with the
+  // re-trim, settles onto the new trim within a few periods of its 1 kHz crossover.
+  double retrim_hold_s = 0.002;
+  double retrim_min_h_rel = 1e-5;         // smaller corrections are not sent
+  bool retrim_reset_quad = true;          // with each re-trim, SetQuadLoop again (its integral reset)
+  double fe_safe_every_s = 0.05;          // IDLE/FAULT: SetMode Safe again this often (wall s)
 };
 
 const params::Table<RunnerConfig>& runner_table();
@@ -75,6 +113,7 @@ struct RunnerSetup {
   bus::BusConfig bus;
   bus::LoopConfig loop;
   bus::FrontEndLinkConfig frontend;
+  double truth_rate_Hz = 100.0;  // DeviceTruth frames a second on the bus (the budget only)
 };
 // The tables of the runner's file, in order: [device] [electrodes] [rotation] [bus]
 // [loop] [frontend] [runner].
