@@ -55,7 +55,8 @@ void progress_fields(process::JsonLine& j, const emu::Emulator& e) {
   j.add("frames_received", s.frames_received).add("samples_produced", s.samples_produced)
       .add("sample_resends", s.resends).add("drives_accepted", s.drives_accepted).add("drives_lost", s.drives_lost)
       .add("stale_drives", s.stale_drives).add("bad_frames", s.bad_frames_total())
-      .add("deadline_trips", s.deadline_trips);
+      .add("deadline_trips", s.deadline_trips).add("true_pattern_angle_rad", e.true_pattern_angle_rad())
+      .add("true_pattern_device_time_s", e.true_pattern_device_time_s()).add("ideal_angle_rad", e.ideal_angle_rad());
 }
 void progress_fields(process::JsonLine& j, const emu::FrontEndEmulator& e) {
   const emu::FrontEndEmulatorStats& s = e.stats();
@@ -258,6 +259,7 @@ json stats_json(const emu::Emulator& emu, const bus::Transport& tr, const Loop<e
   json j = loop_json(emu, tr, loop, wall_s, sched);
   j["control_rate_Hz"] = c.emulator.control_rate_Hz;
   j["frames_received"] = s.frames_received;
+  j["truth_frames"] = s.truth_frames;
   j["samples"] = {{"produced", s.samples_produced}, {"queued", s.samples_queued},
                   {"resends", s.resends}, {"overrange", s.overrange_samples},
                   {"outbox_overflow", s.outbox_overflow}};
@@ -275,8 +277,13 @@ json stats_json(const emu::Emulator& emu, const bus::Transport& tr, const Loop<e
   j["faults_injected"] = {{"commands", s.faults.commands}, {"dropped", s.faults.dropped},
                           {"corrupted", s.faults.corrupted}, {"delayed", s.faults.delayed},
                           {"silenced", s.faults.silenced}};
+  // The truth refers to its own device time (its one-period window's centre), the ideal
+  // angle to device_time_s.
   j["plant"] = {{"pull_ins", s.pull_ins}, {"integrator_errors", s.integrator_errors},
-                {"ideal_angle_rad", emu.ideal_angle_rad()}};
+                {"ideal_angle_rad", emu.ideal_angle_rad()},
+                {"true_pattern_angle_rad", emu.true_pattern_angle_rad()},
+                {"true_pattern_device_time_s", emu.true_pattern_device_time_s()},
+                {"true_pattern_a_m", emu.true_pattern().a_m()}, {"true_pattern_b_m", emu.true_pattern().b_m()}};
   add_truth(j, c.model.device, emu.plant().params());
   return j;
 }

@@ -49,6 +49,32 @@ Emulator::Emulator(const EmulatorConfig& cfg)
       std::min(1.8e19, std::max(1.0, std::ceil(o.deadline_s / o.period_wall_s() - 1e-9))));
   plant_.emplace(dev_, rot_.profile());
   u_ << o.x0_m, 0, 0, 0;
+  // The truth's window holds periods up to twice the mechanical one (k >= kn / 4).
+  truth_ = AveragedPattern(static_cast<std::size_t>(std::ceil(2 * kPi / (dev_.omega_n() * dt_))), dt_);
+  truth_ideal_.assign(truth_.delay_samples() + 1, {0.0, 0.0});
+  update_truth();
+}
+
+double Emulator::true_pattern_device_time_s() const {
+  const auto d = static_cast<double>(truth_.delay_samples());
+  return std::max(0.0, (static_cast<double>(periods_) - d) * dt_);
+}
+
+// Once a period, after the state moved: the carrier from the plant's stiffness at the
+// applied voltages, the inertial velocity, one window sum (tens of samples), one atan2.
+// Real-time safe.
+void Emulator::update_truth() {
+  const DeviceParams& p = plant_->params();
+  const double t = device_time_s();
+  Eigen::Matrix2d K = p.K(t);
+  if (plant_->options().electrostatics) K += electrostatic_stiffness_at_rest(p.el, applied_);
+  const double w2 = 0.5 * K.trace() / p.m_kg;
+  const double W = plant_->rotation().rate(t);
+  const Eigen::Vector2d v(u_[2] - W * u_[1], u_[3] + W * u_[0]);  // qdot + Omega J q
+  truth_.update(u_.head<2>(), v, w2 > 0 ? std::sqrt(w2) : 0.0);
+  truth_ideal_[periods_ % truth_ideal_.size()] = {ideal_angle_rad(), W};
+  if (!truth_.ready() || !(std::abs(truth_.a_m()) >= kTruthMinAmplitude_m)) truth_angle_.reset(truth_.phi_rad());
+  else truth_angle_.update(truth_.phi_rad());
 }
 
 std::uint64_t Emulator::device_time_ns() const {
@@ -110,6 +136,27 @@ void Emulator::produce_sample() {
   sample_bits_ = bits;
   last_sample_ = s;
   ++stats_.samples_produced;
+}
+
+// The truth for the device period the truth now refers to, when it is a multiple of
+// truth_every (lockstep and realtime: once a period, after the sample).  Not subject to
+// the sample faults: it is the test's reference, not the device's output.  Real-time safe.
+void Emulator::send_truth_if_due(double wall_s) {
+  const std::uint64_t every = cfg_.emulator.truth_every, d = truth_.delay_samples();
+  if (every == 0 || periods_ < d || !truth_.ready()) return;
+  const std::uint64_t p = periods_ - d;
+  if (p % every != 0) return;
+  bus::DeviceTruth t;
+  t.seq = truth_seq_++;
+  t.device_time_ns = static_cast<std::uint64_t>(std::llround(static_cast<double>(p) * 1e9 / cfg_.emulator.control_rate_Hz));
+  t.theta_true_rad = true_pattern_angle_rad();
+  t.ideal_rad = truth_ideal_[p % truth_ideal_.size()][0];
+  t.Omega_rad_s = truth_ideal_[p % truth_ideal_.size()][1];
+  t.a_m = truth_.a_m();
+  bus::CanFrame f;
+  if (codec_.encode(t, f) != bus::CodecStatus::Ok) return;  // a non-finite state (counted elsewhere)
+  outbox_.send_plain(f, wall_s);
+  ++stats_.truth_frames;
 }
 
 void Emulator::emit(double wall_s, bool resend) {
@@ -263,6 +310,7 @@ void Emulator::handle_drive(const bus::CanFrame& f, double wall_s) {
     advance_one_period();
     produce_sample();
     emit(wall_s, false);
+    send_truth_if_due(wall_s);
   }
 }
 
@@ -295,6 +343,7 @@ void Emulator::tick(double wall_s) {
   advance_one_period();
   produce_sample();
   emit(wall_s, false);
+  send_truth_if_due(wall_s);
 }
 
 void Emulator::advance_one_period() {
@@ -322,6 +371,7 @@ void Emulator::advance_one_period() {
   }
   ++periods_;
   ++last_seq_;
+  update_truth();
 }
 
 void Emulator::rebuild_plant() {

@@ -141,7 +141,7 @@ void FrontEndEmulator::one_tick(double wall_s) {
   const fe::Telemetry t = board_.tick();
   ++stats_.ticks;
   last_tm_ = to_frame(t);
-  const std::uint32_t every = cfg_.emulator.truth_every;
+  const std::uint64_t every = cfg_.emulator.truth_every;
   if (every > 0 && t.tick % every == 0) send_truth(wall_s);
   if (board_.record_ready() && !first_pass_) {
     const fe::RecordHeader& h = board_.record_header();

@@ -1,5 +1,9 @@
 #include "gyro/runner/runner.hpp"
 
+#include <algorithm>
+#include <cmath>
+#include "gyro/runner/commands.hpp"
+
 namespace gyro {
 
 using bus::CommandCode;
@@ -14,6 +18,9 @@ const char* to_string(FaultCode f) {
     case FaultCode::VerificationFailed: return "trim verification failed";
     case FaultCode::DeflectionOutOfRange: return "deflection out of range";
     case FaultCode::BusOff: return "bus-off";
+    case FaultCode::TransferFailed: return "record transfer failed";
+    case FaultCode::CaptureFailed: return "capture failed";
+    case FaultCode::FrontEndDeadline: return "front-end deadline";
   }
   return "?";
 }
@@ -86,27 +93,20 @@ bool Runner::read(double t_wall_s, std::chrono::nanoseconds wait) {
 
 void Runner::on_command(const bus::Command& c) {
   ++n_.commands;
-  auto refuse = [&] { ++n_.commands_refused; };
-  switch (c.code) {
-    case CommandCode::StartCalibration:
-      if (state_ != RunState::Idle) return refuse();
-      enter(RunState::Calibrate);
-      return;
-    case CommandCode::Operate:
-      if (!(state_ == RunState::Trim && trim_.phase() == Trim::Phase::Done)) return refuse();
-      enter(RunState::Operate);
-      return;
-    case CommandCode::Rearm:
-      if (state_ != RunState::Fault) return refuse();
+  switch (command_action(state_, trim_.phase() == Trim::Phase::Done, c.code)) {
+    case CommandAction::Refuse: ++n_.commands_refused; return;
+    case CommandAction::StartCalibration: enter(RunState::Calibrate); return;
+    case CommandAction::Operate: enter(RunState::Operate); return;
+    case CommandAction::Rearm:
       fault_ = FaultCode::None;
       bus_.accept_new_source();
       enter(RunState::Idle);
       return;
-    case CommandCode::Stop:
+    case CommandAction::Stop:
       stop_ = true;
       enter(RunState::Idle);
       return;
-    default:
+    case CommandAction::NotOurs:
       --n_.commands;  // addressed to the emulator
       ++n_.foreign_frames;
       return;
@@ -186,7 +186,9 @@ void Runner::step_operate(const Eigen::Vector2d& q_m) {
   operate_.update(q_m, bus_.device_time_s(), drive_, n_);
   if (!operate_.running()) return;
   res_.operate_start_device_s = operate_.release_device_s();
+  if (!operate_.angle_valid()) return;
   res_.phi_rad = operate_.phi_rad();
+  res_.phi_device_s = operate_.phi_device_s();
   res_.a_m = operate_.a_m();
   res_.b_m = operate_.b_m();
 }
@@ -199,7 +201,8 @@ void Runner::step_operate(const Eigen::Vector2d& q_m) {
 void Runner::write(double t_wall_s, bool fresh) {
   if (fresh || state_ == RunState::Fault) {
     AngleReport angle;
-    angle.valid = state_ == RunState::Operate && operate_.running();
+    angle.valid = state_ == RunState::Operate && operate_.angle_valid();
+    angle.device_time_ns = static_cast<std::uint64_t>(std::llround(std::max(0.0, res_.phi_device_s) * 1e9));
     angle.phi_rad = res_.phi_rad;
     angle.a_m = res_.a_m;
     angle.b_m = res_.b_m;

@@ -29,6 +29,10 @@
 //    deadline_s after the emulator must not find the deadline bit in its first sample.
 //  - commands (Command frames): SetRotationProfile, AddPerturbation, InjectFault, Stop
 //    (see on_frame); StartCalibration/Operate/Rearm are the runner's and are ignored.
+//  - truth (both): a DeviceTruth frame (docs/frontend.md §4) for every device period that
+//    is a multiple of emulator.truth_every, once the truth for it is known (the truth's
+//    window centre, truth_delay_periods() later): the true pattern angle, -int Omega dt
+//    and Omega at that period.  The sample faults do not touch it.
 //  - status, params and angle frames (other nodes' traffic) are ignored; frames that do
 //    not decode are counted by CodecStatus, never acted on.
 #pragma once
@@ -40,6 +44,7 @@
 #include <optional>
 #include <random>
 #include <string>
+#include <vector>
 
 #include "gyro/bus/codec.hpp"
 #include "gyro/bus/sequence.hpp"
@@ -47,6 +52,7 @@
 #include "gyro/emulator/link_faults.hpp"
 #include "gyro/model/integrator.hpp"
 #include "gyro/model/plant.hpp"
+#include "gyro/model/readout.hpp"
 
 namespace gyro::emu {
 
@@ -78,6 +84,7 @@ struct EmulatorStats {
   std::uint64_t pull_ins = 0;          // the mass reached the gap (held at the stop)
   std::uint64_t integrator_errors = 0; // non-finite state (reset to rest)
   std::uint64_t outbox_overflow = 0;   // queued frames dropped because the outbox was full
+  std::uint64_t truth_frames = 0;      // DeviceTruth frames queued
   FaultStats faults;
 
   std::uint64_t bad_frames_total() const {
@@ -136,6 +143,19 @@ class Emulator {
   std::uint64_t deadline_periods() const { return deadline_periods_; }
   // -integral of Omega dt over the run, across SetRotationProfile changes (eq. 8).
   double ideal_angle_rad() const;
+  // The device's true pattern angle, unwrapped: the plant's own orbit averaged over one
+  // carrier period (gyro::AveragedPattern, with the inertial velocity and the frequency of
+  // the plant's stiffness plus the electrodes' at the applied voltages), so it has neither
+  // the read-out noise nor a twice-per-cycle ripple.  It refers to the centre of that
+  // window, true_pattern_device_time_s(), truth_delay_periods() before device_time_s().
+  // While the orbit is smaller than kTruthMinAmplitude_m the angle is undefined and the
+  // unwrap restarts from the principal value in (-pi/2, pi/2]: a pattern excited from
+  // rest along x starts at 0, like the runner's phi.
+  double true_pattern_angle_rad() const { return truth_angle_.value(); }
+  double true_pattern_device_time_s() const;
+  std::uint64_t truth_delay_periods() const { return truth_.delay_samples(); }
+  const AveragedPattern& true_pattern() const { return truth_; }  // a, b; phi mod pi
+  static constexpr double kTruthMinAmplitude_m = 1e-9;
 
   // Direct controls for tests and tools (the same paths as the bus commands).
   bool set_rotation(const RotationProfile& rot);
@@ -152,8 +172,10 @@ class Emulator {
   void advance_one_period();
   void produce_sample();
   void emit(double wall_s, bool resend);
+  void send_truth_if_due(double wall_s);
   void trip(double wall_s);
   void rebuild_plant();
+  void update_truth();
   void event(const std::string& s);
   std::uint16_t status_bits(double wall_s) const;
 
@@ -167,6 +189,12 @@ class Emulator {
   Integrator integ_;
   State u_ = State::Zero();
   std::uint64_t periods_ = 0;
+  AveragedPattern truth_;           // the plant's averaged orbit (update_truth)
+  PatternAngleTracker truth_angle_; // its angle, unwrapped
+  // -int Omega dt and Omega for the last delay + 1 periods: the truth frame's values at
+  // the truth's own (past) time.  Allocated at construction.
+  std::vector<std::array<double, 2>> truth_ideal_;
+  std::uint8_t truth_seq_ = 0;
 
   ElectrodeVoltages commanded_{};  // last valid drive (clamped; zeros for Safe)
   ElectrodeVoltages applied_{};    // what acts on the plant (zeros while tripped)

@@ -16,6 +16,7 @@
 #include "gyro/bus/lockstep.hpp"
 #include "gyro/bus/transport.hpp"
 #include "gyro/identification/identification.hpp"
+#include "gyro/runner/report_frames.hpp"
 #include "gyro/runner/runner_config.hpp"
 #include "gyro/runner/runner_status.hpp"
 
@@ -29,9 +30,13 @@ enum class BusEvent : std::uint8_t {
   BusOff,   // an error frame reported bus-off: nothing we send arrives
 };
 
-// AngleOutput content; `valid` only while OPERATE runs its dual-stage loop.
+// AngleOutput content; `valid` only while OPERATE runs its dual-stage loop and the
+// read-out's window is full.  The angle refers to device_time_ns (the read-out window's
+// centre), which the frame carries; frames go out for the device periods that are
+// multiples of angle_every (the emulator's DeviceTruth frames use the same periods).
 struct AngleReport {
   bool valid = false;
+  std::uint64_t device_time_ns = 0;
   double phi_rad = 0, a_m = 0, b_m = 0;
 };
 
@@ -56,16 +61,15 @@ class BusSide {
   // stalled (waiting for its identification) is not the device's silence.
   void restart_silence_clock(double t_wall_s) { last_sample_wall_s_ = t_wall_s; }
   // Re-arm: the source may have restarted (its sequence starts again); accept it afresh.
-  void accept_new_source() { gate_.reset(); }
+  void accept_new_source() {
+    gate_.reset();
+    next_angle_period_ = 0;  // its device time starts again too
+  }
 
   // ---- write ----
-  void status_changed() { status_due_ = true; }   // a Status frame with the next write
+  void status_changed() { report_.status_changed(); }  // a Status frame with the next write
   // An IdentifiedParams frame with the next write.  `id` must outlive that write.
-  void params_ready(const Identified* id, bool verified) {
-    params_ = id;
-    params_verified_ = verified;
-    params_due_ = true;
-  }
+  void params_ready(const Identified* id, bool verified) { report_.params_ready(id, verified); }
   // The drive answering the sample in use, and the frames due this period.
   void write(double t_wall_s, bus::DriveVoltages drive, bus::RunState state, FaultCode fault,
              const AngleReport& angle);
@@ -74,7 +78,7 @@ class BusSide {
 
  private:
   bool use_sample(const bus::CapacitanceSample& s, double t_wall_s);
-  template <class Msg> bool send(const Msg& msg, bus::CanFrame& f);
+  bool angle_due(const AngleReport& angle);
 
   const RunnerConfig& cfg_;
   const bus::FrameCodec& codec_;
@@ -90,9 +94,9 @@ class BusSide {
   std::uint16_t drive_seq_ = 0;
   bool drive_sent_ = false;       // a drive frame went out (a retry repeats it)
   bus::CanFrame last_drive_frame_{};
-  std::uint8_t status_seq_ = 0, params_seq_ = 0, angle_seq_ = 0;
-  bool status_due_ = true, params_due_ = false, params_verified_ = false;
-  const Identified* params_ = nullptr;
+  std::uint8_t angle_seq_ = 0;
+  std::uint64_t next_angle_period_ = 0;  // the next device period due an AngleOutput
+  ReportFrames report_;  // Status and IdentifiedParams, and the sending of every frame
 };
 
 }  // namespace gyro

@@ -46,10 +46,14 @@ struct RunnerResults {
   TrimSolution trim;
   Identified verify;                // on the trimmed device
   double operate_start_device_s = -1;
-  double phi_rad = 0;               // precession angle since the start of OPERATE
+  double phi_rad = 0;               // precession angle since the start of OPERATE ...
+  double phi_device_s = -1;         // ... at this device time (the read-out's window centre)
   double a_m = 0, b_m = 0;
   std::vector<double> record_x_m, record_y_m;  // the identification record (for plots)
   std::vector<bus::RunState> states;           // every state entered, in order
+  double record_fs_Hz = 0;          // the record's sample rate (front-end mode: the inner rate)
+  double rate_rad_s = 0;            // front-end mode: the rate estimate in OPERATE
+  std::string fault_reason;         // what the latched fault was, in words (front-end mode)
 };
 
 class Runner {
@@ -71,6 +75,7 @@ class Runner {
   const RunnerCounters& counters() const { return n_; }
   const RunnerResults& results() const { return res_; }
   double device_time_s() const { return bus_.device_time_s(); }
+  const Operate& operate() const { return operate_; }  // for inspection (tests, reports)
   // Commands can also come from the process (e.g. --auto-start), not only the bus.
   void command(bus::CommandCode c);
 
