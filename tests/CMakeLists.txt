@@ -163,7 +163,13 @@ add_test(NAME frontend_py_gyro_rt COMMAND ${EXPECT} --timeout 290 --stdout "^fro
          -- /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/frontend_py/run_gyro_rt_frontend.py
          $<TARGET_FILE:gyro-rt> ${PROJECT_SOURCE_DIR}/config/gyro-hil.toml
          ${CMAKE_CURRENT_BINARY_DIR}/frontend_py)
-set_tests_properties(frontend_py_gyro_rt PROPERTIES LABELS process TIMEOUT 300)
+# The same with the front end losing one ISO-TP segment of the first record's block 2:
+# gyro-rt must ask for that block again (RequestBlocks) and still pass.
+add_test(NAME frontend_py_gyro_rt_lost_segment COMMAND ${EXPECT} --timeout 290 --stdout "^frontend_gyro_rt: PASS"
+         -- /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/frontend_py/run_gyro_rt_frontend.py
+         $<TARGET_FILE:gyro-rt> ${PROJECT_SOURCE_DIR}/config/gyro-hil.toml
+         ${CMAKE_CURRENT_BINARY_DIR}/frontend_py_lost_segment --drop-segment 40)
+set_tests_properties(frontend_py_gyro_rt frontend_py_gyro_rt_lost_segment PROPERTIES LABELS process TIMEOUT 300)
 # Reliability: libFuzzer targets and the sanitized re-run of the unit and process
 # tests, each in its own nested build tree (the nested builds do not add these two tests).
 add_subdirectory(fuzz)

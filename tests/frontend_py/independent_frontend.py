@@ -621,14 +621,16 @@ class FrontEnd:
         self.pll = {"closed": False, "omega_c": omega0, "omega": omega0, "kp": 0.0, "ki": 0.0,
                     "integ": 0.0, "good": 0}
         self.timing = (cfg.settle_s, cfg.ramp_s, cfg.hold_s)
-        self.iso = IsoTpSender(lambda frame: send("isotp_data", frame))
+        self.iso = IsoTpSender(self.send_segment)
+        self.segments_sent = 0
         self.flags_tick = 0
         self.lock_ok = False
         self.a_true = 0.0
         self.refused_pending = False
         self.last_cmd_raw = None
         self.counters = {"refused": 0, "commands": 0, "dc_frames": 0, "captures": 0,
-                         "blocks_sent": 0, "blocks_resent": 0, "bad_frames": 0}
+                         "blocks_sent": 0, "blocks_resent": 0, "bad_frames": 0,
+                         "segments_dropped": 0}
         self.log = []
         self.theta_true, self.theta_prev_mod, self.ideal = 0.0, None, 0.0
         self._static_cache = None
@@ -638,6 +640,15 @@ class FrontEnd:
         self.el_tel = self.el_loop
         self.last_a = self.plant.matrix(self.k_e, np.zeros(2), self.pll["omega"])
         self.update_truth()
+
+    def send_segment(self, frame):
+        """One ISO-TP data frame; --drop-segment K loses the K-th (a test of the
+        runner's RequestBlocks)."""
+        k, self.segments_sent = self.segments_sent, self.segments_sent + 1
+        if k in self.cfg.drop_segment:
+            self.counters["segments_dropped"] += 1
+            return
+        self.send("isotp_data", frame)
 
     # ---- voltages and electrostatics
 
@@ -1050,6 +1061,7 @@ class Node:
         self.runner_seen = False
         self.operate_t0, self.stop_sent_at, self.stop_seen_at = None, None, None
         self.resends, self.bad_frames, self.flow_controls = 0, 0, []
+        self.faulted = False
 
     def send(self, name, data):
         self.bus.send(self.ids[name], data)
@@ -1114,6 +1126,10 @@ class Node:
         return False
 
     def on_status(self, status):
+        if status["state"] == 4 and self.cfg.stop_on_fault and self.stop_sent_at is None:
+            self.send_command(CMD_STOP)  # FAULT ends the run: nothing left to test
+            self.stop_sent_at = time.monotonic()
+            self.faulted = True
         if not self.states or self.states[-1]["state"] != status["state"]:
             self.states.append({"state": status["state"], "fault_code": status["fault_code"],
                                 "t_s": self.fe.time_s()})
@@ -1180,7 +1196,7 @@ class Node:
                 self.sent_wall = now
                 self.resends += 1
             if self.finished(now):
-                return 0
+                return 4 if self.faulted else 0
             if now - start > self.cfg.max_wall_s:
                 print("frontend: gave up after %.0f wall seconds" % self.cfg.max_wall_s,
                       flush=True)
@@ -1245,9 +1261,13 @@ def parse_args(argv):
     add("--start-after-ticks", type=int, default=1)
     add("--truth-every", type=int, default=0)
     add("--linger-s", type=float, default=1.0)
+    add("--keep-on-fault", dest="stop_on_fault", action="store_false",
+        help="do not send Stop when the runner reports FAULT")
     add("--max-wall-s", type=float, default=600.0)
     add("--id", action="append", default=[], help="NAME=ID, e.g. fe_telemetry=0x130")
     add("--no-brs", dest="brs", action="store_false")
+    add("--drop-segment", type=int, action="append", default=[],
+        help="lose the K-th ISO-TP data frame sent (0-based; repeatable)")
     add("--json", help="write a summary here")
     cfg = p.parse_args(argv)
     cfg.ports = [int(v) for v in cfg.ports.split(",")]

@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """gyro-rt in front-end mode (lockstep, UDP bus) against the independent front end.
 
-    run_gyro_rt_frontend.py GYRO_RT CONFIG OUT_DIR [--operate-s S]
+    run_gyro_rt_frontend.py GYRO_RT CONFIG OUT_DIR [--operate-s S] [--drop-segment K]
 
 Starts the front end (tests/frontend_py/independent_frontend.py) and gyro-rt with
 loop.link = "frontend" on two free UDP ports, lets gyro-rt calibrate, trim and operate
@@ -16,7 +16,9 @@ OPERATE, and checks:
   runner.max_residual_h_rel (0.005);
 - in OPERATE its angle followed the pattern: |(phi - phi0) - (theta - theta0)| stays
   below ANGLE_TOL_RAD over the window, with theta the pattern angle of the front end's
-  plant state, and the rate estimate within RATE_TOL of Omega at the end.
+  plant state, and the rate estimate within RATE_TOL of Omega at the end;
+- with --drop-segment K (the front end loses its K-th ISO-TP data frame once), that
+  gyro-rt asked for the broken block again with RequestBlocks and got it.
 
 Prints "frontend_gyro_rt: PASS ..." or "frontend_gyro_rt: FAIL: ..." (exit 1).
 """
@@ -73,7 +75,8 @@ def wait_all(procs, limit_s):
     return codes
 
 
-def check_states(summary, failures):
+def check_states(summary, rt_json, failures):
+    """The Status frames the board saw, and gyro-rt's own list of states (--json)."""
     states = [s["state"] for s in summary["states"]]
     if 4 in states:
         failures.append("runner reached FAULT (states %s, fault codes %s)"
@@ -81,7 +84,18 @@ def check_states(summary, failures):
     order = [s for s in states if s in (1, 2, 3)]
     if order[:1] != [1] or 2 not in order or 3 not in order \
             or order.index(2) > order.index(3):
-        failures.append("states not CALIBRATE -> TRIM -> OPERATE: %s" % states)
+        failures.append("Status frames not CALIBRATE -> TRIM -> OPERATE: %s" % states)
+    try:
+        report = json.load(open(rt_json))
+    except (OSError, ValueError) as exc:
+        failures.append("gyro-rt --json: %s" % exc)
+        return states
+    named = report.get("states", [])
+    want = ["CALIBRATE", "TRIM", "OPERATE"]
+    if [n for n in named if n in want] != want or "FAULT" in named:
+        failures.append("gyro-rt states %s" % named)
+    if report.get("fault") != "none":
+        failures.append("gyro-rt fault %r" % report.get("fault"))
     return states
 
 
@@ -136,7 +150,7 @@ def check_angle(summary, failures):
     return worst, turned, rate, window[-1]["t_s"] - ref["t_s"]
 
 
-def run(gyro_rt, config, out_dir, operate_s):
+def run(gyro_rt, config, out_dir, operate_s, extra):
     os.makedirs(out_dir, exist_ok=True)
     fe_port, rt_port = free_ports(2)
     fe_json = os.path.join(out_dir, "frontend.json")
@@ -145,13 +159,20 @@ def run(gyro_rt, config, out_dir, operate_s):
               "--operate-s", str(operate_s), "--max-wall-s", "250",
               "--m", str(DEVICE["m"]), "--kn", str(DEVICE["kn"]),
               "--h-rel", str(DEVICE["h_rel"]), "--alpha-deg", str(DEVICE["alpha_deg"]),
-              "--Q", str(DEVICE["Q"]), "--rate-rad-s", str(DEVICE["rate_rad_s"])]
+              "--Q", str(DEVICE["Q"]), "--rate-rad-s", str(DEVICE["rate_rad_s"])] + extra
     rt_cmd = [gyro_rt, "--config", config, "--set", "loop.link=frontend",
               "--set", "loop.mode=lockstep", "--set", "bus.transport=udp",
               "--set", "bus.udp_ports=[%d,%d]" % (rt_port, fe_port),
               "--set", "runner.node=0", "--start",
               "--json", os.path.join(out_dir, "rt.json")]
-    fe_proc, fe_log = start(fe_cmd, os.path.join(out_dir, "frontend.log"))
+    fe_log_path = os.path.join(out_dir, "frontend.log")
+    fe_proc, fe_log = start(fe_cmd, fe_log_path)
+    # The runner's first settings go out at once and only on change: the board must be
+    # on the bus first (UDP drops frames for a port nobody has bound yet).
+    ready_by = time.monotonic() + 30
+    while "listening" not in open(fe_log_path).read() and fe_proc.poll() is None \
+            and time.monotonic() < ready_by:
+        time.sleep(0.05)
     rt_proc, rt_log = start(rt_cmd, os.path.join(out_dir, "gyro-rt.log"))
     codes = wait_all({"gyro-rt": rt_proc, "frontend": fe_proc}, 270)
     fe_log.close()
@@ -164,7 +185,9 @@ def main(argv):
         print("usage: run_gyro_rt_frontend.py GYRO_RT CONFIG OUT_DIR [--operate-s S]")
         return 2
     operate_s = float(argv[argv.index("--operate-s") + 1]) if "--operate-s" in argv else 0.15
-    codes, fe_json, rt_log, rt_cmd = run(argv[0], argv[1], argv[2], operate_s)
+    drop = ["--drop-segment", argv[argv.index("--drop-segment") + 1]] \
+        if "--drop-segment" in argv else []
+    codes, fe_json, rt_log, rt_cmd = run(argv[0], argv[1], argv[2], operate_s, drop)
     failures = []
     print("gyro-rt: %s" % " ".join(rt_cmd))
     rt_text = open(rt_log).read()
@@ -179,9 +202,13 @@ def main(argv):
         print("frontend_gyro_rt: FAIL: " + "; ".join(failures))
         return 1
     summary = json.load(open(fe_json))
-    states = check_states(summary, failures)
+    states = check_states(summary, os.path.join(argv[2], "rt.json"), failures)
     ident, residual = check_params(summary, failures)
     angle = check_angle(summary, failures)
+    if drop and (summary["counters"]["segments_dropped"] != 1
+                 or summary["counters"]["blocks_resent"] < 1):
+        failures.append("a lost segment was not asked for again (counters %s)"
+                        % summary["counters"])
     print("states %s; params %s; residual %s; angle (worst, turned, rate, window) %s; "
           "refused %d; re-sends %d; blocks sent %d, re-sent %d"
           % (states, ident, residual, angle, summary["counters"]["refused"],
