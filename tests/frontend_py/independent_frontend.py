@@ -546,7 +546,8 @@ def pattern_amplitude(el):
 
 class Plant:
     """2-DOF linear resonator in the rotating device frame, augmented state
-    z = [x, y, vx, vy, cos psi, sin psi, fx, fy, dfx/dt, dfy/dt]."""
+    z = [x, y, vx, vy, cos psi, sin psi, fx, fy, dfx/dt, dfy/dt]; the electrode force f
+    is held per step (df/dt stays 0 since the capture went per inner sample)."""
 
     def __init__(self, m, kn, h, alpha, Q, omega_rate):
         self.m, self.kn, self.omega_rate = m, kn, omega_rate
@@ -619,7 +620,7 @@ class FrontEnd:
         omega0 = cfg.pll_centre_Hz * 2 * math.pi if cfg.pll_centre_Hz > 0 else \
             math.sqrt(cfg.kn / cfg.m)
         self.pll = {"closed": False, "omega_c": omega0, "omega": omega0, "kp": 0.0, "ki": 0.0,
-                    "integ": 0.0, "good": 0}
+                    "integ": 0.0}
         self.timing = (cfg.settle_s, cfg.ramp_s, cfg.hold_s)
         self.iso = IsoTpSender(self.send_segment)
         self.segments_sent = 0
@@ -729,7 +730,7 @@ class FrontEnd:
         wn = 2 * math.pi * bandwidth_Hz
         omega_c = 2 * math.pi * centre_Hz
         self.pll.update(closed=True, omega_c=omega_c, omega=omega_c, kp=2 * 0.7071 * wn,
-                        ki=wn * wn, integ=0.0, good=0)
+                        ki=wn * wn, integ=0.0)
         return True
 
     def cmd_timing(self, _arg, args):
@@ -822,14 +823,12 @@ class FrontEnd:
         pll = self.pll
         e_sq, _q, _r, _s, l_val = derived(self.el_loop)
         if not pll["closed"] or self.cap is not None or e_sq <= self.cfg.min_amplitude_m ** 2:
-            pll["good"] = 0
             self.lock_ok = False
             return
         cx, sx, cy, sy = self.el_loop
         delta = -0.5 * math.atan2(l_val, cx * cx + cy * cy - sx * sx - sy * sy)
         pll["integ"] += delta * dt
         pll["omega"] = pll["omega_c"] + pll["kp"] * delta + pll["ki"] * pll["integ"]
-        pll["good"] = pll["good"] + 1 if abs(delta) < 0.02 else 0
         if abs(l_val) >= 0.05 * e_sq or e_sq < 25e-18:
             self.lock_ok = False  # section 4: |L/E| < 0.05 throughout the tick, sqrt(E) >= 5 nm
 
