@@ -39,6 +39,25 @@ struct LatencyOptions {
   std::string json_path;
 };
 
+// gyro-hil accuracy (tools/gyro-hil/accuracy.cpp): the runs are in process, in lockstep.
+struct AccuracyOptions {
+  std::string cfg_path;
+  Sets sets;
+  std::string profile = "realistic";  // realistic: 1000 deg/s + 200 deg/s at 10 Hz; config: [rotation]
+  double operate_s = 1.0;             // device seconds of OPERATE after the angle's reference
+  double perturb_h_rel = 0.01, perturb_alpha_deg = 30, perturb_at_s = 0.5;  // Fig. 11's 1 %
+  double drift_s = 10;                // front end: the drift's length (0: no drift runs)
+  double drift_h_rel_per_s = 0.001;   // ... h/kn grows at this rate (1 % over 10 s) ...
+  double drift_from_s = 0.2;          // ... from this time after the reference
+  bool skip_sample = false;
+  bool strict_sample = false;         // count the sample mode's max |phi - truth| check
+  double max_angle_err_pct = 0.1;     // front end: |phi - ideal| at the end, % of the angle
+  double max_truth_err_deg = 0.2;     // max |phi - truth| after 10 ms
+  double max_drift_ratio = 0.2;       // u_Q's 2theta part at the drift's end: re-trim / no re-trim
+  std::string out_dir = "out/accuracy";
+  std::string json_path;
+};
+
 struct SoakOptions {
   std::string cfg_path;
   Sets sets;
@@ -53,5 +72,6 @@ int cmd_demo(const DemoCommandOptions& o);
 int cmd_bench(const BenchOptions& o);
 int cmd_latency(const LatencyOptions& o);
 int cmd_soak(const SoakOptions& o);
+int cmd_accuracy(const AccuracyOptions& o);
 
 }  // namespace gyro::hil

@@ -5,6 +5,7 @@
 //   gyro-hil bench --transport udp|socketcan --periods N [--json FILE]
 //   gyro-hil latency [--period-us P] [--seconds S] [--json FILE]
 //   gyro-hil soak --periods N [--out DIR] [--json FILE]
+//   gyro-hil accuracy [--operate-s S] [--drift-s S] [--skip-sample] [--json FILE]   in process
 //   gyro-hil record --config FILE --seconds T [--out DIR]   calibration's ring-down as bus.log
 // Exit codes: 0 pass, 1 a run that failed its checks (or a process that exited badly),
 // 2 an error before or around the run.
@@ -108,6 +109,30 @@ CLI::App* add_soak(CLI::App& app, SoakOptions& o, Common& c) {
   return soak;
 }
 
+CLI::App* add_accuracy(CLI::App& app, AccuracyOptions& o, Common& c) {
+  auto* acc = app.add_subcommand("accuracy", "front-end mode against sample mode in process (lockstep): the angle "
+                                             "against -int Omega dt and the truth, and a slow drift of h");
+  add_common(acc, o.cfg_path, o.sets, c);
+  acc->add_option("--config", o.cfg_path, "configuration file");
+  acc->add_option("--profile", o.profile, "realistic (1000 deg/s + 200 deg/s at 10 Hz) | config ([rotation])")
+      ->check(CLI::IsMember({"realistic", "config"}));
+  acc->add_option("--operate-s", o.operate_s, "device seconds of OPERATE after the angle's reference")
+      ->check(CLI::Range(0.02, 100.0));
+  acc->add_option("--perturb-h-rel", o.perturb_h_rel, "the in-run perturbation h2/kn (0: none)");
+  acc->add_option("--perturb-at-s", o.perturb_at_s, "... added this long after the reference")->check(CLI::Range(0.0, 100.0));
+  acc->add_option("--drift-s", o.drift_s, "front end: the drift's length, device s (0: no drift runs)")
+      ->check(CLI::Range(0.0, 100.0));
+  acc->add_option("--drift-h-rel-per-s", o.drift_h_rel_per_s, "front end: h/kn's drift rate (1/s)");
+  acc->add_flag("--skip-sample", o.skip_sample, "front-end mode only");
+  acc->add_flag("--strict-sample", o.strict_sample, "count the sample mode's max |phi - truth| check in the verdict");
+  acc->add_option("--max-angle-err-pct", o.max_angle_err_pct, "front end: pass limit of the angle error at the end (%)");
+  acc->add_option("--max-truth-err-deg", o.max_truth_err_deg, "pass limit of max |phi - truth| after 10 ms (deg)");
+  acc->add_option("--max-drift-ratio", o.max_drift_ratio, "pass limit of u_Q at the drift's end, re-trim / none");
+  acc->add_option("--out", o.out_dir, "output folder (accuracy.json)");
+  acc->add_option("--json", o.json_path, "write the report here too");
+  return acc;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -121,11 +146,13 @@ int main(int argc, char** argv) {
   BenchOptions bench_o;
   LatencyOptions lat_o;
   SoakOptions soak_o;
+  AccuracyOptions acc_o;
   auto* demo = add_demo(app, demo_o, demo_f, common);
   auto* lat = add_latency(app, lat_o, common);
   auto* bench = add_bench(app, bench_o, common);
   auto* soak = add_soak(app, soak_o, common);
   auto* rec = add_record(app, rec_o, rec_f, common);
+  auto* acc = add_accuracy(app, acc_o, common);
   CLI11_PARSE(app, argc, argv);
   signal(SIGPIPE, SIG_IGN);
   if (common.print_config) {
@@ -141,6 +168,7 @@ int main(int argc, char** argv) {
     if (*bench) return cmd_bench(bench_o);
     if (*rec) return cmd_demo(rec_o);
     if (*soak) return cmd_soak(soak_o);
+    if (*acc) return cmd_accuracy(acc_o);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "gyro-hil: error: %s\n", e.what());
     return 2;
