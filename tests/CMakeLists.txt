@@ -152,6 +152,36 @@ add_test(NAME latency_smoke COMMAND ${EXPECT} --timeout 110
          --stdout "latency: PASS"
          -- $<TARGET_FILE:gyro-hil> latency --period-us 200 --seconds 1 --out ${CMAKE_CURRENT_BINARY_DIR}/latency)
 set_tests_properties(latency_smoke PROPERTIES LABELS latency TIMEOUT 120)
+# Front-end mode in true real time (time scale 1, the 500 us loop period) beside
+# cyclictest: the runner must reach OPERATE and stay there, the emulator stay within half
+# a core; and the CPU check must be able to fail.  The 60 s run is `gyro-hil latency
+# --set loop.link=frontend` (docs/results.md).
+add_test(NAME latency_frontend_smoke COMMAND ${EXPECT} --timeout 80
+         --stdout "gyro-rt +[0-9.]+ +[0-9.]+ +[0-9.]+ +[0-9.]+ +[0-9.]+ +[0-9]+ periods, [0-9]+ overruns"
+         --stdout "gyro-emulator +[0-9.]+ +[0-9.]+ +[0-9.]+ +[0-9.]+ +[0-9.]+ +[0-9]+ periods, [0-9]+ overruns"
+         --stdout "final OPERATE, operated" --stdout "latency: emulator CPU [0-9.]+ s per device s <= 0.5"
+         --stdout "latency: PASS"
+         -- $<TARGET_FILE:gyro-hil> latency --set loop.link=frontend --seconds 5 --out ${CMAKE_CURRENT_BINARY_DIR}/latency_frontend)
+add_test(NAME latency_frontend_cpu_limit COMMAND ${EXPECT} --rc 1 --timeout 80
+         --stdout "latency: emulator CPU [0-9.]+ s per device s NOT <= 1e-05" --stdout "latency: FAIL"
+         -- $<TARGET_FILE:gyro-hil> latency --set loop.link=frontend --seconds 3 --max-cpu 1e-5
+            --out ${CMAKE_CURRENT_BINARY_DIR}/latency_frontend_cpu)
+set_tests_properties(latency_frontend_smoke latency_frontend_cpu_limit PROPERTIES LABELS latency TIMEOUT 90 RUN_SERIAL ON)
+add_test(NAME cli_latency_frontend_period COMMAND ${EXPECT} --rc 2
+         --stderr "gyro-hil: error: --period-us 100.000000: front-end mode runs at 1/frontend.loop_rate_Hz = 500.000000 us"
+         -- $<TARGET_FILE:gyro-hil> latency --set loop.link=frontend --period-us 100 --out ${CMAKE_CURRENT_BINARY_DIR}/cli_latency_fe)
+set_tests_properties(cli_latency_frontend_period PROPERTIES LABELS cli TIMEOUT 60)
+# Accuracy, in process (lockstep): front-end mode against sample mode on the paper's
+# device under 1000 deg/s + 200 deg/s at 10 Hz with the 1 % at 0.5 s, and the front end
+# under a 1 %/10 s drift of h with and without the re-trim.  The checks are the
+# command's own (front end: angle error at 1 s <= 0.1 %, max |phi - truth| after 10 ms
+# <= 0.2 deg; drift: u_Q's 2theta part at the end, re-trim / none <= 0.2); the sample
+# mode's max |phi - truth| is printed, counted with --strict-sample.
+add_test(NAME accuracy_frontend_vs_sample COMMAND ${EXPECT} --timeout 170
+         --stdout "front end: operated to the end in OPERATE" --stdout "ok +drift: u_Q's 2theta part"
+         --stdout "accuracy: PASS"
+         -- $<TARGET_FILE:gyro-hil> accuracy --out ${CMAKE_CURRENT_BINARY_DIR}/accuracy)
+set_tests_properties(accuracy_frontend_vs_sample PROPERTIES LABELS accuracy TIMEOUT 180)
 # Reliability: libFuzzer targets and the sanitized re-run of the unit and process
 # tests, each in its own nested build tree (the nested builds do not add these two tests).
 add_subdirectory(fuzz)

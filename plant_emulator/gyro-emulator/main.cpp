@@ -199,7 +199,7 @@ struct Loop {
 };
 
 json latency_json(const process::LatencyStats& l) {
-  return {{"count", l.count()}, {"min", l.min_us()}, {"avg", l.avg_us()},
+  return {{"count", l.count()}, {"min", l.min_us()}, {"avg", l.avg_us()}, {"p50", l.percentile_us(50)},
           {"p99", l.percentile_us(99)}, {"max", l.max_us()}};
 }
 

@@ -210,8 +210,8 @@ struct Loop {
 };
 
 json latency_json(const process::LatencyStats& l) {
-  return {{"min", l.min_us()}, {"avg", l.avg_us()}, {"p99", l.percentile_us(99)}, {"max", l.max_us()},
-          {"count", l.count()}};
+  return {{"min", l.min_us()}, {"avg", l.avg_us()}, {"p50", l.percentile_us(50)}, {"p99", l.percentile_us(99)},
+          {"max", l.max_us()}, {"count", l.count()}};
 }
 
 // What the runner found: states, fault, identification, trim, the record, OPERATE.
@@ -259,10 +259,13 @@ void add_counters(json& out, const RunnerCounters& n, const bus::TransportStats&
                      {"transport_datagrams_lost", ts.datagrams_lost}, {"transport_rx_overflow", ts.rx_overflow}};
 }
 
+// cpu_s: the process's CPU time over the loop (every thread: the identification's worker too).
 template <class Run>
-json loop_json(const Loaded& L, const Loop<Run>& loop, double loop_wall_s, const std::string& sched) {
+json loop_json(const Loaded& L, const Loop<Run>& loop, double loop_wall_s, double cpu_s, const std::string& sched) {
   const auto& n = loop.run.counters();
-  return {{"mode", L.mode}, {"sched", sched}, {"periods", n.periods},
+  const double dev_s = loop.run.device_time_s();
+  return {{"mode", L.mode}, {"sched", sched}, {"periods", n.periods}, {"wall_s", loop_wall_s}, {"cpu_s", cpu_s},
+          {"device_time_s", dev_s}, {"cpu_s_per_device_s", dev_s > 0 ? cpu_s / dev_s : 0.0},
           {"periods_per_s", static_cast<double>(n.samples) / std::max(loop_wall_s, 1e-9)},  // answered samples
           {"samples", n.samples}, {"overruns", loop.pacer.overruns()}, {"resyncs", loop.pacer.resyncs()},
           {"latency_us", latency_json(loop.pacer.latency())}};
@@ -359,12 +362,14 @@ int run_loop(const Options& o, const Loaded& L, Run& run, const bus::Transport& 
   if (o.start) run.command(bus::CommandCode::StartCalibration);
   const double period = 1.0 / (rate_Hz * L.time_scale);
   Loop<Run> loop{run, progress, L.rc.lockstep, o.max_periods, process::Pacer(std::llround(period * 1e9))};
+  const double cpu0 = process::process_cpu_s();
   const double loop_wall = loop.run_all();
+  const double cpu_s = process::process_cpu_s() - cpu0;
 
   json out = results_json(run, L);
   add_counters(out, run.counters(), bus_.stats());
   extra(out);
-  out["loop"] = loop_json(L, loop, loop_wall, rt.sched);
+  out["loop"] = loop_json(L, loop, loop_wall, cpu_s, rt.sched);
   std::printf("%s\n", out.dump(2).c_str());
   if (!o.json_path.empty()) {
     std::ofstream f(o.json_path);

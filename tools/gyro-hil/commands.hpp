@@ -30,11 +30,14 @@ struct BenchOptions {
   std::string json_path;
 };
 
+// gyro-hil latency (tools/gyro-hil/latency.cpp).  0 and "": the mode's default.
 struct LatencyOptions {
   std::string cfg_path;
   Sets sets;
-  double period_us = 100;
-  double seconds = 5;
+  double period_us = 0;     // sample mode: 100 us; front end: 1/frontend.loop_rate_Hz (the only one)
+  double seconds = 0;       // sample mode: 5 s; front end: 60 s
+  std::string cyclictest;   // "with" the pair or "after" it; sample mode: after, front end: with
+  double max_cpu_per_device_s = 0.5;  // front end: the emulator's CPU per device second
   std::string out_dir = "out/latency";
   std::string json_path;
 };

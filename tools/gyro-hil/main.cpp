@@ -3,7 +3,8 @@
 // (passed on to the processes it starts) [--print-config [--markdown]].
 //   gyro-hil demo [--out DIR] [--json FILE]
 //   gyro-hil bench --transport udp|socketcan --periods N [--json FILE]
-//   gyro-hil latency [--period-us P] [--seconds S] [--json FILE]
+//   gyro-hil latency [--period-us P] [--seconds S] [--cyclictest with|after] [--json FILE]
+//                    (--set loop.link=frontend: true real time at the front end's loop period)
 //   gyro-hil soak --periods N [--out DIR] [--json FILE]
 //   gyro-hil accuracy [--operate-s S] [--drift-s S] [--skip-sample] [--json FILE]   in process
 //   gyro-hil record --config FILE --seconds T [--out DIR]   calibration's ring-down as bus.log
@@ -76,11 +77,20 @@ CLI::App* add_record(CLI::App& app, DemoCommandOptions& o, DemoFlags& f, Common&
 }
 
 CLI::App* add_latency(CLI::App& app, LatencyOptions& o, Common& c) {
-  auto* lat = app.add_subcommand("latency", "realtime mode: wake-up latency of both processes beside cyclictest");
+  auto* lat = app.add_subcommand("latency", "realtime mode: wake-up latency of both processes beside cyclictest "
+                                            "(--set loop.link=frontend: the front end in true real time)");
   add_common(lat, o.cfg_path, o.sets, c);
   lat->add_option("--config", o.cfg_path, "configuration file");
-  lat->add_option("--period-us", o.period_us, "wall-clock period of both loops (us)")->check(CLI::Range(20.0, 100000.0));
-  lat->add_option("--seconds", o.seconds, "duration")->check(CLI::Range(0.5, 3600.0));
+  lat->add_option("--period-us", o.period_us, "sample mode: wall-clock period of both loops (us, default 100); "
+                                              "front end: 1/frontend.loop_rate_Hz only")
+      ->check(CLI::Range(20.0, 100000.0));
+  lat->add_option("--seconds", o.seconds, "duration (default: sample mode 5 s, front end 60 s)")
+      ->check(CLI::Range(0.5, 3600.0));
+  lat->add_option("--cyclictest", o.cyclictest, "with: beside the pair; after: once the pair has stopped "
+                                                "(default: front end with, sample mode after)")
+      ->check(CLI::IsMember({"with", "after"}));
+  lat->add_option("--max-cpu", o.max_cpu_per_device_s, "front end: fail when the emulator uses more CPU seconds "
+                                                        "per device second")->check(CLI::Range(0.0, 64.0));
   lat->add_option("--out", o.out_dir, "output folder");
   lat->add_option("--json", o.json_path, "write the report as JSON");
   return lat;

@@ -137,6 +137,7 @@ HilConfig load_hil_config(const std::string& path, const std::vector<std::string
   c.model = ec.model;
   c.bus = ec.bus;
   c.loop = bus::read_loop_config(doc);
+  c.frontend = ec.frontend;
   doc.read(demo_table(), c.demo);
   return c;
 }

@@ -37,6 +37,7 @@ struct HilConfig {
   ModelConfig model;
   bus::BusConfig bus;
   bus::LoopConfig loop;
+  bus::FrontEndLinkConfig frontend;
   DemoOptions demo;
 };
 // Reads the file with `sets` as the processes will (each of their tables is checked here,

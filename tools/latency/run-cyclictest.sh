@@ -18,12 +18,14 @@
 #   {"tool": "cyclictest", "version": "2.40", "period_us": 1000, "loops": 10000,
 #    "duration_s": 10, "rt_priority": 80, "mlockall": true, "samples": 10000,
 #    "histogram_max_us": 1000, "overflows": 0,
-#    "latency_us": {"min": .., "avg": .., "p99": .., "max": ..}}
+#    "latency_us": {"min": .., "avg": .., "p50": .., "p99": .., "max": ..}}
 # min, avg and max are cyclictest's own (avg from its --json file where it has one,
-# else from the histogram, else its whole-us summary); p99 is the nearest-rank 99th
-# percentile from the histogram, counting overflows as beyond its range ("p99_overflow":
+# else from the histogram, else its whole-us summary); p50 and p99 are the nearest-rank
+# percentiles from the histogram, counting overflows as beyond its range ("p99_overflow":
 # true and p99 = max when the 99th percentile itself is beyond it: rerun with a larger
-# -H).  rt-tests 2.x will not start at all where the process may not use SCHED_FIFO
+# -H; p50 likewise).  A histogram bin k holds latencies in [k, k+1) us, so these are
+# the lower edges: gyro-rt's and gyro-emulator's LatencyStats report the upper edge, 1 us
+# more.  rt-tests 2.x will not start at all where the process may not use SCHED_FIFO
 # (not root, no CAP_SYS_NICE, RLIMIT_RTPRIO 0; the soft limits are raised to the hard
 # ones first): then it prints {"tool": "cyclictest", ..., "error": "..",
 # "latency_us": null} and exits 3.
@@ -112,20 +114,26 @@ json=$(awk -v period="$period" -v loops="$loops" -v dur="$duration" -v prio="$rt
     END {
         samples = total + ov
         if (samples == 0) { print "no samples" > "/dev/stderr"; exit 1 }
-        rank = int(0.99 * samples); if (rank < 0.99 * samples) rank++
-        if (rank < 1) rank = 1
-        acc = 0; p99 = -1
-        for (us = 0; us <= top; us++) { acc += n[us]; if (acc >= rank) { p99 = us; break } }
+        p50 = pct(0.50, samples, top); p99 = pct(0.99, samples, top)
         p99_over = "false"
+        if (p50 < 0) p50 = mx
         if (p99 < 0) { p99 = mx; p99_over = "true" }
         avg = (exact != "") ? exact + 0 : (ov == 0) ? sum / total : av
         printf "{\"tool\": \"cyclictest\", \"version\": \"%s\", \"period_us\": %d, " \
                "\"loops\": %d, \"duration_s\": %s, \"rt_priority\": %s, \"mlockall\": %s, " \
                "\"samples\": %d, \"histogram_max_us\": %d, \"overflows\": %d, " \
                "\"p99_overflow\": %s, " \
-               "\"latency_us\": {\"min\": %d, \"avg\": %.2f, \"p99\": %d, \"max\": %d}}\n",
+               "\"latency_us\": {\"min\": %d, \"avg\": %.2f, \"p50\": %d, \"p99\": %d, \"max\": %d}}\n",
                ver, period, loops, dur, prio, mlock, samples, hist, ov, p99_over,
-               mn, avg, p99, mx
+               mn, avg, p50, p99, mx
+    }
+    # The nearest-rank percentile q of the histogram (-1: beyond its range).
+    function pct(q, samples, top,   rank, acc, us) {
+        rank = int(q * samples); if (rank < q * samples) rank++
+        if (rank < 1) rank = 1
+        acc = 0
+        for (us = 0; us <= top; us++) { acc += n[us]; if (acc >= rank) return us }
+        return -1
     }' "$tmp")
 echo "$json"
 [[ -n $out ]] && echo "$json" >"$out"
