@@ -182,6 +182,7 @@ void print_table(const json& report) {
   std::printf("gyro-emulator: %.4f s CPU per device second (%.1f %% of a core), %.4f device s per wall s\n",
               e["cpu_s_per_device_s"].get<double>(), 100 * e["cpu_s_per_device_s"].get<double>(),
               e["device_s_per_wall_s"].get<double>());
+  std::printf("gyro-rt: %.4f s CPU per device second\n", report["runner"]["cpu_s_per_device_s"].get<double>());
   const json& op = report["runner"]["operate"];
   std::printf("gyro-rt: states %s, final %s%s", op["states"].dump().c_str(), op["final_state"].get<std::string>().c_str(),
               op["operated"].get<bool>() ? ", operated" : ", did not operate");
