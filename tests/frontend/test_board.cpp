@@ -198,6 +198,33 @@ TEST(FrontEndBoard, ThetaFollowsTheTruePatternUnderRotation) {
   }
 }
 
+// The telemetry is the mean over the tick of the averages: all of the tick's read-out
+// goes in, not the two periods the averages span.  1 nm at 0.1 um: rms theta error a tick
+// 0.15 -> 0.08 deg (sqrt(110 / 30) of the windows' noise gains).  Its delay is n + (K-1)/2
+// inner samples, and the compensated theta still follows the truth without noise.
+TEST(FrontEndBoard, TickMeanCutsTheTelemetryNoise) {
+  double rms[2] = {0, 0};
+  for (bool mean : {false, true}) {
+    FrontEndBoardConfig c = device(0, 0, 1e-7, 20);
+    c.rotation = RotationProfile::constant(deg2rad(1000));
+    c.noise_m = 1e-9;
+    c.demod.tick_mean = mean;
+    FrontEndBoard b(c);
+    ASSERT_TRUE(b.set_mode(Mode::Hold));
+    rms[mean] = theta_errors(b, 400).rms_deg;
+    const double n = std::floor(200e3 / c.device.natural_frequency_Hz());
+    EXPECT_DOUBLE_EQ(b.telemetry_delay_s(), (n + (mean ? 49.5 : 0.0)) / 200e3);
+  }
+  std::printf("1 nm: rms theta error a tick, last sample %.3f deg, tick mean %.3f deg\n", rms[0], rms[1]);
+  EXPECT_LT(rms[1], 0.65 * rms[0]);
+  FrontEndBoardConfig c = device(0, 0, 1e-7, 20);
+  c.rotation = RotationProfile::constant(deg2rad(1000));
+  c.noise_m = 0;
+  FrontEndBoard b(c);
+  ASSERT_TRUE(b.set_mode(Mode::Hold));
+  EXPECT_LT(theta_errors(b, 100).max_deg, 0.005);
+}
+
 // Why two averages: one leaves the ripple of a pattern turning at 300 rad/s (at 2 omega
 // +- Omega, off its null) in theta; two null it to second order.
 TEST(FrontEndBoard, SingleAverageLeavesARippleUnderFastRotation) {
@@ -207,6 +234,7 @@ TEST(FrontEndBoard, SingleAverageLeavesARippleUnderFastRotation) {
     c.rotation = RotationProfile::constant(300);
     c.noise_m = 0;
     c.demod.average_stages = stages;
+    c.demod.tick_mean = false;  // the averages' own ripple (the tick's mean smooths it too)
     FrontEndBoard b(c);
     ASSERT_TRUE(b.set_mode(Mode::Hold));
     worst[stages] = theta_errors(b, 100).max_deg;

@@ -95,7 +95,7 @@ Telemetry FrontEndBoard::tick() {
 }
 
 Telemetry FrontEndBoard::current_telemetry() const {
-  const Averaged& a = demod_.averaged();
+  const Averaged& a = demod_.tick_averaged();
   Telemetry t;
   t.tick = stats_.ticks;
   t.status = status_bits();

@@ -69,16 +69,28 @@ void Demodulator::start_tick() {
   sin_half_ = std::sin(half);
   tick_max_error_ = 0;
   tick_all_signal_ = true;
+  tick_sum_.setZero();
+  tick_n_ = 0;
 }
 
 void Demodulator::finish_tick() {
   locked_ = tick_all_signal_ && tick_max_error_ < opt_.lock_error;
+  if (tick_n_ > 0) {
+    const PeriodAverage::Vec4 m = tick_sum_ / static_cast<double>(tick_n_);
+    tick_av_ = averaged_variables(m[0], m[1], m[2], m[3]);
+  } else {
+    tick_av_ = av_;
+  }
 }
 
 const Averaged& Demodulator::update(double x, double y) {
   const double c = std::cos(psi_), s = std::sin(psi_);
   PeriodAverage::Vec4 m = avg_.push(PeriodAverage::Vec4(2 * x * c, 2 * x * s, 2 * y * c, 2 * y * s));
   if (opt_.average_stages == 2) m = avg2_.push(m);
+  if (opt_.tick_mean) {
+    tick_sum_ += m;
+    ++tick_n_;
+  }
   av_ = averaged_variables(m[0], m[1], m[2], m[3]);
   const double a_min = opt_.min_amplitude_m;
   signal_ = av_.E_m2 >= a_min * a_min && av_.E_m2 > 0;

@@ -15,12 +15,15 @@ PatternAngleOutput::PatternAngleOutput(const PatternAngleConfig& cfg) : cfg_(cfg
   if (!(cfg.start_pattern_m2 >= 0 && std::isfinite(cfg.start_pattern_m2)))
     throw std::invalid_argument("PatternAngleOutput: start_pattern_m2 must be finite and >= 0");
   if (cfg.reference_frames < 0) throw std::invalid_argument("PatternAngleOutput: reference_frames must be >= 0");
+  if (cfg.tick_samples < 0) throw std::invalid_argument("PatternAngleOutput: tick_samples must be >= 0");
 }
 
 double PatternAngleOutput::delay_s(double omega) const {
   const double period_s = 2 * kPi / omega;
   if (!(cfg_.inner_rate_Hz > 0)) return period_s;
-  return std::floor(period_s * cfg_.inner_rate_Hz) / cfg_.inner_rate_Hz;  // n whole inner samples
+  // n whole inner samples, and half the tick's mean (K - 1 samples) on top.
+  const double tick = cfg_.tick_samples > 0 ? 0.5 * (cfg_.tick_samples - 1) : 0.0;
+  return (std::floor(period_s * cfg_.inner_rate_Hz) + tick) / cfg_.inner_rate_Hz;
 }
 
 void PatternAngleOutput::reset() {

@@ -94,6 +94,8 @@ FeOperate::FeOperate(const RunnerConfig& cfg)
     : cfg_(cfg),
       angle_({.bandwidth_Hz = cfg.angle_bandwidth_Hz,
               .inner_rate_Hz = cfg.frontend.inner_rate_Hz,
+              // the board's tick: a whole number of inner samples (the emulator checks it)
+              .tick_samples = static_cast<int>(std::lround(cfg.frontend.inner_rate_Hz / cfg.frontend.loop_rate_Hz)),
               .min_pattern_m2 = 0.05 * cfg.operate_amplitude_m * 0.05 * cfg.operate_amplitude_m,
               .start_pattern_m2 = 0.5 * cfg.operate_amplitude_m * 0.5 * cfg.operate_amplitude_m,
               .reference_frames = cfg.angle_reference_frames}),
@@ -122,7 +124,10 @@ void FeOperate::enter(FeOutbox& out) {
   angle_.reset();
   est_.reset();
   est_.set_force_map(feedback_force_map(cfg_.nominal.el, trim_.v));
-  retrim_every_ = std::max(1L, std::lround(cfg_.frontend.loop_rate_Hz / cfg_.frontend.retrim_rate_Hz));
+  // retrim_rate_Hz = 0 (the table's "no re-trim"): retrim_every_ 0, and update() never
+  // folds; the fit still runs, so the re-trim flag still shows what it would use.
+  const double rate_Hz = cfg_.frontend.retrim_rate_Hz;
+  retrim_every_ = rate_Hz > 0 ? std::max(1L, std::lround(cfg_.frontend.loop_rate_Hz / rate_Hz)) : 0;
   ticks_ = 0;
   dc_ = ds_ = 0;
   retrim_active_ = false;
@@ -148,7 +153,7 @@ ProcedureStatus FeOperate::update(const bus::FeTelemetry* tm, double dt_s, doubl
   if (angle_.update(av.R, av.S, omega, dt_s) == AngleStatus::First) start_dev_s_ = t_dev_s;
   if (!cfg_.retrim || !(dt_s > 0)) return {};
   retrim_active_ = est_.update(u_Q_, av.theta_rad, dt_s, retrim_valid(*tm)) == RetrimStatus::Used;
-  if (++ticks_ % retrim_every_ != 0) return {};
+  if (retrim_every_ == 0 || ++ticks_ % retrim_every_ != 0) return {};
   return {.fault = fold(out)};
 }
 

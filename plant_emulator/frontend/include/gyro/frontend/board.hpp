@@ -44,10 +44,11 @@
 //  The loops' integrals run only in Run with electrodes driven; they are reset by their
 //  command and on entering Run.
 //
-// Timing: the averages refer to the last sample's time minus n inner samples,
-// n = floor(inner_rate / f_ref) (telemetry_delay_s(); 100 us at 200 kHz for a 9.5-10 kHz
-// device, within one inner sample of one reference period: two one-period averages in
-// cascade, see demodulator.hpp).
+// Timing: the telemetry's values are the mean over the tick's K inner samples of the
+// averages (demodulator.hpp's tick_averaged()), and they refer to the last sample's time
+// minus n + (K - 1)/2 inner samples, n = floor(inner_rate / f_ref) (telemetry_delay_s();
+// 347.5 us at 200 kHz and 2 kHz ticks for a 9.5-10 kHz device: two one-period averages in
+// cascade, n samples, then the tick's mean).
 //
 // Real-time: tick() and the setters allocate nothing and throw nothing; the constructor,
 // set_rotation() and add_perturbation() (which rebuild the plant) may allocate.
@@ -185,7 +186,7 @@ class FrontEndBoard {
   const Demodulator& demodulator() const { return demod_; }
   Mode mode() const { return capture_.active() ? Mode::Capture : mode_; }
   CapturePhase capture_phase() const { return capture_.phase(); }
-  double telemetry_delay_s() const { return demod_.delay_s(); }
+  double telemetry_delay_s() const { return demod_.tick_delay_s(); }
   int inner_per_tick() const { return inner_per_tick_; }
   const BoardStats& stats() const { return stats_; }
   // Effective frequency of the plant at rest for the DC voltages applied (rad/s): the mean

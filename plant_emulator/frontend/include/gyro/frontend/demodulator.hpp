@@ -42,6 +42,9 @@ struct DemodOptions {
   double min_amplitude_m = 5e-9;  // below this sqrt(E) the loop holds
   double lock_error = 0.05;       // |L/E| below this a whole tick: locked (e < 1.5 deg)
   int average_stages = 2;         // one-period averages in cascade (1 or 2)
+  // The telemetry's values: the mean of the averages over the tick's samples (true), or
+  // the last sample's (false).  The loops always act on the per-sample averages.
+  bool tick_mean = true;
 };
 
 class Demodulator {
@@ -57,12 +60,19 @@ class Demodulator {
 
   // Once a tick, before its samples: the average's window follows omega_hat.  O(n).
   void start_tick();
-  // After the tick's samples: the lock flag for that tick.
+  // After the tick's samples: the lock flag for that tick, and tick_averaged().
   void finish_tick();
   // One inner sample.  Real-time safe.
   const Averaged& update(double x_m, double y_m);
 
   const Averaged& averaged() const { return av_; }
+  // The telemetry's values (docs/frontend.md §3), set by finish_tick(): with tick_mean, the
+  // mean of Cx, Sx, Cy, Sy over the tick's samples, else the last sample's.  Why a mean:
+  // the two averages span two carrier periods (~0.2 ms) of a 0.5 ms tick, and their
+  // samples a tick apart are independent; the mean over the tick takes in all of the
+  // tick's read-out and cuts the telemetry's noise by 1.9 (1 nm: 0.14 -> 0.075 deg in
+  // theta).  The 2 omega ripple is already nulled by the averages.
+  const Averaged& tick_averaged() const { return tick_av_; }
   double omega_rad_s() const { return omega_; }
   double centre_Hz() const { return centre_Hz_; }
   double bandwidth_Hz() const { return bandwidth_Hz_; }
@@ -74,13 +84,18 @@ class Demodulator {
   double sin_mid() const { return sin_mid_; }
   // The averaged values' delay behind the last sample: n/2 inner samples per average.
   double delay_s() const { return opt_.average_stages * avg_.delay_samples() / fs_; }
+  // tick_averaged()'s delay behind the tick's last sample: delay_s() plus, with the tick
+  // mean over K samples, (K - 1)/2 samples.  Valid after finish_tick().
+  double tick_delay_s() const { return delay_s() + 0.5 * static_cast<double>(tick_n_ > 0 ? tick_n_ - 1 : 0) / fs_; }
   const PeriodAverage& average() const { return avg_; }
 
  private:
   double fs_, min_centre_Hz_;
   DemodOptions opt_;
   PeriodAverage avg_, avg2_;
-  Averaged av_;
+  Averaged av_, tick_av_;
+  PeriodAverage::Vec4 tick_sum_ = PeriodAverage::Vec4::Zero();
+  long tick_n_ = 0;          // samples in tick_sum_ (0 without tick_mean)
   double centre_Hz_ = 0, bandwidth_Hz_ = 0;
   double omega_c_ = 0, kp_ = 0, ki_ = 0, integral_ = 0, omega_ = 0;
   double psi_ = 0;

@@ -46,6 +46,9 @@ struct PatternAngleConfig {
   // The front end's inner rate, for the averages' delay n / f_inner (0: the delay is one
   // reference period, 2 pi / omega, exactly).
   double inner_rate_Hz = 0;
+  // Inner samples a tick, K (0: the values are the last sample's).  The front end sends
+  // the mean over the tick's samples (docs/frontend.md §3): (K - 1)/2 samples more delay.
+  int tick_samples = 0;
   // A pattern with sqrt(R^2 + S^2) = a^2 - q^2 below this has no usable angle: the angle
   // is carried on by the tracker's prediction instead (status Weak).
   double min_pattern_m2 = 0;
