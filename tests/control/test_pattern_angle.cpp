@@ -173,3 +173,46 @@ TEST(PatternAngle, DelayIsWholeInnerSamplesOfOnePeriod) {
   EXPECT_NEAR(out.delay_s(kOmegaCarrier), 21 / kInner, 1e-15);
   EXPECT_NEAR(PatternAngleOutput().delay_s(kOmegaCarrier), 1 / 9.2e3, 1e-15);
 }
+
+// With the tick's mean (K samples) the delay grows by (K - 1)/2 samples.
+TEST(PatternAngle, DelayAddsHalfTheTicksMean) {
+  const PatternAngleOutput out({.bandwidth_Hz = 80, .inner_rate_Hz = kInner, .tick_samples = 100});
+  EXPECT_NEAR(out.delay_s(kOmegaCarrier), (21 + 49.5) / kInner, 1e-15);
+  EXPECT_THROW(PatternAngleOutput({.tick_samples = -1}), std::invalid_argument);
+}
+
+// The reference refined by the centred fit: over 200 noisy starts (0.14 deg a frame, under
+// 1000 deg/s + the 10 Hz, 200 deg/s sine), phi's offset against the truth is about 0.33 of
+// a measurement's noise, against about 0.7 with the reference from one frame.  Without
+// noise the fit adds no error.
+TEST(PatternAngle, TheReferenceFitCutsThePhiOffset) {
+  auto offsets_rms = [](int fit, double noise_deg) {
+    std::mt19937_64 rng(11);
+    std::normal_distribution<double> noise(0, deg2rad(noise_deg));
+    double se = 0;
+    const int runs = 200;
+    for (int r = 0; r < runs; ++r) {
+      PatternAngleOutput out({.bandwidth_Hz = 80, .inner_rate_Hz = kInner, .reference_frames = 20,
+                              .reference_fit_frames = fit});
+      const double t_start = 1e-3 * r;  // the sine's phase varies from run to run
+      double t_ref = -1, err_sum = 0;
+      int n = 0;
+      for (long k = 0; k < 200; ++k) {
+        const double t = t_start + k * kTick, th = theta_true(t - kDelay, 0.3) + noise(rng);
+        if (out.update(std::cos(2 * th), std::sin(2 * th), kOmegaCarrier, kTick) == AngleStatus::First) t_ref = t;
+        if (k >= 60) {  // the offset: phi - truth since the reference, averaged over 70 ms
+          err_sum += out.phi_rad() - (theta_true(t, 0.3) - theta_true(t_ref, 0.3));
+          ++n;
+        }
+      }
+      const double off = err_sum / n;
+      se += off * off;
+    }
+    return rad2deg(std::sqrt(se / runs));
+  };
+  const double one = offsets_rms(0, 0.14), fitted = offsets_rms(10, 0.14);
+  std::printf("phi offset rms: reference from one frame %.4f deg, fitted %.4f deg\n", one, fitted);
+  EXPECT_LT(fitted, 0.65 * one);
+  EXPECT_LT(offsets_rms(10, 0.0), 2e-3);
+  EXPECT_THROW(PatternAngleOutput({.reference_frames = 5, .reference_fit_frames = 10}), std::invalid_argument);
+}

@@ -16,6 +16,9 @@ PatternAngleOutput::PatternAngleOutput(const PatternAngleConfig& cfg) : cfg_(cfg
     throw std::invalid_argument("PatternAngleOutput: start_pattern_m2 must be finite and >= 0");
   if (cfg.reference_frames < 0) throw std::invalid_argument("PatternAngleOutput: reference_frames must be >= 0");
   if (cfg.tick_samples < 0) throw std::invalid_argument("PatternAngleOutput: tick_samples must be >= 0");
+  if (cfg.reference_fit_frames < 0 || cfg.reference_fit_frames > kMaxFit ||
+      (cfg.reference_fit_frames > 0 && cfg.reference_frames < cfg.reference_fit_frames))
+    throw std::invalid_argument("PatternAngleOutput: reference_fit_frames must be in 0..64 and <= reference_frames");
 }
 
 double PatternAngleOutput::delay_s(double omega) const {
@@ -30,6 +33,47 @@ void PatternAngleOutput::reset() {
   tracking_ = started_ = have_rate_ = false;
   frames_ = 0;
   w_ = acc_ = rate_rad_s_ = 0;
+  t_s_ = t_ref_s_ = 0;
+  fit_n_ = fit_head_ = 0;
+  after_ref_ = -1;
+  refined_ = false;
+}
+
+// The reference's refinement (PatternAngleConfig::reference_fit_frames).  Real-time safe:
+// fixed arrays, O(H) once.  measured: this frame carried a measurement z_.
+void PatternAngleOutput::refine_reference(bool measured, double D_s) {
+  const int H = cfg_.reference_fit_frames, N = 2 * H + 1;
+  if (H == 0 || refined_) return;
+  if (!measured) {  // a gap: no fit around this reference
+    refined_ = started_;
+    fit_n_ = 0;
+    return;
+  }
+  fit_t_[fit_head_] = t_s_ - D_s;
+  fit_z_[fit_head_] = z_;
+  fit_head_ = (fit_head_ + 1) % N;
+  fit_n_ = std::min(fit_n_ + 1, N);
+  if (!started_ || ++after_ref_ < H) return;
+  refined_ = true;
+  if (fit_n_ < N) return;
+  // Least squares z = c0 + c1 u + c2 u^2, u = t - t_ref (s); the normal equations by Cramer.
+  double s[5] = {0, 0, 0, 0, 0}, b[3] = {0, 0, 0};
+  const double z0 = fit_z_[(fit_head_ + H) % N];  // the reference frame's: conditioning
+  for (int k = 0; k < N; ++k) {
+    const double u = fit_t_[k] - t_ref_s_, z = fit_z_[k] - z0;
+    double p = 1;
+    for (int j = 0; j < 5; ++j, p *= u) {
+      s[j] += p;
+      if (j < 3) b[j] += p * z;
+    }
+  }
+  auto det3 = [](double a, double b_, double c, double d, double e, double f, double g, double h, double i) {
+    return a * (e * i - f * h) - b_ * (d * i - f * g) + c * (d * h - e * g);
+  };
+  const double det = det3(s[0], s[1], s[2], s[1], s[2], s[3], s[2], s[3], s[4]);
+  if (!(std::abs(det) > 0)) return;
+  const double c0 = det3(b[0], s[1], s[2], b[1], s[2], s[3], b[2], s[3], s[4]) / det;
+  if (std::isfinite(c0)) theta0_rad_ = z0 + c0;
 }
 
 // The closed-form gains of the header for this dt (recomputed only when dt changes).
@@ -79,6 +123,7 @@ AngleStatus PatternAngleOutput::update(double R, double S, double omega, double 
     }
   }
   // The values refer to the averages' delay before the frame's time.
+  if (tracking_ && dt > 0 && frames_ > 0) t_s_ += dt;
   const double D = delay_s(omega);
   theta_rad_ = th_ + w_ * D + 0.5 * acc_ * D * D;
   rate_rad_s_ = -(w_ + acc_ * D);
@@ -86,11 +131,13 @@ AngleStatus PatternAngleOutput::update(double R, double S, double omega, double 
   if (!started_ && frames_++ == cfg_.reference_frames) {
     theta0_rad_ = theta_rad_;
     delay0_s_ = D;
+    t_ref_s_ = t_s_;
     started_ = true;
     st = AngleStatus::First;
   } else if (!started_ && st == AngleStatus::Ok) {
     st = AngleStatus::Settling;
   }
+  refine_reference(!weak, D);
   return st;
 }
 

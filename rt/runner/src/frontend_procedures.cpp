@@ -98,7 +98,9 @@ FeOperate::FeOperate(const RunnerConfig& cfg)
               .tick_samples = static_cast<int>(std::lround(cfg.frontend.inner_rate_Hz / cfg.frontend.loop_rate_Hz)),
               .min_pattern_m2 = 0.05 * cfg.operate_amplitude_m * 0.05 * cfg.operate_amplitude_m,
               .start_pattern_m2 = 0.5 * cfg.operate_amplitude_m * 0.5 * cfg.operate_amplitude_m,
-              .reference_frames = cfg.angle_reference_frames}),
+              .reference_frames = cfg.angle_reference_frames,
+              // refined from +-5 ms of frames: the reference's noise stays in phi for good
+              .reference_fit_frames = std::min(10, cfg.angle_reference_frames)}),
       est_({.tau_s = cfg.retrim_tau_s, .regularization = 0.02}) {}
 
 void FeOperate::reset(const TrimSolution& trim, const Identified& mech) {

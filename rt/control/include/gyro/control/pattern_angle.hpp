@@ -60,6 +60,14 @@ struct PatternAngleConfig {
   // error stays in phi for good: a few frames in, it has the tracker's noise (0.68 of the
   // measurement's) instead of a raw measurement's.
   int reference_frames = 0;
+  // H > 0: H frames after the reference, the reference is refined once (phi steps by the
+  // correction there): a quadratic fitted to the 2H + 1 raw measurements around it
+  // (H before, H after), taken at the reference's time.  A centred fit's noise is about
+  // 1.5 / sqrt(2H + 1) of one measurement's (H = 10: 0.33), against the tracker's 0.68 at
+  // one frame; and the fit's error on a 10 Hz, 200 deg/s sine over +-5 ms is 1e-3 deg
+  // (its cubic part cancels in a centred fit).  Needs reference_frames >= H; every frame
+  // of the window must carry a measurement (not Weak), else the reference stays.
+  int reference_fit_frames = 0;
 };
 
 enum class AngleStatus : std::uint8_t {
@@ -91,6 +99,8 @@ class PatternAngleOutput {
 
  private:
   void set_gains(double dt_s);
+  void refine_reference(bool measured, double D_s);
+  static constexpr int kMaxFit = 64;  // reference_fit_frames' limit
   PatternAngleConfig cfg_;
   bool tracking_ = false, started_ = false, have_rate_ = false;
   int frames_ = 0;  // tracked since reset()
@@ -99,6 +109,12 @@ class PatternAngleOutput {
   double gain_dt_ = -1, k0_ = 0, k1_ = 0, k2_ = 0;
   double theta_rad_ = 0, theta0_rad_ = 0, rate_rad_s_ = 0;
   double delay0_s_ = 0;  // the reference frame's delay, compensated with the first rate
+  // The reference's fit: the last 2H + 1 frames' measurement times (s since tracking
+  // began, minus the delay) and measurements, in a ring; the reference frame's time.
+  double t_s_ = 0, t_ref_s_ = 0;
+  double fit_t_[2 * kMaxFit + 1] = {}, fit_z_[2 * kMaxFit + 1] = {};
+  int fit_n_ = 0, fit_head_ = 0, after_ref_ = -1;  // after_ref_: frames since the reference (-1: none yet)
+  bool refined_ = false;
 };
 
 }  // namespace gyro
