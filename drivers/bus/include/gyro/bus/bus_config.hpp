@@ -72,7 +72,7 @@ struct FrontEndLinkConfig {
   std::uint32_t block_bytes = 2048;    // record payload per ISO-TP block (256 samples)
   std::uint32_t st_min_us = 600;       // ISO-TP STmin between data frames
   std::uint32_t transfer_telemetry_every = 10;  // ticks per telemetry during a transfer
-  double retrim_rate_Hz = 10;          // DcVoltages at most this often in OPERATE
+  double retrim_rate_Hz = 50;          // DcVoltages at most this often in OPERATE (50: the angle after a 1 % step, docs/frontend.md §8)
 };
 
 const params::Table<BusConfig>& bus_table();
