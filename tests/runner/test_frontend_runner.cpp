@@ -207,7 +207,7 @@ TEST(FrontEndRunner, RetrimMovesAPersistingMismatchIntoTheTrim) {
               static_cast<unsigned long long>(b.run->frontend().retrims), first, last,
               b.run->frontend().retrim_c_N_per_m, b.run->frontend().retrim_s_N_per_m);
   EXPECT_GT(b.fe->dcs.size(), dcs_before);
-  EXPECT_LE(b.fe->dcs.size() - dcs_before, 11u);  // at most retrim_rate_Hz
+  EXPECT_LE(static_cast<double>(b.fe->dcs.size() - dcs_before), b.cfg.frontend.retrim_rate_Hz + 1);  // at most retrim_rate_Hz
   EXPECT_LT(last, 0.02 * first);
   EXPECT_EQ(b.run->state(), RunState::Operate);
   EXPECT_NE(b.fe->answers.back().flags & bus::kAngleRateRetrim, 0);
@@ -227,4 +227,24 @@ TEST(FrontEndRunner, ACalibrationBiasIsGivenBackToKn) {
   // A bias that softens the device beyond the trim margin is refused at configure time.
   b.cfg.calibrate_bias_V = 12.0;
   EXPECT_THROW(validate(b.cfg), std::invalid_argument);
+}
+
+// frontend.retrim_rate_Hz = 0 is the table's "no re-trim": OPERATE runs (no division by
+// zero), sends no DcVoltages under a persisting mismatch, and counts no re-trim.
+TEST(FrontEndRunner, RetrimRateZeroMeansNoRetrim) {
+  FeBench b;
+  b.cfg.frontend.retrim_rate_Hz = 0;
+  b.build();
+  b.step(5);
+  b.run->command(bus::CommandCode::StartCalibration);
+  ASSERT_TRUE(b.run_until(RunState::Operate, 80000)) << b.run->results().fault_reason;
+  b.fe->rate_rad_s = deg2rad(1000);
+  b.step(200);
+  b.fe->truth.perturb_h_N_per_m = 0.01 * b.truth.kn_N_per_m;
+  b.fe->truth.perturb_alpha_rad = deg2rad(30);
+  const std::size_t dcs_before = b.fe->dcs.size();
+  b.step(2000);
+  EXPECT_EQ(b.fe->dcs.size(), dcs_before);
+  EXPECT_EQ(b.run->frontend().retrims, 0u);
+  EXPECT_EQ(b.run->state(), RunState::Operate);
 }
