@@ -28,5 +28,8 @@ std::vector<std::uint32_t> emulator_ids(const bus::BusConfig& cfg);  // commands
 // Front-end mode's runner: telemetry and commands (the record's ISO-TP frames go to the
 // kernel's CAN_ISOTP socket, not to this one).
 std::vector<std::uint32_t> frontend_runner_ids(const bus::BusConfig& cfg);
+// Front-end mode's emulator: commands, FeCommands, DcVoltages, AngleRates and the record's
+// ISO-TP flow control.
+std::vector<std::uint32_t> frontend_emulator_ids(const bus::BusConfig& cfg);
 
 }  // namespace gyro::process
