@@ -140,6 +140,15 @@ set_tests_properties(udp_pingpong_smoke PROPERTIES LABELS unit TIMEOUT 60)
 add_test(NAME demo_udp COMMAND ${EXPECT} --timeout 590 --stdout "^PASS: identification ok.*runner exit 0, emulator exit 0"
          -- $<TARGET_FILE:gyro-hil> demo --out ${CMAKE_CURRENT_BINARY_DIR}/demo_udp)
 set_tests_properties(demo_udp PROPERTIES LABELS process TIMEOUT 600)
+# Front-end mode (docs/frontend.md): the same over the UDP bus with loop.link = "frontend";
+# exits non-zero unless the identification, the verification, the angle against
+# DeviceTruth (end and tracking) and the bus load counted from the log against gyro-rt's
+# stated worst case all pass.
+add_test(NAME demo_frontend_udp COMMAND ${EXPECT} --timeout 290
+         --stdout "bus load over OPERATE \\(device time\\): gyro-rt states [0-9.]+ %.*busload.py counts [0-9.]+ %"
+         --stdout "^PASS: identification ok.*verification ok, angle ok.*tracking ok.*bus load ok.*no fault, runner exit 0, emulator exit 0"
+         -- $<TARGET_FILE:gyro-hil> demo --set loop.link=frontend --transport udp --out ${CMAKE_CURRENT_BINARY_DIR}/demo_frontend_udp)
+set_tests_properties(demo_frontend_udp PROPERTIES LABELS process TIMEOUT 300)
 # The ratio must be a positive number (not 0.00, nan or inf) and every process exit 0.
 add_test(NAME bench_udp_smoke COMMAND ${EXPECT} --timeout 290
          --stdout "ratio: ([1-9][0-9]*\\.[0-9]+|0\\.[0-9]*[1-9][0-9]*) x the ping-pong"

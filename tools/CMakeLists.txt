@@ -5,7 +5,7 @@ add_executable(gyro-sim gyro-sim/main.cpp)
 target_link_libraries(gyro-sim PRIVATE gyro_studies CLI11::CLI11 nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus)
 target_compile_definitions(gyro-sim PRIVATE GYRO_HIL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
-add_executable(gyro-hil gyro-hil/main.cpp gyro-hil/procs.cpp gyro-hil/demo.cpp gyro-hil/bench.cpp gyro-hil/latency.cpp gyro-hil/soak.cpp)
+add_executable(gyro-hil gyro-hil/main.cpp gyro-hil/procs.cpp gyro-hil/demo.cpp gyro-hil/demo_bus.cpp gyro-hil/demo_frontend.cpp gyro-hil/bench.cpp gyro-hil/latency.cpp gyro-hil/soak.cpp)
 target_link_libraries(gyro-hil PRIVATE gyro_runner gyro_emulator gyro_bus gyro_model CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_compile_definitions(gyro-hil PRIVATE GYRO_HIL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 

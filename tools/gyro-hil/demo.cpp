@@ -7,10 +7,7 @@
 //   transport "udp": the UDP bus (cannelloni v2 framing) on loopback, free ports.
 //   transport "auto": socketcan when the interface exists, opens and carries CAN FD,
 //     else udp.
-#include <linux/can.h>
-#include <poll.h>
 #include <signal.h>
-#include <sys/socket.h>
 
 #include <chrono>
 #include <cstdlib>
@@ -19,14 +16,14 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <stdexcept>
 #include <utility>
 
 #include "gyro/bus/candump.hpp"
 #include "gyro/bus/codec.hpp"
-#include "gyro/bus/socketcan.hpp"
-#include "gyro/bus/udp_bus.hpp"
 #include "gyro/model/config.hpp"
 #include "commands.hpp"
+#include "demo_bus.hpp"
 #include "procs.hpp"
 
 namespace gyro::hil {
@@ -36,115 +33,6 @@ namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
 namespace {
-
-// This node on the SocketCAN interface: no ID filter, error frames on, its own frames
-// back (so its commands are logged with the kernel's time and in the bus's order), a
-// large receive buffer (it reads everything the two others exchange).
-std::unique_ptr<bus::SocketCanBus> open_monitor(const std::string& iface, std::string& why) {
-  bus::SocketCanOptions o;
-  o.interface = iface;
-  o.ids = {};  // everything, like candump
-  o.receive_own = true;
-  o.receive_buffer_bytes = 8 << 20;
-  auto b = bus::SocketCanBus::open(o, why);
-  if (b && !b->fd_capable()) {
-    why = "socketcan: " + iface + " carries classic CAN only (ip link set " + iface + " mtu 72 for CAN FD)";
-    b.reset();
-  }
-  return b;
-}
-
-// bus.log: candump -L lines, as can-utils' candump writes them.  One difference needs
-// care on SocketCAN: the flags digit of a CAN FD frame is what the kernel handed up, and
-// kernels with the CAN XL rework (6.2 on, and stable backports such as Debian's 6.1.1xx)
-// set CANFD_FDF (4) in every FD frame, so candump prints "##5" for a BRS frame where an
-// older kernel gives "##1".  bus::CanFrame carries BRS and ESI only, so the monitor learns
-// the kernel's habit from the first FD frame it reads (MSG_PEEK on its socket before
-// receive() takes the frame) and adds FDF to every FD line from then on.  On UDP no
-// kernel is involved and lines carry BRS/ESI only.
-class BusLog {
- public:
-  explicit BusLog(std::ostream& out) : out_(out) {}
-  void set_fdf(bool on) { fdf_ = on; }
-  void write(std::int64_t time_us, const std::string& iface, const bus::CanFrame& f) {
-    bus::LogRecord r;
-    r.time_us = time_us;
-    r.interface = iface;
-    r.frame = f;
-    std::string line = bus::format_candump_line(r);
-    if (fdf_ && f.fd) {
-      const auto p = line.find("##");
-      if (p != std::string::npos && p + 2 < line.size())
-        line[p + 2] = "0123456789ABCDEF"[(f.fd_flags() | bus::kCanFdFdf) & 0xF];
-    }
-    out_ << line << '\n';
-    if (++lines_ % 256 == 0) out_.flush();
-  }
-  void flush() { out_.flush(); }
-  std::size_t lines() const { return lines_; }
-
- private:
-  std::ostream& out_;
-  bool fdf_ = false;
-  std::size_t lines_ = 0;
-};
-
-// Whether the kernel sets CANFD_FDF in the FD frames it delivers on socket `fd`, from the
-// next frame waiting (peeked, not taken): 1 or 0; -1 when that frame is not an FD frame,
-// -2 when none arrived within `timeout_ms`.
-int peek_kernel_fdf(int fd, int timeout_ms) {
-  pollfd p{fd, POLLIN, 0};
-  if (::poll(&p, 1, timeout_ms) <= 0) return -2;
-  canfd_frame k{};
-  const ssize_t n = ::recv(fd, &k, sizeof k, MSG_PEEK | MSG_DONTWAIT);
-  if (n != static_cast<ssize_t>(CANFD_MTU)) return -1;
-  return (k.flags & CANFD_FDF) != 0 ? 1 : 0;
-}
-
-// This node on the bus, and the --set overrides that put the emulator and the runner on
-// it (no configuration file is written: the children read the one file plus these).
-struct Monitor {
-  std::unique_ptr<bus::Transport> me;
-  std::string use = "udp", where;
-  bool own_echo = false;  // our sends come back through receive() (SocketCAN): log them there
-  int sc_fd = -1;         // the monitor's SocketCAN socket, for peek_kernel_fdf
-  std::vector<std::string> sets;  // bus.transport (and on UDP bus.udp_ports) for the children
-};
-
-// SocketCAN when asked for (or "auto" and the interface opens), else the UDP bus with
-// three free ports: 0 the runner, 1 the emulator, 2 this monitor.
-// `interface` is bus.interface as given (the file and --set, --interface among them).
-Monitor open_bus(const DemoOptions& d, const std::string& interface) {
-  Monitor m;
-  if (d.transport != "udp") {
-    std::string why;
-    auto sc = open_monitor(interface, why);
-    if (sc) {
-      m.use = "socketcan";
-      m.where = interface;
-      m.own_echo = true;
-      m.sc_fd = sc->native_handle();
-      std::printf("gyro-hil demo: emulator and runner on SocketCAN %s; monitor: %s\n", interface.c_str(),
-                  sc->describe().c_str());
-      m.me = std::move(sc);
-      m.sets.push_back("bus.transport=socketcan");
-      return m;
-    }
-    if (d.transport == "socketcan") throw std::runtime_error("demo: --transport socketcan: " + why);
-    std::printf("gyro-hil demo: no SocketCAN (%s): using the UDP bus\n", why.c_str());
-  }
-  std::string err;
-  auto group = bus::UdpBus::open_group(3, err);
-  if (group.size() != 3) throw std::runtime_error(err);
-  const std::vector<std::uint16_t> ports = {group[0]->local_port(), group[1]->local_port(), group[2]->local_port()};
-  m.me = std::move(group[2]);
-  group.clear();  // free ports 0 and 1 for the children
-  m.sets = {ports_set(ports), "bus.transport=udp"};
-  m.where = "127.0.0.1:" + std::to_string(ports[0]) + "," + std::to_string(ports[1]);
-  std::printf("gyro-hil demo: emulator and runner on the UDP bus (cannelloni v2 framing) at %s; monitor at :%u\n",
-              m.where.c_str(), ports[2]);
-  return m;
-}
 
 // The run as this node follows it: commands sent, frames seen, the angle written.
 class Session {
@@ -295,10 +183,6 @@ void Session::drain_tail() {
     log_.write(rx_ns / 1000, log_iface_, f);
 }
 
-struct Codes {
-  int rt = -1, emu = -1;  // -1: did not exit within its timeout (a hang)
-};
-
 // The report from both processes' JSON and what this node saw.
 json report_json(const Monitor& m, const Session& s, const ModelConfig& mc, const Codes& rc, const json& rj,
                  const json& ej) {
@@ -359,15 +243,6 @@ void print_report(const json& report, const Monitor& m) {
                 static_cast<unsigned long long>(m.me->stats().rx_overflow));
 }
 
-void run_plots(const fs::path& out) {
-  const std::string cmd = "/usr/bin/python3 '" + (fs::path(GYRO_HIL_SOURCE_DIR) / "tools/plots/demo_plots.py").string() +
-                          "' '" + out.string() + "'";
-  if (std::system(cmd.c_str()) != 0)
-    std::fprintf(stderr, "warning: plotting failed (%s); the data is in %s\n", cmd.c_str(), out.c_str());
-  else
-    std::printf("plots: %s/demo_identification.png, demo_voltages.png, demo_angle.png\n", out.c_str());
-}
-
 // The pass criteria ([demo] pass_*; by default h within 0.05 % (of k_n) and alpha within
 // 0.05 deg of the truth, the angle within 1 % of -int Omega dt), both processes exiting 0.
 int judge(json& report, const DemoOptions& d, const Codes& rc) {
@@ -405,6 +280,11 @@ int cmd_demo(const DemoCommandOptions& o) {
   // [demo] and [bus] as given (the file and --set): a bad file or --set fails here, before
   // any process.  The children get the same --set plus the monitor's.
   const HilConfig given = load_hil_config(o.cfg_path, o.sets);
+  if (given.loop.frontend()) {
+    if (o.record_s > 0) throw std::runtime_error("record: loop.link = \"frontend\" has no sample stream to record; "
+                                                 "use demo (its bus.log) instead");
+    return cmd_demo_frontend(o);
+  }
   const DemoOptions& d = given.demo;
   const fs::path out(o.out_dir);
   fs::create_directories(out);
@@ -438,7 +318,7 @@ int cmd_demo(const DemoCommandOptions& o) {
   print_report(report, m);
   const int verdict = judge(report, d, rc);
   std::ofstream(out / "report.json") << report.dump(2) << "\n";
-  run_plots(out);
+  run_plots(out, "demo_plots.py", (out / "demo_identification.png").string() + ", demo_voltages.png, demo_angle.png");
   if (!o.json_path.empty()) std::ofstream(o.json_path) << report.dump(2) << "\n";
   return verdict;
 }

@@ -114,6 +114,10 @@ const params::Table<DemoOptions>& demo_table() {
     t.real("pass_h_rel_pct", &D::pass_h_rel_pct, "%", params::positive(), "pass: identified h/kn within this of the truth");
     t.real("pass_alpha_deg", &D::pass_alpha_deg, "deg", params::positive(), "pass: identified alpha within this");
     t.real("pass_angle_rel", &D::pass_angle_rel, "1", params::positive(), "pass: angle within this fraction of -int Omega dt");
+    t.real("pass_track_deg", &D::pass_track_deg, "deg", params::positive(),
+           "front end, pass: max |phi - true pattern angle| after the first 10 ms of OPERATE");
+    t.real("pass_load_rel", &D::pass_load_rel, "1", params::positive(),
+           "front end, pass: bus load counted from the log within this fraction of gyro-rt's stated worst case");
     return t;
   }();
   return t;

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
+#include <optional>
 #include <stdexcept>
 
 #include <toml++/toml.h>
@@ -114,10 +116,17 @@ std::vector<const params::TableBase*> runner_tables() {
 
 namespace {
 // The emulator's DeviceTruth rate for the bus budget: [emulator] truth_every (ticks per
-// frame, 0: never) when the file has it, else docs/frontend.md §7's 100 Hz.  Read raw:
-// the [emulator] table is the emulator's, the runner only looks.
+// frame, 0: never) when the file or a --set has it (the last --set wins, as for the
+// emulator), else docs/frontend.md §7's 100 Hz.  Read raw: the [emulator] table is the
+// emulator's, the runner only looks (the emulator validates the value).
 double truth_rate_Hz(const params::Document& doc, const bus::FrontEndLinkConfig& fe) {
-  const auto every = doc.root()["emulator"]["truth_every"].value<std::int64_t>();
+  std::optional<std::int64_t> every = doc.root()["emulator"]["truth_every"].value<std::int64_t>();
+  for (const params::Override& o : doc.overrides()) {
+    if (o.table != "emulator" || o.key != "truth_every") continue;
+    char* end = nullptr;
+    const long long v = std::strtoll(o.value.c_str(), &end, 10);
+    if (end != o.value.c_str() && *end == '\0') every = v;
+  }
   if (!every) return 100.0;
   return *every > 0 ? fe.loop_rate_Hz / static_cast<double>(*every) : 0.0;
 }
