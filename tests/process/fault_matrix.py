@@ -18,6 +18,7 @@ usage: fault_matrix.py BUILD_DIR SOURCE_DIR --case NAME [--out DIR]
 import argparse
 import json
 import math
+import re
 import signal
 import socket
 import struct
@@ -90,7 +91,7 @@ class Fail(Exception):
 class Rig:
     """Emulator, runner and this node on one UDP bus."""
 
-    def __init__(self, build, src, work, runner=None, emulator=None):
+    def __init__(self, build, src, work, runner=None, emulator=None, extra_sets=()):
         self.build, self.work = Path(build), Path(work)
         self.me = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -109,6 +110,7 @@ class Rig:
         e.update(emulator or {})
         self.sets = ["bus.udp_ports=[%d, %d, %d]" % tuple(self.ports), "bus.transport=udp"]
         self.sets += ["runner.%s=%r" % kv for kv in r.items()] + ["emulator.%s=%r" % kv for kv in e.items()]
+        self.sets += list(extra_sets)
         (self.work / "run-args.txt").write_text(" ".join(self.config_args()) + "\n")
         self.seq = 0
         self.state = None
@@ -864,6 +866,346 @@ def case_flood_third_node(check, rig):
     safety(check, rig, rj, ej)
 
 
+# ---- front-end mode (docs/frontend.md) ------------------------------------------------
+# The same rig with loop.link = "frontend": the emulator plays the front-end board
+# (telemetry a tick, the record over ISO-TP), the runner answers with AngleRate and sets
+# the board with FeCommand and DcVoltages.  This node parses those frames instead of
+# samples and drives.
+
+FE_TELEMETRY, FE_COMMAND, FE_DC, FE_ANGLE_RATE = 0x130, 0x060, 0x140, 0x222
+ISOTP_DATA, ISOTP_FC = 0x700, 0x701
+FE_CMD = {"SetMode": 1, "SetEnergyLoop": 2, "SetQuadLoop": 3, "SetPll": 4, "SetCaptureTiming": 5,
+          "StartCapture": 6, "RequestBlocks": 7}
+FE_REFUSED_BIT = 0x0080
+FE_SAFE = 0
+
+
+def fe_command(code, seq=0, arg_u8=0, a=(0.0, 0.0, 0.0)):
+    p = bytearray(20)
+    struct.pack_into("<BBBx3f", p, 0, seq & 0xFF, code, arg_u8, *a)
+    return seal(p)
+
+
+def dc_voltages(volts, seq=0):
+    p = bytearray(48)
+    struct.pack_into("<H", p, 0, seq & 0xFFFF)
+    for k, v in enumerate(volts):
+        struct.pack_into("<i", p, 8 + 4 * k, int(round(v * 1e6)))
+    return seal(p)
+
+
+def crc_ok(p):
+    return crc16(p[:-2]) == struct.unpack_from("<H", p, len(p) - 2)[0]
+
+
+class FeRig(Rig):
+    """Rig in front-end mode: telemetry, FeCommands, DcVoltages and AngleRates seen."""
+
+    def __init__(self, build, src, work, runner=None, emulator=None, extra_sets=()):
+        super().__init__(build, src, work, runner, emulator, extra_sets=["loop.link=frontend", *extra_sets])
+        self.tms = []        # (time, seq, status bits, mode)
+        self.fe_cmds = []    # (time, state when seen, code, arg_u8, (arg0, arg1, arg2))
+        self.dcs = []        # (time, state when seen, [V x8])
+        self.answers = 0
+        self.isotp = 0
+
+    def on_frame(self, now, can_id, data):
+        if can_id == FE_TELEMETRY and len(data) == 48 and crc_ok(data):
+            seq, status = struct.unpack_from("<HH", data, 0)
+            self.tms.append((now, seq, status, data[40]))
+            if len(self.tms) > 20000:
+                del self.tms[:10000]
+        elif can_id == FE_COMMAND and len(data) == 20 and crc_ok(data):
+            self.fe_cmds.append((now, self.state, data[1], data[2], struct.unpack_from("<3f", data, 4)))
+        elif can_id == FE_DC and len(data) == 48 and crc_ok(data):
+            self.dcs.append((now, self.state, [struct.unpack_from("<i", data, 8 + 4 * k)[0] * 1e-6 for k in range(8)]))
+        elif can_id == FE_ANGLE_RATE:
+            self.answers += 1
+        elif can_id in (ISOTP_DATA, ISOTP_FC):
+            self.isotp += 1
+        elif can_id == 0x200 and len(data) == 32 and crc_ok(data):
+            st = STATES.get(data[1], data[1])
+            self.fault = struct.unpack_from("<H", data, 2)[0]
+            if st != self.state:
+                self.states.append((now, st))
+            self.state = st
+
+    def pump(self, seconds, until=None):
+        end = time.time() + seconds
+        while True:
+            try:
+                d = self.me.recv(512)
+            except socket.timeout:
+                d = None
+            now = time.time()
+            if d:
+                for can_id, data in frames(d):
+                    self.on_frame(now, can_id, data)
+            if until is not None and until():
+                return True
+            if now >= end:
+                return until() if until is not None else True
+
+    def start(self):
+        """The board first, then the runner: the runner sends its calibration bias once
+        (DcVoltages on change), so the board must be on the bus when CALIBRATE begins."""
+        self.start_emulator()
+        if not self.pump(20, lambda: len(self.tms) > 0):
+            raise Fail("no telemetry from the front end within 20 s")
+        self.start_runner()
+        if not self.wait_state("IDLE", 20):
+            raise Fail("runner reports no IDLE within 20 s")
+
+    def safe_commands(self, t0, t1=None):
+        """The runner's SetMode Safe FeCommands in [t0, t1)."""
+        return [c for c in self.fe_cmds if c[0] >= t0 and (t1 is None or c[0] < t1)
+                and c[2] == FE_CMD["SetMode"] and c[3] == FE_SAFE]
+
+
+def fe_full_run(check, rig, operate_s=0.3):
+    try:
+        rig.start()
+    except Fail as e:
+        check.need(False, str(e))
+    rig.cmd("StartCalibration")
+    check.need(rig.wait_state("OPERATE", 90), f"reaches OPERATE (state {rig.state}, fault {rig.fault})")
+    rig.pump(operate_s)
+
+
+def fe_nominal(check, rj):
+    check(states_of(rj) == ["IDLE", "CALIBRATE", "TRIM", "OPERATE", "IDLE"],
+          f"state sequence {states_of(rj)} (no FAULT; IDLE on Stop)")
+    check(rj.get("fault") == "none", f"no fault ({rj.get('fault')})")
+
+
+def fe_safety(check, rig, rj, ej, fault_after=None):
+    """Front-end mode's limits: every DcVoltages within the runner's limit; while FAULT is
+    latched (fault_after = (t_fault, t_rearm or None)) the runner sends SetMode Safe, again
+    and again, and neither another FeCommand nor a DcVoltages; the board never clamped."""
+    vmax = max((max(abs(v) for v in V) for _, _, V in rig.dcs), default=0.0)
+    check(len(rig.dcs) > 0 and vmax <= V_LIMIT + 1e-6,
+          f"{len(rig.dcs)} DcVoltages frames, every one within the limit: max |V| = {vmax:.4f} V <= {V_LIMIT} V")
+    if fault_after is not None:
+        t0, t1 = fault_after
+        inside = lambda t: t > t0 + 0.1 and (t1 is None or t < t1)  # noqa: E731  (a frame in flight at t0)
+        others = [c for c in rig.fe_cmds if inside(c[0]) and not (c[2] == FE_CMD["SetMode"] and c[3] == FE_SAFE)]
+        dcs = [d for d in rig.dcs if inside(d[0])]
+        safe = [c for c in rig.fe_cmds if inside(c[0]) and c[2] == FE_CMD["SetMode"] and c[3] == FE_SAFE]
+        span = ((t1 or time.time()) - t0 - 0.1)
+        check(len(safe) >= 0.3 * span / 0.05,
+              f"SetMode Safe sent again and again while FAULT is latched ({len(safe)} in {span:.1f} s; "
+              f"runner.fe_safe_every_s 0.05)")
+        check(not others and not dcs, f"nothing else from the runner while FAULT is latched ({len(others)} "
+                                      f"other FeCommands, {len(dcs)} DcVoltages)")
+    if ej:
+        b = ej.get("board", {})
+        check(b.get("voltages_clamped", -1) == 0, f"the board never clamped a voltage ({b.get('voltages_clamped')})")
+
+
+def case_fe_emulator_killed_operate(check, rig):
+    fe_full_run(check, rig)
+    t_kill = time.time()
+    rig.kill(rig.emu)
+    check.need(rig.pump(RUNNER_DEADLINE_S + 5, lambda: rig.state == "FAULT"), "FAULT after the front end died")
+    dt = time.time() - t_kill
+    check(rig.fault == 1, f"fault code 1 = sample deadline: no telemetry (got {rig.fault})")
+    check(RUNNER_DEADLINE_S * 0.9 <= dt <= RUNNER_DEADLINE_S + 2.0,
+          f"FAULT {dt:.2f} s after the kill (runner.sample_deadline_s {RUNNER_DEADLINE_S} s)")
+    t_fault = time.time()
+    rig.pump(1.0)
+    check(rig.state == "FAULT" and rig.rt.poll() is None, "FAULT stays latched, the runner alive")
+    rig.emu = None
+    rc, rj, _ = rig.stop()
+    check(rc["runner"] == 3, f"runner exits 3 (fault latched at Stop): {rc['runner']}")
+    check(states_of(rj)[:5] == ["IDLE", "CALIBRATE", "TRIM", "OPERATE", "FAULT"], f"states {states_of(rj)}")
+    check(rj.get("fault") == "sample deadline", f"fault {rj.get('fault')}")
+    fe_safety(check, rig, rj, {}, fault_after=(t_fault, None))
+
+
+def case_fe_silence_beyond_deadline(check, rig):
+    fe_full_run(check, rig, 0.2)
+    rig.inject(4, 0.0, RUNNER_DEADLINE_S + 1.0)  # the telemetry silenced, the board alive
+    check.need(rig.pump(RUNNER_DEADLINE_S + 5, lambda: rig.state == "FAULT"), "a silence longer than the deadline: FAULT")
+    check(rig.fault == 1, f"fault code 1 (got {rig.fault})")
+    t_fault = time.time()
+    rig.pump(2.5)
+    check(rig.state == "FAULT", "FAULT stays latched when the telemetry comes back")
+    back = [m for t, _, _, m in rig.tms if t > t_fault + 1.5]
+    check(back and all(m == FE_SAFE for m in back[-20:]),
+          f"the board took the runner's SetMode Safe: its telemetry says mode Safe ({back[-1:]})")
+    t_rearm = rearm_and_operate(check, rig)
+    rig.pump(0.2)
+    rc, rj, ej = rig.stop()
+    check(ej.get("faults_injected", {}).get("silenced", 0) > 0,
+          f"the board swallowed {ej.get('faults_injected', {}).get('silenced')} telemetry frames")
+    check(states_of(rj)[3:8] == ["OPERATE", "FAULT", "IDLE", "CALIBRATE", "TRIM"], f"states {states_of(rj)}")
+    check(rc == {"runner": 0, "emulator": 0}, f"both exit 0 after the re-arm: {rc}")
+    fe_safety(check, rig, rj, ej, fault_after=(t_fault, t_rearm))
+
+
+def inject_segment_faults(rig, p):
+    for kind in (6, 7, 8, 9):  # drop, reorder, duplicate, corrupt the record's ISO-TP segments
+        rig.inject(kind, p)
+
+
+def segment_counts(ej):
+    f = ej.get("faults_injected", {})
+    return {k: f.get("segments_" + k, 0) for k in ("dropped", "reordered", "duplicated", "corrupted")}
+
+
+def case_fe_segments_once(check, rig):
+    try:
+        rig.start()
+    except Fail as e:
+        check.need(False, str(e))
+    inject_segment_faults(rig, 0.04)
+    rig.pump(0.2)
+    rig.cmd("StartCalibration")
+    # The faults last the first pass of the first record: cleared when the runner asks
+    # for its missing blocks.
+    asked = rig.pump(60, lambda: any(c[2] == FE_CMD["RequestBlocks"] for c in rig.fe_cmds))
+    rig.inject(0)
+    check.need(asked, f"the runner asks for the broken blocks again (RequestBlocks) (state {rig.state})")
+    check.need(rig.wait_state("OPERATE", 90), f"calibrates and operates after the re-sent blocks "
+                                              f"(state {rig.state}, fault {rig.fault})")
+    rig.pump(0.2)
+    rc, rj, ej = rig.stop()
+    seg = segment_counts(ej)
+    check(all(v > 0 for v in seg.values()), f"the board broke segments of every kind: {seg}")
+    fe = rj.get("frontend", {})
+    n = fe.get("counters", {})
+    rec = ej.get("record", {})
+    check(n.get("block_requests", 0) >= 1 and rec.get("blocks_resent", 0) > 0,
+          f"RequestBlocks sent {n.get('block_requests')}, blocks re-sent {rec.get('blocks_resent')}")
+    ch = fe.get("record_channel", {})
+    check(ch.get("receive_errors", 0) > 0, f"the runner's ISO-TP receiver saw broken messages "
+                                           f"({ch.get('receive_errors')}, wrong sequence {ch.get('rx_wrong_sequence')})")
+    fe_nominal(check, rj)
+    identified_ok(check, rj)
+    check(rc == {"runner": 0, "emulator": 0}, f"exit codes {rc}")
+    fe_safety(check, rig, rj, ej)
+
+
+def segments_persist(check, rig, kinds, p, reason):
+    try:
+        rig.start()
+    except Fail as e:
+        check.need(False, str(e))
+    for kind in kinds:
+        rig.inject(kind, p)
+    rig.pump(0.2)
+    rig.cmd("StartCalibration")
+    check.need(rig.pump(120, lambda: rig.state == "FAULT"), f"FAULT when the segments stay broken (state {rig.state})")
+    check(rig.fault == 7, f"fault code 7 = transfer failed (got {rig.fault})")
+    t_fault = time.time()
+    rig.pump(1.0)
+    check(rig.state == "FAULT", "latched")
+    rc, rj, ej = rig.stop()
+    err = (rig.work / ("runner%d.err" % rig.n_rt)).read_text()
+    m = re.search(r"gyro-rt: fault: (record \d+: block \d+ of \d+ missing after 3 requests \(([^)]*)\).*)", err)
+    check(m is not None, f"gyro-rt's stderr names the reason: {err.strip().splitlines()[-1:]}")
+    if m:
+        check(re.fullmatch(reason, m.group(2)) is not None, f"the reason is {m.group(2)!r} (expected {reason!r})")
+        check(rj.get("frontend", {}).get("fault_reason") == m.group(1), "the JSON has the same reason")
+    check(rj.get("fault") == "record transfer failed", f"fault {rj.get('fault')}")
+    check("trim" not in rj and "identified" not in rj, "nothing identified, no trim applied")
+    seg = segment_counts(ej)
+    check(sum(seg.values()) > 0, f"segments broken: {seg}")
+    fe_safety(check, rig, rj, ej, fault_after=(t_fault, None))
+
+
+def case_fe_segments_persist(check, rig):
+    segments_persist(check, rig, (6, 7, 8, 9), 0.15, r"not received; last link error: .+|CRC mismatch")
+
+
+def case_fe_segments_corrupt_persist(check, rig):
+    # a byte after each segment's first flipped: the messages complete, their CRC-32 fails
+    segments_persist(check, rig, (9,), 0.5, r"CRC mismatch")
+
+
+def case_fe_budget_refused(check, rig):
+    # frontend.loop_rate_Hz = 4000 (set in CASES): the telemetry and the answers alone
+    # take 84 % of a 1/5 Mbit/s bus, beyond bus.max_load = 0.5.
+    rig.start_runner()
+    try:
+        rig.rt.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        pass  # check_exits reports the hang
+    err = (rig.work / "runner1.err").read_text()
+    m = re.search(r"bus load \(worst case, 1 Mbit/s / 5 Mbit/s\): operate ([0-9.]+) %, transfer ([0-9.]+) % "
+                  r"\(limit 50 %\): above bus.max_load", err)
+    check(m is not None, f"gyro-rt refuses at start naming the numbers: {err.strip().splitlines()[-1:]}")
+    if m:
+        sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools" / "diag"))
+        import busload  # the kernel's frame lengths, written apart from the C++
+        wire = lambda n: (lambda b: b[0] / 1e6 + b[1] / 5e6)(busload.frame_bits(True, False, n, True))  # noqa: E731
+        rate = 4000.0
+        want = rate * (wire(48) + wire(16)) + rate / 2000 * wire(32) + rate / 20 * wire(32) + 10 * wire(20) + 10 * wire(48)
+        got = float(m.group(1)) / 100
+        check(abs(got - want) < 0.001, f"operate {100 * got:.1f} % = telemetry and AngleRate at 4 kHz, Status, "
+                                       f"DeviceTruth every 20 ticks, FeCommand and DcVoltages at 10 Hz: {100 * want:.2f} %")
+    check("gyro-rt: error:" in err, "stated as an error")
+    check(not rig.rt_json.exists(), "no JSON: nothing ran")
+
+
+def case_fe_bad_frames_third_node(check, rig):
+    fe_full_run(check, rig, 0.1)
+    nan = struct.unpack("<f", b"\x00\x00\xc0\x7f")[0]
+    n = 20
+    refused0 = sum(1 for _, _, s, _ in rig.tms if s & FE_REFUSED_BIT)
+    for k in range(n):
+        p = bytearray(fe_command(FE_CMD["SetMode"], k, FE_SAFE))
+        p[18] ^= 0x5A                                                    # a SetMode Safe with a bad check
+        rig.raw(FE_COMMAND, bytes(p))
+        rig.raw(FE_COMMAND, fe_command(99, k))                           # an unknown code
+        rig.raw(FE_COMMAND, fe_command(FE_CMD["SetEnergyLoop"], k, 0, (nan, 1.0, 1.0)))  # non-finite
+        rig.raw(FE_COMMAND, fe_command(FE_CMD["SetEnergyLoop"], k, 0, (1.0, 1.0, 1.0)))  # a_ref 1 m: the board refuses
+        rig.raw(FE_COMMAND, seal(bytearray(fe_command(FE_CMD["SetMode"], k, FE_SAFE)[:12])))  # 12 bytes
+        p = bytearray(dc_voltages([0.0] * 8, k))
+        p[46] ^= 0x5A                                                    # all 0 V with a bad check
+        rig.raw(FE_DC, bytes(p))
+        rig.raw(FE_DC, dc_voltages([60.0] + [0.0] * 7, k))               # beyond bus.voltage_limit_V (50 V)
+        rig.raw(FE_DC, dc_voltages([30.0] + [0.0] * 7, k))               # beyond the board's 20 V: refused
+        rig.pump(0.01)
+    rig.pump(0.3)
+    check(rig.state == "OPERATE", f"still OPERATE (state {rig.state})")
+    modes = [m for _, _, _, m in rig.tms[-20:]]
+    check(modes and all(m == 2 for m in modes), f"the board still runs (telemetry mode Run): {modes[-3:]}")
+    refused = sum(1 for _, _, s, _ in rig.tms if s & FE_REFUSED_BIT) - refused0
+    check(refused > 0, f"telemetry reports the refusals (status bit 0x0080 in {refused} frames)")
+    rc, rj, ej = rig.stop()
+    eb, st = ej.get("bad_frames", {}), ej.get("settings", {})
+    check(eb.get("BadCheck") == 2 * n and eb.get("OutOfRange") == 2 * n and eb.get("NonFinite") == n
+          and eb.get("WrongLength") == n,
+          f"the board counted BadCheck {eb.get('BadCheck')} (2x{n}), OutOfRange {eb.get('OutOfRange')} (2x{n}), "
+          f"NonFinite {eb.get('NonFinite')} ({n}), WrongLength {eb.get('WrongLength')} ({n})")
+    check(st.get("fe_commands_refused") == 3 * n and st.get("dc_refused") == 2 * n,
+          f"refused FeCommands {st.get('fe_commands_refused')} (3x{n}), DcVoltages {st.get('dc_refused')} (2x{n})")
+    rb = counters(rj).get("bad_by_status", {})
+    check(rb.get("BadCheck") == 2 * n and rb.get("OutOfRange") == 2 * n and rb.get("NonFinite") == n
+          and rb.get("WrongLength") == n,
+          f"the runner counted them too: BadCheck {rb.get('BadCheck')}, OutOfRange {rb.get('OutOfRange')}, "
+          f"NonFinite {rb.get('NonFinite')}, WrongLength {rb.get('WrongLength')}")
+    check(counters(rj).get("foreign_frames", 0) >= 2 * n, f"and the well-formed ones as foreign "
+                                                          f"({counters(rj).get('foreign_frames')} >= {2 * n})")
+    check(rj.get("frontend", {}).get("counters", {}).get("refused_ticks", 0) > 0,
+          f"the runner saw the refused ticks ({rj.get('frontend', {}).get('counters', {}).get('refused_ticks')})")
+    fe_nominal(check, rj)
+    check(rc == {"runner": 0, "emulator": 0}, f"no crash: both exit 0 ({rc})")
+    fe_safety(check, rig, rj, ej)
+
+
+FE_CASES = {
+    "fe_emulator_killed_operate": (case_fe_emulator_killed_operate, {}),
+    "fe_silence_beyond_deadline": (case_fe_silence_beyond_deadline, {}),
+    "fe_segments_once": (case_fe_segments_once, {}),
+    "fe_segments_persist": (case_fe_segments_persist, {}),
+    "fe_segments_corrupt_persist": (case_fe_segments_corrupt_persist, {}),
+    "fe_budget_refused": (case_fe_budget_refused, {}, {}, ["frontend.loop_rate_Hz=4000"]),
+    "fe_bad_frames_third_node": (case_fe_bad_frames_third_node, {}),
+}
+
+
 CASES = {
     "emulator_killed_operate": (case_emulator_killed_operate, {}),
     "emulator_killed_calibrate": (case_emulator_killed_calibrate, {}),
@@ -885,6 +1227,7 @@ CASES = {
     "command_states": (case_command_states, {}),
     "error_frames_bus_off": (case_error_frames_bus_off, {}),
     "flood_third_node": (case_flood_third_node, {}),
+    **FE_CASES,
 }
 
 
@@ -895,6 +1238,10 @@ EXIT_CODES = {
     "delayed": {"runner": 3},
     "voltage_limit": {"runner": 3},
     "trim_margin": {"runner": 3},
+    "fe_emulator_killed_operate": {"runner": 3},
+    "fe_segments_persist": {"runner": 3},
+    "fe_segments_corrupt_persist": {"runner": 3},
+    "fe_budget_refused": {"runner": 2},
 }
 
 
@@ -912,13 +1259,18 @@ def main():
     if a.case not in CASES:
         print(f"unknown case {a.case!r}; one of: {', '.join(CASES)}")
         return 2
-    fn, runner, *emulator = CASES[a.case]
+    fn, runner, *rest = CASES[a.case]
+    emulator = rest[0] if rest else None
+    extra = rest[1] if len(rest) > 1 else []  # more --set for both processes
     if a.out:
         work = Path(a.out) / a.case
         work.mkdir(parents=True, exist_ok=True)
     else:
         work = Path(tempfile.mkdtemp(prefix="gyro-fault-%s-" % a.case))
-    rig = Rig(a.build, a.src, work, runner=runner, emulator=emulator[0] if emulator else None)
+    if a.case.startswith("fe_"):
+        rig = FeRig(a.build, a.src, work, runner=runner, emulator=emulator, extra_sets=extra)
+    else:
+        rig = Rig(a.build, a.src, work, runner=runner, emulator=emulator)
     check = Checker()
     t0 = time.time()
     try:
