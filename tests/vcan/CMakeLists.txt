@@ -29,6 +29,10 @@ set(GYRO_VCAN_CHECKS
   # candump -L recording beside it; the log decodes (python3-can) without CRC failures
   # and the demo's bus.log has candump's own lines.
   "demo_socketcan::bash ${CMAKE_CURRENT_SOURCE_DIR}/demo-socketcan.sh $<TARGET_FILE:gyro-hil> ${PROJECT_SOURCE_DIR} vcan0"
+  # gyro-hil demo in front-end mode on vcan0 over CAN FD: the record through the
+  # runner's kernel CAN_ISOTP socket, candump's log decoded (decode_candump.py and the
+  # DBC; 0x700/0x701 classified as ISO-TP), isotpdump -s 701 -d 700 showing the transfer.
+  "demo_frontend_socketcan::bash ${CMAKE_CURRENT_SOURCE_DIR}/demo-frontend-socketcan.sh $<TARGET_FILE:gyro-hil> ${PROJECT_SOURCE_DIR} vcan0"
   # tools/diag scripts (cansend/candump) driving gyro-emulator + gyro-rt started by hand.
   "diag_scripts_live::bash ${CMAKE_CURRENT_SOURCE_DIR}/diag-live.sh $<TARGET_FILE:gyro-emulator> $<TARGET_FILE:gyro-rt> ${PROJECT_SOURCE_DIR} vcan0"
   # Fault matrix, the SocketCAN part: a cangen flood from a third node (foreign
