@@ -230,6 +230,20 @@ TEST(Params, EveryRunnerFieldIsAKey) {
   EXPECT_EQ(err("[emulator]\nbogus = 1\n"), "(no error)");  // the emulator's table: not the runner's to judge
 }
 
+TEST(Params, RunnerBudgetsTheEmulatorsTruthRateFromTheFileAndSet) {
+  // The bus budget counts DeviceTruth at frontend.loop_rate_Hz / emulator.truth_every; a
+  // --set changes it as it changes the emulator (gyro-hil demo's truth every tick).
+  const std::string text = "[frontend]\nloop_rate_Hz = 2000\n[emulator]\ntruth_every = 20\n";
+  EXPECT_EQ(parse_runner_setup("", "r.toml").truth_rate_Hz, 100.0);  // docs/frontend.md §7's default
+  EXPECT_EQ(parse_runner_setup(text, "r.toml").truth_rate_Hz, 100.0);
+  EXPECT_EQ(parse_runner_setup(text, "r.toml", params::parse_overrides({"emulator.truth_every=1"})).truth_rate_Hz,
+            2000.0);
+  EXPECT_EQ(parse_runner_setup(text, "r.toml", params::parse_overrides({"emulator.truth_every=1",
+                                                                        "emulator.truth_every=0"})).truth_rate_Hz,
+            0.0);  // the last --set wins; 0: never
+  EXPECT_EQ(parse_runner_setup("", "r.toml", params::parse_overrides({"emulator.truth_every=4"})).truth_rate_Hz, 500.0);
+}
+
 TEST(Params, TheOneConfigurationServesEveryProgram) {
   const std::string path = std::string(GYRO_SOURCE_DIR) + "/config/gyro-hil.toml";
   const RunnerSetup r = load_runner_setup(path);
