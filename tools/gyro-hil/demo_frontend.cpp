@@ -47,10 +47,10 @@ constexpr double kTrackSkip_s = 0.010;  // the tracking error is taken after thi
 // What the demo adds in front-end mode, before the command line's --set (which wins):
 //   - the truth every tick, and a bus budget that has room for it: DeviceTruth at 2 kHz
 //     costs 21 % of a 1/5 Mbit/s bus (32 bytes: 105.6 us a frame); the runner counts it
-//     in its worst case (63 % with it, 42 % without), so bus.max_load goes to 0.7;
+//     in its worst case (63.5 % with it, 42.4 % without), so bus.max_load goes to 0.7;
 //   - 0.5 s of OPERATE: the re-trim moves the fitted mismatch into the trim at 10 Hz, so
-//     the perturbation added half way needs a few of its rounds (in 50 ms after it, before
-//     the first, the pattern drifts about 28 deg from -int Omega dt).
+//     the perturbation added half way needs a few of its rounds (the pattern drifts about
+//     15 deg from -int Omega dt after it: 0.2 % of the angle over 0.5 s, 0.6 % over 0.1 s).
 const std::vector<std::string> kFrontEndSets = {"emulator.truth_every=1", "bus.max_load=0.7", "demo.operate_s=0.5"};
 
 struct TruthPoint {

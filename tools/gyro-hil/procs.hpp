@@ -28,7 +28,7 @@ struct DemoOptions {
   double pass_h_rel_pct = 0.05;    // pass: identified h/kn within this of the truth (% of kn)
   double pass_alpha_deg = 0.05;    // pass: identified alpha within this
   double pass_angle_rel = 0.01;    // pass: angle within this fraction of -int Omega dt
-  double pass_track_deg = 3.0;     // front end: max |phi - true pattern angle| after 10 ms of OPERATE
+  double pass_track_deg = 1.0;     // front end: max |phi - true pattern angle| after 10 ms of OPERATE
   double pass_load_rel = 0.02;     // front end: counted bus load within this fraction of gyro-rt's stated
 };
 const params::Table<DemoOptions>& demo_table();

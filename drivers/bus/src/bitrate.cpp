@@ -34,7 +34,7 @@ FrontEndBudget frontend_bus_budget(const FrontEndLinkConfig& fe, const CanFdTimi
   if (fe.transfer_telemetry_every < 1) throw std::invalid_argument("frontend_bus_budget: transfer_telemetry_every must be >= 1");
   const std::vector<BusFlow> common{{"Status", kStatusLen, status_rate_Hz},
                                     {"DeviceTruth", kTruthLen, truth_rate_Hz},
-                                    {"FeCommand", kFeCommandLen, fe.retrim_rate_Hz},
+                                    {"FeCommand", kFeCommandLen, 2 * fe.retrim_rate_Hz},  // SetQuadLoop, SetPll
                                     {"DcVoltages", kDcVoltagesLen, fe.retrim_rate_Hz}};
   FrontEndBudget b;
   b.operate_flows = {{"FeTelemetry", kTelemetryLen, fe.loop_rate_Hz}, {"AngleRate", kAngleRateLen, fe.loop_rate_Hz}};

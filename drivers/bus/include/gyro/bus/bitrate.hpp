@@ -107,7 +107,9 @@ inline double canfd_bus_load(double frames_per_s, std::uint32_t len, const CanFd
 
 struct FrontEndBudget {
   // operate: a telemetry frame and an AngleRate each tick, Status, DeviceTruth, and an
-  // allowance of one FeCommand and one DcVoltages at the re-trim rate.
+  // allowance of what a re-trim sends at the re-trim rate: one DcVoltages and two
+  // FeCommands (SetQuadLoop again, and SetPll when the tuned frequency moved,
+  // docs/frontend.md §8).
   std::vector<BusFlow> operate_flows;
   // transfer: the telemetry and AngleRate thinned to one tick in transfer_telemetry_every,
   // the ISO-TP data frames (64 bytes) at 1/STmin (no faster than the wire), one flow
