@@ -101,9 +101,10 @@ add_test(NAME cli_set_hil_demo COMMAND ${EXPECT} --rc 2 --stderr "gyro-hil: erro
          -- $<TARGET_FILE:gyro-hil> demo --out ${CMAKE_CURRENT_BINARY_DIR}/cli_set_hil_demo --set demo.operate_s=-1)
 add_test(NAME cli_set_hil_bench COMMAND ${EXPECT} --rc 2 --stderr "gyro-hil: error: --set runner.status_every=0: runner.status_every: must be an integer in 1"
          -- $<TARGET_FILE:gyro-hil> bench --periods 100 --out ${CMAKE_CURRENT_BINARY_DIR}/cli_set_hil_bench --set runner.status_every=0)
-# Front-end mode: the bus budget is stated, and a configuration beyond bus.max_load refused.
+# Front-end mode: the bus budget is stated, and a configuration beyond bus.max_load refused
+# (at 3 kHz, with the file's DeviceTruth every 20 ticks: 150 Hz).
 add_test(NAME cli_rt_frontend_budget_refused COMMAND ${EXPECT} --rc 2
-         --stderr "gyro-rt: error: bus load \\(worst case, 1 Mbit/s / 5 Mbit/s\\): operate 6[0-9][.][0-9] %, transfer [0-9]+[.][0-9] % \\(limit 50 %\\): above bus.max_load"
+         --stderr "gyro-rt: error: bus load \\(worst case, 1 Mbit/s / 5 Mbit/s\\): operate 65.0 %, transfer 37.3 % \\(limit 50 %\\): above bus.max_load"
          -- $<TARGET_FILE:gyro-rt> --config ${HIL_TOML} --set loop.link=frontend --set frontend.loop_rate_Hz=3000)
 add_test(NAME cli_print_config COMMAND ${EXPECT} --rc 0 --stdout "[[]loop[]].*control_rate_Hz = 200000.0.*[[]runner[]]"
          -- $<TARGET_FILE:gyro-rt> --print-config)
@@ -140,6 +141,15 @@ set_tests_properties(udp_pingpong_smoke PROPERTIES LABELS unit TIMEOUT 60)
 add_test(NAME demo_udp COMMAND ${EXPECT} --timeout 590 --stdout "^PASS: identification ok.*runner exit 0, emulator exit 0"
          -- $<TARGET_FILE:gyro-hil> demo --out ${CMAKE_CURRENT_BINARY_DIR}/demo_udp)
 set_tests_properties(demo_udp PROPERTIES LABELS process TIMEOUT 600)
+# Front-end mode (docs/frontend.md): the same over the UDP bus with loop.link = "frontend";
+# exits non-zero unless the identification, the verification, the angle against
+# DeviceTruth (end and tracking) and the bus load counted from the log against gyro-rt's
+# stated worst case all pass.
+add_test(NAME demo_frontend_udp COMMAND ${EXPECT} --timeout 290
+         --stdout "bus load over OPERATE \\(device time\\): gyro-rt states [0-9.]+ %.*busload.py counts [0-9.]+ %"
+         --stdout "^PASS: identification ok.*verification ok, angle ok.*tracking ok.*bus load ok.*no fault, runner exit 0, emulator exit 0"
+         -- $<TARGET_FILE:gyro-hil> demo --set loop.link=frontend --transport udp --out ${CMAKE_CURRENT_BINARY_DIR}/demo_frontend_udp)
+set_tests_properties(demo_frontend_udp PROPERTIES LABELS process TIMEOUT 300)
 # The ratio must be a positive number (not 0.00, nan or inf) and every process exit 0.
 add_test(NAME bench_udp_smoke COMMAND ${EXPECT} --timeout 290
          --stdout "ratio: ([1-9][0-9]*\\.[0-9]+|0\\.[0-9]*[1-9][0-9]*) x the ping-pong"
