@@ -102,9 +102,9 @@ add_test(NAME cli_set_hil_demo COMMAND ${EXPECT} --rc 2 --stderr "gyro-hil: erro
 add_test(NAME cli_set_hil_bench COMMAND ${EXPECT} --rc 2 --stderr "gyro-hil: error: --set runner.status_every=0: runner.status_every: must be an integer in 1"
          -- $<TARGET_FILE:gyro-hil> bench --periods 100 --out ${CMAKE_CURRENT_BINARY_DIR}/cli_set_hil_bench --set runner.status_every=0)
 # Front-end mode: the bus budget is stated, and a configuration beyond bus.max_load refused
-# (at 3 kHz, with the file's DeviceTruth every 20 ticks: 150 Hz).
+# (at 3 kHz, with the file's DeviceTruth every 200 ticks: 15 Hz, and re-trims at 50 Hz).
 add_test(NAME cli_rt_frontend_budget_refused COMMAND ${EXPECT} --rc 2
-         --stderr "gyro-rt: error: bus load \\(worst case, 1 Mbit/s / 5 Mbit/s\\): operate 65.0 %, transfer 37.3 % \\(limit 50 %\\): above bus.max_load"
+         --stderr "gyro-rt: error: bus load \\(worst case, 1 Mbit/s / 5 Mbit/s\\): operate 64.7 %, transfer 37.1 % \\(limit 50 %\\): above bus.max_load"
          -- $<TARGET_FILE:gyro-rt> --config ${HIL_TOML} --set loop.link=frontend --set frontend.loop_rate_Hz=3000)
 add_test(NAME cli_print_config COMMAND ${EXPECT} --rc 0 --stdout "[[]loop[]].*control_rate_Hz = 200000.0.*[[]runner[]]"
          -- $<TARGET_FILE:gyro-rt> --print-config)

@@ -79,10 +79,10 @@ TEST(DriversBitrate, FrontEndBudgetAtTheDefaults) {
   EXPECT_NEAR(b.tick_load * 100, 42.0, 0.1);
   EXPECT_NEAR(b.tick_load, 2000 * (137.6e-6 + 72.6e-6), 1e-12);
   // Status at 50 Hz and truth at 100 Hz (32 bytes: 105.6 us), a re-trim's DcVoltages and
-  // two FeCommands at 10 Hz: ~2.0 %
+  // two FeCommands at the default 50 Hz: ~3.1 %
   EXPECT_NEAR(b.operate_load - b.tick_load,
-              150 * 105.6e-6 + 10 * (2 * frame_time_s(true, false, 20, true, t) + 137.6e-6), 1e-12);
-  EXPECT_LT(b.operate_load, 0.45);
+              150 * 105.6e-6 + 50 * (2 * frame_time_s(true, false, 20, true, t) + 137.6e-6), 1e-12);
+  EXPECT_LT(b.operate_load, 0.46);
   // transfer: the 64-byte data frames (169.6 us) every 600 us add 28.3 %; the telemetry
   // drops to one tick in 10 (4.2 %); one flow control frame a block of 33 frames
   EXPECT_EQ(isotp_frames_per_block(2048), 33u);

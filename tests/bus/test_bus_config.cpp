@@ -150,7 +150,7 @@ TEST(DriversBusConfig, FrontEndTableAndLoopLink) {
   EXPECT_EQ(d.block_bytes, 2048u);
   EXPECT_EQ(d.st_min_us, 600u);
   EXPECT_EQ(d.transfer_telemetry_every, 10u);
-  EXPECT_EQ(d.retrim_rate_Hz, 10);
+  EXPECT_EQ(d.retrim_rate_Hz, 50);
   EXPECT_FALSE(read_loop_config(none).frontend());
   EXPECT_EQ(read_loop_config(none).link, "sample");
 

@@ -1142,11 +1142,11 @@ def case_fe_budget_refused(check, rig):
         import busload  # the kernel's frame lengths, written apart from the C++
         wire = lambda n: (lambda b: b[0] / 1e6 + b[1] / 5e6)(busload.frame_bits(True, False, n, True))  # noqa: E731
         rate = 4000.0
-        want = rate * (wire(48) + wire(16)) + rate / 2000 * wire(32) + rate / 20 * wire(32) + 20 * wire(20) + 10 * wire(48)
+        want = rate * (wire(48) + wire(16)) + rate / 2000 * wire(32) + rate / 200 * wire(32) + 100 * wire(20) + 50 * wire(48)
         got = float(m.group(1)) / 100
         check(abs(got - want) < 0.001, f"operate {100 * got:.1f} % = telemetry and AngleRate at 4 kHz, Status, "
-                                       f"DeviceTruth every 20 ticks, a re-trim's DcVoltages and two FeCommands at "
-                                       f"10 Hz: {100 * want:.2f} %")
+                                       f"DeviceTruth every 200 ticks, a re-trim's DcVoltages and two FeCommands at "
+                                       f"50 Hz: {100 * want:.2f} %")
     check("gyro-rt: error:" in err, "stated as an error")
     check(not rig.rt_json.exists(), "no JSON: nothing ran")
 

@@ -68,7 +68,8 @@ print(f"candump.log (decode_candump.py): {s['frames']} frames, CRC failures {s['
       f"bad {s['bad_frames']}, error frames {s['error_frames']}, unknown IDs {s['unknown_ids'] or 'none'}; "
       + ", ".join(f"{k} {v}" for k, v in s["counts"].items()))
 if s["crc_failures"] or s["bad_frames"] or s["unknown_ids"]: bad.append("candump.log has bad frames")
-missing = [k for k, v in s["counts"].items() if v == 0]
+need = ("Command", "DriveVoltages", "CapacitanceSample", "Status", "IdentifiedParams", "AngleOutput", "DeviceTruth")
+missing = [k for k in need if s["counts"].get(k, 0) == 0]  # the sample mode's frames
 if missing: bad.append(f"candump.log has no {missing}")
 # The demo's log is candump -L: where both hold a frame (same kernel receive time and ID)
 # the lines are the same text.  Each reader may lose frames to a full receive queue
