@@ -18,6 +18,9 @@ if(GYRO_SANITIZE)
                       -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined -fno-omit-frame-pointer
                    -fno-sanitize-recover=undefined)
+  # Tests that also state a CPU budget (the emulator's CPU per device second) skip that
+  # one figure here: the instrumented code runs several times slower by design.
+  add_compile_definitions(GYRO_SANITIZE=1)
 endif()
 # libFuzzer targets (tests/fuzz/run-fuzz.sh; clang only): the libraries get the fuzzer's
 # coverage instrumentation, ASan and UBSan; the fuzz executables link the libFuzzer main.

@@ -43,9 +43,6 @@ add_subdirectory(emulator)  # ... per plant_emulator/emulator source
 add_subdirectory(frontend)  # ... per plant_emulator/frontend source
 gyro_test(test_sanitize_canary)
 add_subdirectory(process_helper)
-if(GYRO_SANITIZE)
-  target_compile_definitions(test_sanitize_canary PRIVATE GYRO_SANITIZE=1)
-endif()
 
 # The library graph: includes and links follow README.md's library table (and the check
 # catches injected violations).

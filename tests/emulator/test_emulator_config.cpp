@@ -83,6 +83,14 @@ TEST(EmulatorConfig, ErrorsNameTheFileLineAndField) {
             std::string::npos);
   EXPECT_NE(config_error("[loop]\ncontrol_rate_Hz = \"fast\"\n").find("must be a number"),
             std::string::npos);
+  // A finite but absurd rate is a named error, not a count that overflows (fuzz_config).
+  EXPECT_NE(config_error("[loop]\ncontrol_rate_Hz = 1e300\n").find("emu.toml:2: loop.control_rate_Hz: must be > 0 and <= 100000000"),
+            std::string::npos)
+      << config_error("[loop]\ncontrol_rate_Hz = 1e300\n");
+  // A slow device at a fast rate: its mechanical period would hold too many samples.
+  EXPECT_NE(config_error("[device]\nm_kg = 1e3\n[loop]\ncontrol_rate_Hz = 1e8\n").find("samples per mechanical period"),
+            std::string::npos)
+      << config_error("[device]\nm_kg = 1e3\n[loop]\ncontrol_rate_Hz = 1e8\n");
   EXPECT_NE(config_error("[emulator]\nnoise_m = nan\n").find("emulator.noise_m"), std::string::npos);
   EXPECT_NE(config_error("[loop]\ntime_scale = 0\n").find("loop.time_scale"),
             std::string::npos);

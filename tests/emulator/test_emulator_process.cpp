@@ -202,6 +202,8 @@ TEST(EmulatorProcess, FrontEndLockstepOverUdpThenStopCommand) {
   const double cpu = std::stod(j.substr(at + 22));
   std::printf("gyro-emulator in front-end mode: %.3f CPU s per device s (lockstep over UDP)\n", cpu);
   EXPECT_GT(cpu, 0.0);
-  EXPECT_LT(cpu, 0.5);
+#if !defined(GYRO_SANITIZE)
+  EXPECT_LT(cpu, 0.5);  // a budget, not behaviour: ASan's instrumentation alone is ~8x
+#endif
   fs::remove_all(dir);
 }

@@ -14,7 +14,8 @@
 #
 # Runs `ctest -L 'unit|process' -LE 'vcan|latency|bench|fuzz|sanitize'`: not the vcan VM
 # tier, the latency and benchmark runs (timing, not correctness) nor the fuzz/sanitize
-# tests themselves.  Release (-O3) with -g1: the same optimiser as the normal build, and
+# tests themselves.  -O1 -DNDEBUG with -g1: -O1 is what ASan's authors recommend, and it
+# compiles in about 60 % of -O3's time, which keeps .ci/run inside its budget; -g1 gives
 # file:line in the reports.
 set -euo pipefail
 
@@ -44,8 +45,8 @@ export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1${UBSAN_OPTIONS:+:$UBSAN
 
 start=$(date +%s)
 mkdir -p "$build"
-echo "run-sanitized: configuring $build (Release -g1, -DGYRO_SANITIZE=ON)"
-cmake -S "$src" -B "$build" -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS=-g1 -DGYRO_SANITIZE=ON \
+echo "run-sanitized: configuring $build (-O1 -g1, -DGYRO_SANITIZE=ON)"
+cmake -S "$src" -B "$build" -DCMAKE_BUILD_TYPE=Release "-DCMAKE_CXX_FLAGS_RELEASE=-O1 -DNDEBUG" -DCMAKE_CXX_FLAGS=-g1 -DGYRO_SANITIZE=ON \
   >"$build/configure.log" 2>&1 || { cat "$build/configure.log" >&2; exit 1; }
 echo "run-sanitized: building (-j$jobs; log $build/build.log)"
 if ! cmake --build "$build" -j"$jobs" >"$build/build.log" 2>&1; then

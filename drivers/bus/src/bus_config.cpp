@@ -99,7 +99,9 @@ const params::Table<LoopConfig>& loop_table() {
     params::Table<LoopConfig> t("loop", "the period both processes keep (read by the runner and the emulator)");
     t.text("mode", &LoopConfig::mode, {"lockstep", "realtime"},
            "lockstep: device time advances as frames are answered (deterministic); realtime: paced on CLOCK_MONOTONIC");
-    t.real("control_rate_Hz", &LoopConfig::control_rate_Hz, "Hz", params::positive(),
+    // At most 100 MHz: far above any rate a plant integrator or a front end runs at, and
+    // it keeps every count derived from it (record samples, truth windows) finite.
+    t.real("control_rate_Hz", &LoopConfig::control_rate_Hz, "Hz", params::positive_at_most(1e8),
            "device periods per device second: one sample and one drive frame each");
     t.real("time_scale", &LoopConfig::time_scale, "1", params::positive(),
            "realtime: device seconds per wall second");

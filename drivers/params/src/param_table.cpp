@@ -310,7 +310,9 @@ bool Limits::contains(double v) const {
 std::string Limits::text() const {
   std::string s;
   const bool has_lo = std::isfinite(lo), has_hi = std::isfinite(hi);
-  if (has_lo && has_hi) s = int_text(lo) + " .. " + int_text(hi);
+  if (has_lo && has_hi && (lo_open || hi_open))
+    s = (lo_open ? "> " : ">= ") + int_text(lo) + " and " + (hi_open ? "< " : "<= ") + int_text(hi);
+  else if (has_lo && has_hi) s = int_text(lo) + " .. " + int_text(hi);
   else if (has_lo) s = (lo_open ? "> " : ">= ") + int_text(lo);
   else if (has_hi) s = (hi_open ? "< " : "<= ") + int_text(hi);
   else s = infinite ? "any" : "finite";

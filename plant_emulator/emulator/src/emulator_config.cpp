@@ -54,6 +54,13 @@ EmulatorConfig read_emulator_config(const params::Document& doc) {
   if (!(std::abs(o.x0_m) < 0.5 * d_m))
     throw ConfigError(doc.where("emulator", "x0_m") + ": emulator.x0_m: must be below half the gap d = " +
                       std::to_string(d_m) + " m");
+  // The emulator's true-angle window holds one mechanical period of samples: bound it, so
+  // a slow device at a fast rate is refused here rather than exhausting memory.
+  const double per_period = o.control_rate_Hz * 2 * 3.141592653589793 / c.model.device.omega_n();
+  if (!(per_period <= 1e7))
+    throw ConfigError(doc.where("loop", "control_rate_Hz") + ": loop.control_rate_Hz: " +
+                      std::to_string(o.control_rate_Hz) + " Hz gives " + std::to_string(per_period) +
+                      " samples per mechanical period of the device (at most 1e7)");
   if (c.bus.transport == "udp" && o.node >= c.bus.udp_ports.size())
     throw ConfigError(doc.where("emulator", "node") + ": emulator.node: must index bus.udp_ports (" +
                       std::to_string(c.bus.udp_ports.size()) + " ports, got " + std::to_string(o.node) + ")");

@@ -63,6 +63,8 @@ inline Limits any() { return {}; }
 inline Limits positive() { return {0, std::numeric_limits<double>::infinity(), true, false, false}; }
 inline Limits nonneg() { return {0, std::numeric_limits<double>::infinity(), false, false, false}; }
 inline Limits between(double lo, double hi) { return {lo, hi, false, false, false}; }
+// (0, hi]: a rate or size that must be positive and that later code turns into a count.
+inline Limits positive_at_most(double hi) { return {0, hi, true, false, false}; }
 inline Limits positive_or_inf() {
   Limits l = positive();
   l.infinite = true;
