@@ -201,14 +201,14 @@ set_tests_properties(cli_latency_frontend_period PROPERTIES LABELS cli TIMEOUT 6
 # under a 1 %/10 s drift of h with and without the re-trim.  The checks are the
 # command's; its defaults are the targets (front end: angle error at 1 s <= 0.1 %, max
 # |phi - truth| after 10 ms <= 0.2 deg; drift: u_Q's 2theta part at the end, re-trim /
-# none <= 0.2), and the front end does not meet the first two yet (0.107 % and 0.228 deg
-# on this seed, docs/results.md).  So this test holds the measured figures as regression
-# bounds (0.15 %, 0.3 deg), with the drift at its target; the sample mode's max
-# |phi - truth| is printed, counted with --strict-sample.
+# none <= 0.2).  On this seed the front end meets the angle target (0.081 %) but not the
+# max |phi - truth| one (0.279 deg, at the tick after the 1 % step; docs/results.md), so
+# this test holds that one at a regression bound (0.3 deg) and the rest at their targets;
+# the sample mode's max |phi - truth| is printed, counted with --strict-sample.
 add_test(NAME accuracy_frontend_vs_sample COMMAND ${EXPECT} --timeout 170
          --stdout "front end: operated to the end in OPERATE" --stdout "ok +drift: u_Q's 2theta part"
          --stdout "accuracy: PASS"
-         -- $<TARGET_FILE:gyro-hil> accuracy --max-angle-err-pct 0.15 --max-truth-err-deg 0.3
+         -- $<TARGET_FILE:gyro-hil> accuracy --max-truth-err-deg 0.3
             --out ${CMAKE_CURRENT_BINARY_DIR}/accuracy)
 set_tests_properties(accuracy_frontend_vs_sample PROPERTIES LABELS accuracy TIMEOUT 180)
 # Reliability: libFuzzer targets and the sanitized re-run of the unit and process

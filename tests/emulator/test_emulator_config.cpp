@@ -88,9 +88,13 @@ TEST(EmulatorConfig, ErrorsNameTheFileLineAndField) {
             std::string::npos)
       << config_error("[loop]\ncontrol_rate_Hz = 1e300\n");
   // A slow device at a fast rate: its mechanical period would hold too many samples.
-  EXPECT_NE(config_error("[device]\nm_kg = 1e3\n[loop]\ncontrol_rate_Hz = 1e8\n").find("samples per mechanical period"),
+  EXPECT_NE(config_error("[device]\nm_kg = 4\n").find("emu.toml: loop.control_rate_Hz: 200000.000000 Hz gives"),
             std::string::npos)
-      << config_error("[device]\nm_kg = 1e3\n[loop]\ncontrol_rate_Hz = 1e8\n");
+      << config_error("[device]\nm_kg = 4\n");  // fuzz_config found it (f_n 0.1 Hz)
+  EXPECT_NE(config_error("[device]\nm_kg = 4\n[loop]\nlink = \"frontend\"\ncontrol_rate_Hz = 1000\n")
+                .find("frontend.inner_rate_Hz: 200000.000000 Hz gives"),
+            std::string::npos)
+      << config_error("[device]\nm_kg = 4\n[loop]\nlink = \"frontend\"\ncontrol_rate_Hz = 1000\n");
   EXPECT_NE(config_error("[emulator]\nnoise_m = nan\n").find("emulator.noise_m"), std::string::npos);
   EXPECT_NE(config_error("[loop]\ntime_scale = 0\n").find("loop.time_scale"),
             std::string::npos);

@@ -263,6 +263,36 @@ TEST(FrontEndBoard, TrueAngleHasNoRipple) {
   EXPECT_GT(worst_rotating, 1e-4);
 }
 
+// The truth on a device with a frequency split (0.1 %, free, no rotation): eq. (4) on one
+// state ripples twice a cycle, which a tick-rate reading turns into frame-to-frame noise;
+// the period mean does not.  The pattern's own turn (1500 deg/s here, towards the ellipse
+// of the beat) is smooth, so the third difference from tick to tick is the ripple.
+TEST(FrontEndBoard, TrueAngleIsThePeriodMeanOnAMismatchedDevice) {
+  FrontEndBoardConfig c = device(0.001, 30, 1e-7, 30 + 22.5);
+  c.device.set_Q(1e4);
+  FrontEndBoard b(c);
+  std::vector<double> avg, inst;
+  PatternAngleTracker unwrap;
+  for (int i = 0; i < 42; ++i) {
+    b.tick();
+    const double phi4 = unwrap.update(b.true_orbit().phi_rad);
+    if (i < 2) continue;
+    avg.push_back(b.true_pattern_angle_rad());
+    inst.push_back(phi4);
+  }
+  auto rms_third_difference = [](const std::vector<double>& v) {
+    double s = 0;
+    for (std::size_t k = 3; k < v.size(); ++k) s += std::pow(v[k] - 3 * v[k - 1] + 3 * v[k - 2] - v[k - 3], 2);
+    return std::sqrt(s / static_cast<double>(v.size() - 3));
+  };
+  const double d3_avg = rms_third_difference(avg), d3_inst = rms_third_difference(inst);
+  std::printf("tick-to-tick third difference: period mean %.2e deg, eq. (4) on one state %.2e deg\n",
+              rad2deg(d3_avg), rad2deg(d3_inst));
+  EXPECT_GT(d3_inst, 10 * d3_avg);
+  // Both follow the same pattern: the mean is not an offset or a lag of its own.
+  EXPECT_LT(std::abs(rad2deg(avg.back() - inst.back())), 0.05);
+}
+
 // E = a^2 + q^2 and Q = 2 a q for elliptical patterns either way round, against the
 // plant's orbit (no noise, 0 V: the orbit is exact).
 TEST(FrontEndBoard, EnergyAndQuadratureMatchTheOrbit) {
@@ -345,6 +375,35 @@ TEST(FrontEndBoard, QuadratureLoopNullsQWithOnePercentMismatch) {
     EXPECT_EQ(sum_uQ > 0, theta0 < 30);
     EXPECT_NEAR(sum_uQ / sum_want, 1.0, 0.1);
   }
+}
+
+// An isotropic device at Q = 1e4 under 1000 deg/s with the energy loop holding the
+// amplitude: the pattern must turn with the case (angular gain 1).  Without the drive's
+// lead, the energy loop's force, aimed along the pattern of one period ago, drags the
+// pattern with the case: the gain is short by about theta_dot D omega / (2 Q).
+TEST(FrontEndBoard, DriveLeadKeepsTheAngularGainAtOne) {
+  double shortfall[2] = {0, 0};
+  for (int lead = 0; lead < 2; ++lead) {
+    FrontEndBoardConfig c = device(0, 0, 1e-7, 0);
+    c.device.set_Q(1e4);
+    c.noise_m = 0;
+    c.rotation = RotationProfile::constant(deg2rad(1000));
+    c.drive_lead = lead == 1;
+    FrontEndBoard b(c);
+    run_loops(b, 3, 1e-7, 50, 500);
+    double th0 = 0, ideal0 = 0;
+    for (int i = 0; i < 440; ++i) {
+      b.tick();
+      if (i == 40) {
+        th0 = b.true_pattern_angle_rad();
+        ideal0 = b.ideal_angle_rad();
+      }
+    }
+    shortfall[lead] = 1 - (b.true_pattern_angle_rad() - th0) / (b.ideal_angle_rad() - ideal0);
+  }
+  std::printf("angular gain short of 1 over 0.2 s: %.2e without the lead, %.2e with it\n", shortfall[0], shortfall[1]);
+  EXPECT_GT(shortfall[0], 2e-4);
+  EXPECT_LT(std::abs(shortfall[1]), 0.25 * shortfall[0]);
 }
 
 // Trimmed to h/kn = 1e-3 at 30 deg, under 300 rad/s: with the quadrature loop (500 Hz) the

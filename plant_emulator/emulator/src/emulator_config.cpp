@@ -54,13 +54,20 @@ EmulatorConfig read_emulator_config(const params::Document& doc) {
   if (!(std::abs(o.x0_m) < 0.5 * d_m))
     throw ConfigError(doc.where("emulator", "x0_m") + ": emulator.x0_m: must be below half the gap d = " +
                       std::to_string(d_m) + " m");
-  // The emulator's true-angle window holds one mechanical period of samples: bound it, so
-  // a slow device at a fast rate is refused here rather than exhausting memory.
-  const double per_period = o.control_rate_Hz * 2 * 3.141592653589793 / c.model.device.omega_n();
-  if (!(per_period <= 1e7))
-    throw ConfigError(doc.where("loop", "control_rate_Hz") + ": loop.control_rate_Hz: " +
-                      std::to_string(o.control_rate_Hz) + " Hz gives " + std::to_string(per_period) +
-                      " samples per mechanical period of the device (at most 1e7)");
+  // The true-angle windows hold a mechanical period of samples (gyro::AveragedPattern, at
+  // most 1e6): bound it, so a slow device at a fast rate is refused here, by name, rather
+  // than by the window's constructor.  The sample mode's window runs at the loop's rate,
+  // the front end's at its inner rate.
+  const double period_s = 2 * 3.141592653589793 / c.model.device.omega_n();
+  auto window_rule = [&](const char* table, const char* key, double rate_Hz) {
+    const double per_period = rate_Hz * period_s;
+    if (!(per_period <= 1e6))
+      throw ConfigError(doc.where(table, key) + ": " + table + "." + key + ": " + std::to_string(rate_Hz) +
+                        " Hz gives " + std::to_string(per_period) +
+                        " samples per mechanical period of the device (at most 1e6)");
+  };
+  window_rule("loop", "control_rate_Hz", o.control_rate_Hz);
+  if (o.frontend) window_rule("frontend", "inner_rate_Hz", c.frontend.inner_rate_Hz);
   if (c.bus.transport == "udp" && o.node >= c.bus.udp_ports.size())
     throw ConfigError(doc.where("emulator", "node") + ": emulator.node: must index bus.udp_ports (" +
                       std::to_string(c.bus.udp_ports.size()) + " ports, got " + std::to_string(o.node) + ")");

@@ -75,7 +75,11 @@ FrontEndBoard::FrontEndBoard(const FrontEndBoardConfig& cfg)
   const double centre = cfg.pll_centre_Hz > 0 ? cfg.pll_centre_Hz : dev_.natural_frequency_Hz();
   require(demod_.set_pll(centre, cfg.pll_bandwidth_Hz),
           "PLL: centre within [pll_min_centre_Hz, inner_rate/8], bandwidth in (0, centre/20]");
-  truth_angle_.reset(true_orbit().phi_rad);
+  // Periods up to 1.5 of the device's nominal one (a trim lowers the frequency by < 10 %).
+  const double per_period = cfg.inner_rate_Hz / dev_.natural_frequency_Hz();
+  truth_window_ = AveragedPattern(static_cast<std::size_t>(std::ceil(0.75 * per_period)), dt_s_);
+  truth_omega_rad_s_ = omega_eff_rad_s();
+  truth_value_rad_ = truth_angle_.update(true_orbit().phi_rad);
 }
 
 std::uint64_t FrontEndBoard::device_time_ns() const {
@@ -85,10 +89,12 @@ std::uint64_t FrontEndBoard::device_time_ns() const {
 Telemetry FrontEndBoard::tick() {
   demod_.start_tick();
   tick_clipped_ = tick_pull_in_ = tick_E_sat_ = tick_Q_sat_ = false;
+  truth_omega_rad_s_ = omega_eff_rad_s();  // the DC voltages change between ticks only
   for (int i = 0; i < inner_per_tick_; ++i) inner_sample();
   demod_.finish_tick();
   ++stats_.ticks;
-  truth_angle_.update(true_orbit().phi_rad);
+  update_lead();
+  update_truth();
   const Telemetry t = current_telemetry();
   refused_pending_ = false;  // shown for one tick
   return t;
@@ -130,6 +136,8 @@ void FrontEndBoard::inner_sample() {
   advance_plant();
   ++k_;
   ++stats_.inner_samples;
+  const double W = Omega_rad_s();  // the window holds the inertial velocity (true_orbit)
+  truth_window_.push(u_.head<2>(), Eigen::Vector2d(u_[2] - W * u_[1], u_[3] + W * u_[0]), truth_omega_rad_s_);
   const Eigen::Vector2d q = read_out();
   const Averaged& a = demod_.update(q.x(), q.y());
   next_voltages(q, a);
@@ -200,6 +208,11 @@ Eigen::Vector2d FrontEndBoard::loop_feedback(const Averaged& a) {
   if (cn * a.Cx_m + sn * a.Cy_m < 0) {  // the PLL locked at pi: n along (Cx, Cy)
     cn = -cn;
     sn = -sn;
+  }
+  {  // the direction's lead over the averages' delay (see the header)
+    const double c = cn * lead_cos_ - sn * lead_sin_, s = sn * lead_cos_ + cn * lead_sin_;
+    cn = c;
+    sn = s;
   }
   if (a_ref_m_ > 0) {
     u_E_ = energy_.update(a_ref_m_ - std::sqrt(E), dt_s_, cfg_.u_E_limit_V);
@@ -354,6 +367,57 @@ double FrontEndBoard::omega_eff_rad_s() const {
 // for an isotropic linear device that ellipse is fixed in inertial space, so eq. (4) on it
 // has no twice-per-cycle ripple (on the rotating-frame velocity it has one of about
 // Omega/omega rad).
+// Once a tick, in Run: theta of the tick's averages into an alpha-beta tracker (poles
+// near 20 Hz at 2 kHz ticks), and n's turn for the next tick, theta_dot times the
+// averages' delay.  Outside Run, or without a pattern, no lead.  Real-time safe.
+void FrontEndBoard::update_lead() {
+  const Averaged& a = demod_.tick_averaged();
+  const double r = std::hypot(a.R_m2, a.S_m2);
+  if (!cfg_.drive_lead || mode_ != Mode::Run || !demod_.has_signal() || !(r > 0)) {
+    lead_started_ = false;
+    lead_rate_rad_s_ = 0;
+    lead_cos_ = 1;
+    lead_sin_ = 0;
+    return;
+  }
+  const double theta = 0.5 * std::atan2(a.S_m2, a.R_m2), tick_s = inner_per_tick_ * dt_s_;
+  if (!lead_started_) {
+    lead_theta_ = theta;
+    lead_rate_rad_s_ = 0;
+    lead_started_ = true;
+  } else {
+    constexpr double kAlpha = 0.12, kBeta = 0.0075;
+    const double predicted = lead_theta_ + lead_rate_rad_s_ * tick_s;
+    const double e = std::remainder(theta - predicted, kPi);  // theta is defined mod pi
+    lead_theta_ = predicted + kAlpha * e;
+    lead_rate_rad_s_ += kBeta * e / tick_s;
+  }
+  const double turn = lead_rate_rad_s_ * demod_.delay_s();
+  lead_cos_ = std::cos(turn);
+  lead_sin_ = std::sin(turn);
+}
+
+// Once a tick: the window's angle at its centre, carried to the tick's end over the delay
+// (~80 us) by the case's turn, -int Omega dt (exact kinematics, also across a step of
+// Omega), plus the pattern's own turn against inertial space at its rate between the
+// last two ticks (a fresh mismatch turns it by up to 1500 deg/s: 0.12 deg over the delay).
+// Before the window is full, eq. (4) on the state.
+void FrontEndBoard::update_truth() {
+  if (!truth_window_.ready()) {
+    truth_value_rad_ = truth_angle_.update(true_orbit().phi_rad);
+    return;
+  }
+  truth_window_.evaluate(truth_omega_rad_s_);
+  const double centre = truth_angle_.update(truth_window_.phi_rad());
+  const double delay_s = static_cast<double>(truth_window_.delay_samples()) * dt_s_;
+  const double t = device_time_s(), ideal_centre = rot_.ideal_angle(t - delay_s);
+  const double own = centre - ideal_centre;  // the pattern against inertial space
+  const double own_rate = truth_have_prev_ ? (own - truth_prev_own_rad_) / (inner_per_tick_ * dt_s_) : 0.0;
+  truth_prev_own_rad_ = own;
+  truth_have_prev_ = true;
+  truth_value_rad_ = centre + (rot_.ideal_angle(t) - ideal_centre) + own_rate * delay_s;
+}
+
 Orbit FrontEndBoard::true_orbit() const {
   const double W = Omega_rad_s();
   State w = u_;

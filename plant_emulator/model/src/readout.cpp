@@ -40,15 +40,25 @@ void AveragedPattern::reset() {
 }
 
 void AveragedPattern::update(const Eigen::Vector2d& q, const Eigen::Vector2d& v, double w) {
+  push(q, v, w);
+  evaluate(w);
+}
+
+void AveragedPattern::push(const Eigen::Vector2d& q, const Eigen::Vector2d& v, double w) {
   if (ring_.empty()) return;
   const bool ok = w > 0 && std::isfinite(w);
   const Eigen::Vector2d r = ok ? Eigen::Vector2d(v / w) : Eigen::Vector2d::Zero();
   ring_[head_] = {q.x() * q.x() + r.x() * r.x(), q.y() * q.y() + r.y() * r.y(), q.x() * q.y() + r.x() * r.y(),
                   q.x() * v.y() - q.y() * v.x()};
+  head_ = head_ + 1 == ring_.size() ? 0 : head_ + 1;
+  if (filled_ < ring_.size()) ++filled_;
+}
+
+void AveragedPattern::evaluate(double w) {
+  if (ring_.empty() || filled_ == 0) return;
+  const bool ok = w > 0 && std::isfinite(w);
   const std::size_t n = ring_.size(), c = n / 2;
-  const std::size_t newest = head_;
-  head_ = head_ + 1 == n ? 0 : head_ + 1;
-  if (filled_ < n) ++filled_;
+  const std::size_t newest = head_ == 0 ? n - 1 : head_ - 1;
   // Whole samples |j| <= m about the centre, the two at m + 1 weighted e: 2m + 1 + 2e = L.
   const double L = std::clamp(ok ? 2 * kPi / (w * dt_) : 1.0, 1.0, static_cast<double>(2 * c));
   const auto m = static_cast<std::size_t>(std::floor(0.5 * (L - 1)));

@@ -41,6 +41,14 @@
 //    by up to 13 deg, and its part across, in phase with the velocity, precesses the
 //    pattern: 12 deg in the 60 ms the energy loop takes to grow it from 10 nm under
 //    1000 deg/s, 0.5 deg shaped.
+//  The direction's lead: theta from the averages is theta of n samples ago (the two
+//  averages' delay), and while the case turns, the pattern in the device frame has moved
+//  on by theta_dot D since.  A drive along the old direction then has a part across the
+//  pattern in phase with the velocity: the energy loop's force, which balances the
+//  damping, drags the pattern with the case, a scale-factor error of about
+//  theta_dot D omega / (2 Q) (measured: 0.049 % of the angle at Q = 1e4, 0.011 % at 1e5).
+//  So n is turned by theta_dot D, theta_dot from an alpha-beta tracker on each tick's
+//  theta (about 20 Hz; its rate's lag on the 10 Hz, 200 deg/s sine leaves < 10 % of it).
 //  The loops' integrals run only in Run with electrodes driven; they are reset by their
 //  command and on entering Run.
 //
@@ -97,6 +105,9 @@ struct FrontEndBoardConfig {
   double pll_bandwidth_Hz = 200;
   double pll_min_centre_Hz = 1000;  // lowest centre SetPll accepts (sizes the average)
   DemodOptions demod;
+  // Turn the drive's direction by theta_dot times the averages' delay (see "The
+  // direction's lead" above).  Off only to measure what it removes.
+  bool drive_lead = true;
   double u_E_limit_V = 1.0;            // energy loop's effort clamp
   double u_Q_limit_V_per_m = 1e7;      // quadrature loop's effort clamp (1 V at 0.1 um)
   double max_record_s = 0.2;           // longest capture record (reserved at start)
@@ -166,12 +177,19 @@ class FrontEndBoard {
   void record_consumed();
 
   // --- truth and the device (emulator only; not real-time) -----------------------------
-  // The pattern angle of the plant's state, unwrapped (updated at each tick's end).
-  double true_pattern_angle_rad() const { return truth_angle_.value(); }
+  // The pattern angle of the plant's state at the tick's end, unwrapped.  It is the
+  // principal axis of the orbit averaged over one carrier period (AveragedPattern, with
+  // the inertial velocity), not eq. (4) on one state: eq. (4) is exact only for a free
+  // isotropic oscillator, and on a device with a frequency split or the loops' forces it
+  // carries a twice-per-cycle ripple that a tick-rate reading turns into noise (0.05 deg
+  // after a 1 % mismatch).  The window is centred delay samples (~80 us) before the
+  // tick's end; the angle is carried forward over that delay by the case's turn and the
+  // pattern's own turn (update_truth).
+  double true_pattern_angle_rad() const { return truth_value_rad_; }
   double ideal_angle_rad() const { return rot_.ideal_angle(device_time_s()); }  // -int Omega dt
   double Omega_rad_s() const { return rot_.profile().rate(device_time_s()); }
   double amplitude_m() const;     // semi-major axis of the plant's orbit
-  Orbit true_orbit() const;       // the orbit behind both (see true_pattern_angle_rad)
+  Orbit true_orbit() const;       // the orbit now, eq. (4) on the state (with its ripple)
   double device_time_s() const { return static_cast<double>(k_) / cfg_.inner_rate_Hz; }
   std::uint64_t device_time_ns() const;
   bool add_perturbation(double delta_h_rel, double delta_alpha_rad);
@@ -200,6 +218,8 @@ class FrontEndBoard {
     double update(double error, double dt_s, double limit);
   };
   void inner_sample();
+  void update_truth();  // the tick-end truth (true_pattern_angle_rad)
+  void update_lead();   // the drive direction's lead for the next tick
   void advance_plant();
   Eigen::Vector2d read_out();
   void next_voltages(const Eigen::Vector2d& q_m, const Averaged& a);
@@ -232,13 +252,20 @@ class FrontEndBoard {
   bool quad_on_ = false;
   PiLoop energy_, quad_;
   double u_E_ = 0, u_Q_ = 0;
+  // the direction's lead: the tick-rate tracker of theta and the turn it gives n
+  double lead_theta_ = 0, lead_rate_rad_s_ = 0, lead_cos_ = 1, lead_sin_ = 0;
+  bool lead_started_ = false;
   // capture deflection
   double defl_V_ = 0, defl_axis_rad_ = 0;
   // per-tick flags
   bool refused_pending_ = false, tick_clipped_ = false, tick_pull_in_ = false;
   bool tick_E_sat_ = false, tick_Q_sat_ = false;
   bool at_stop_ = false;
-  PatternAngleTracker truth_angle_;
+  PatternAngleTracker truth_angle_;     // the window's centre angle, unwrapped
+  AveragedPattern truth_window_;        // the plant's orbit over one period (update_truth)
+  double truth_omega_rad_s_ = 0;        // omega_eff at the tick's start
+  double truth_value_rad_ = 0, truth_prev_own_rad_ = 0;  // own: the angle + int Omega dt
+  bool truth_have_prev_ = false;
   std::mt19937_64 rng_;
   std::normal_distribution<double> normal_{0.0, 1.0};
   BoardStats stats_;

@@ -46,6 +46,11 @@ class AveragedPattern {
   // One sample: deflection, inertial velocity, and the carrier frequency (the period in
   // samples clamped to [1, 2 delay_samples]).
   void update(const Eigen::Vector2d& q_m, const Eigen::Vector2d& v_m_per_s, double omega_rad_per_s);
+  // update() in two halves, for a caller that needs the angle less often than it has
+  // samples (the front-end board: 100 samples a tick, one angle): push() stores one
+  // sample, evaluate() forms the window about the centre at omega.
+  void push(const Eigen::Vector2d& q_m, const Eigen::Vector2d& v_m_per_s, double omega_rad_per_s);
+  void evaluate(double omega_rad_per_s);
   bool ready() const { return filled_ >= ring_.size(); }  // a whole window about the centre
   std::size_t delay_samples() const { return ring_.size() / 2; }
   double phi_rad() const { return phi_rad_; }  // in (-pi/2, pi/2], at the centre
