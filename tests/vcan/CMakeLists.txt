@@ -43,6 +43,6 @@ set(GYRO_VCAN_CHECKS
 add_test(NAME vcan_tier
   COMMAND ${CMAKE_COMMAND} -E env "GYRO_VCAN_IFACES=vcan0 vcan1:16" GYRO_VCAN_TIMEOUT=900
           ${GYRO_RUN_IN_VM} ${GYRO_VCAN_OUT} -- ${GYRO_VCAN_TIER} ${GYRO_VCAN_CHECKS})
-# COST: the longest test starts first, so its VM overlaps the rest instead of running alone
-# at the end (a clean tree has no cost data of its own).
-set_tests_properties(vcan_tier PROPERTIES LABELS vcan TIMEOUT 1000 SKIP_RETURN_CODE 77 COST 100000)
+# No COST: started first, its VM (one core of plain emulation) overlapped the rest and
+# took 408 s instead of 260 s, for a total of 417 s against 403 s when it runs last.
+set_tests_properties(vcan_tier PROPERTIES LABELS vcan TIMEOUT 1000 SKIP_RETURN_CODE 77)
