@@ -14,7 +14,7 @@
 #
 # Runs `ctest -L 'unit|process' -LE 'vcan|latency|bench|fuzz|sanitize'`: not the vcan VM
 # tier, the latency and benchmark runs (timing, not correctness) nor the fuzz/sanitize
-# tests themselves.  -O1 -DNDEBUG with -g1: -O1 is what ASan's authors recommend, and it
+# tests themselves; and of the hidden-effect analyses one noise seed each (see below).  -O1 -DNDEBUG with -g1: -O1 is what ASan's authors recommend, and it
 # compiles in about 60 % of -O3's time, which keeps .ci/run inside its budget; -g1 gives
 # file:line in the reports.
 set -euo pipefail
@@ -58,7 +58,11 @@ built=$(date +%s)
 echo "run-sanitized: built in $((built - start)) s"
 
 rc=0
-ctest --test-dir "$build" -L 'unit|process' -LE 'vcan|latency|bench|fuzz|sanitize' \
+# One noise seed of each hidden-effect case (the _x1 instances) and one bus analysis:
+# the other seeds run the same code on other numbers, and under the sanitizers they cost
+# 570 s of CPU (40 % of this run) for no new paths.
+skip='HiddenEffect\.IsNamedAndRecovered/.*_[1-6][23]$|^analyze_bus_(anisodamping|cubic_drift)$'
+ctest --test-dir "$build" -L 'unit|process' -LE 'vcan|latency|bench|fuzz|sanitize' -E "$skip" \
   --output-on-failure -j"$jobs" "${extra[@]}" || rc=$?
 echo "run-sanitized: tests in $(( $(date +%s) - built )) s, total $(( $(date +%s) - start )) s"
 exit $rc
