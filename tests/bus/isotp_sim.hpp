@@ -14,6 +14,18 @@ namespace gyro::bus::test {
 class FaultShim {
  public:
   enum class Fault { None, Drop, Reorder, Duplicate, FlipPci, FlipData };
+  // For test names: "Drop", "FlipPci", ...
+  static const char* name(Fault f) {
+    switch (f) {
+      case Fault::None: return "None";
+      case Fault::Drop: return "Drop";
+      case Fault::Reorder: return "Reorder";
+      case Fault::Duplicate: return "Duplicate";
+      case Fault::FlipPci: return "FlipPci";
+      case Fault::FlipData: return "FlipData";
+    }
+    return "Unknown";
+  }
 
   void set(Fault f, int cf_number) {
     fault_ = f;

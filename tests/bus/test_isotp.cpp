@@ -76,7 +76,8 @@ TEST_P(DriversIsoTpRoundTrip, MessageArrivesWhole) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Lengths, DriversIsoTpRoundTrip,
-                         ::testing::Values(1, 7, 8, 62, 63, 4095, 4096, 32000, 65535));
+                         ::testing::Values(1, 7, 8, 62, 63, 4095, 4096, 32000, 65535),
+                         [](const auto& info) { return std::to_string(info.param) + "_bytes"; });
 
 TEST(DriversIsoTp, FrameFormsAndPadding) {
   IsoTpSender tx(sender_cfg());
@@ -248,7 +249,11 @@ INSTANTIATE_TEST_SUITE_P(
         BrokenCase{FaultShim::Fault::FlipPci, 5, IsoTpRxError::BadPci, IsoTpRxError::WrongSequence},
         // The last CF (32) lost or unreadable: nothing more comes, N_Cr runs out.
         BrokenCase{FaultShim::Fault::Drop, 32, IsoTpRxError::Timeout, IsoTpRxError::None},
-        BrokenCase{FaultShim::Fault::FlipPci, 32, IsoTpRxError::BadPci, IsoTpRxError::Timeout}));
+        BrokenCase{FaultShim::Fault::FlipPci, 32, IsoTpRxError::BadPci, IsoTpRxError::Timeout}),
+    // "Drop_CF5", "FlipPci_CF32", ...: the fault and the consecutive frame it hits.
+    [](const auto& info) {
+      return std::string(FaultShim::name(info.param.fault)) + "_CF" + std::to_string(info.param.cf);
+    });
 
 TEST(DriversIsoTp, ErrorNames) {
   EXPECT_EQ(to_string(IsoTpRxError::WrongSequence), "wrong sequence number");

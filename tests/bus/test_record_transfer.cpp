@@ -243,7 +243,8 @@ INSTANTIATE_TEST_SUITE_P(
                   "record 3: block 7 of 17 missing after 3 requests (not received; last link "
                   "error: wrong sequence number)"},
         FaultCase{FaultShim::Fault::FlipData,
-                  "record 3: block 7 of 17 missing after 3 requests (CRC mismatch)"}));
+                  "record 3: block 7 of 17 missing after 3 requests (CRC mismatch)"}),
+    [](const auto& info) { return std::string(FaultShim::name(info.param.fault)); });
 
 TEST(DriversRecordTransfer, WrongRecordIdIsIgnored) {
   const Record r = make_record(600);
