@@ -6,6 +6,7 @@
 #include <string>
 
 #include "emulator_harness.hpp"
+#include "gyro/emulator/free_run.hpp"
 
 using namespace gyro;
 using namespace gyro::emu;
@@ -119,6 +120,42 @@ TEST(EmulatorConfig, ErrorsNameTheFileLineAndField) {
   } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("cannot open"), std::string::npos);
   }
+}
+
+// [emulator]'s read-out chain keys, their ranges, and what they do to a record: the
+// same free vibration with the chain on reads x + ox and g (y cos s + x sin s) + oy.
+TEST(EmulatorConfig, ReadoutChainKeysShapeTheRecord) {
+  const auto c = parse_emulator_config(
+      "[emulator]\nreadout_offset_x_m = 3e-9\nreadout_offset_y_m = -2e-9\npickoff_gain_y = 1.1\n"
+      "pickoff_skew_deg = 5\n",
+      "emu.toml");
+  const ReadoutChain rc = c.emulator.readout_chain();
+  EXPECT_DOUBLE_EQ(rc.offset_x_m, 3e-9);
+  EXPECT_DOUBLE_EQ(rc.offset_y_m, -2e-9);
+  EXPECT_DOUBLE_EQ(rc.gain_y, 1.1);
+  EXPECT_NEAR(rc.skew_rad, deg2rad(5), 1e-15);
+  EXPECT_NE(config_error("[emulator]\npickoff_gain_y = 0\n").find("emulator.pickoff_gain_y"), std::string::npos);
+  EXPECT_NE(config_error("[emulator]\npickoff_skew_deg = 60\n").find("emulator.pickoff_skew_deg"), std::string::npos);
+  EXPECT_NE(config_error("[emulator]\nreadout_offset_y_m = 1e-6\n").find("below a tenth of the gap"),
+            std::string::npos)
+      << config_error("[emulator]\nreadout_offset_y_m = 1e-6\n");
+
+  EmulatorConfig plain = parse_emulator_config("[emulator]\nx0_m = 1e-7\nnoise_m = 0\n[device]\nalpha_deg = 30\n", "a");
+  EmulatorConfig chained = plain;
+  chained.emulator.readout_offset_x_m = 3e-9;
+  chained.emulator.readout_offset_y_m = -2e-9;
+  chained.emulator.pickoff_gain_y = 1.1;
+  chained.emulator.pickoff_skew_deg = 5;
+  const auto a = run_free_vibration(plain, 2e-3), b = run_free_vibration(chained, 2e-3);
+  ASSERT_EQ(a.x_m.size(), b.x_m.size());
+  double worst = 0, moved = 0;
+  for (std::size_t k = 0; k < a.x_m.size(); ++k) {
+    const Eigen::Vector2d want = chained.emulator.readout_chain().apply({a.x_m[k], a.y_m[k]});
+    worst = std::max(worst, std::hypot(b.x_m[k] - want.x(), b.y_m[k] - want.y()));
+    moved = std::max(moved, std::hypot(b.x_m[k] - a.x_m[k], b.y_m[k] - a.y_m[k]));
+  }
+  EXPECT_LT(worst, 5e-13);  // the capacitances' quantum (1e-6 fF): 0.16 pm here
+  EXPECT_GT(moved, 5e-9);   // and the chain did something
 }
 
 TEST(EmulatorConfig, TheDemoConfigurationIsThePapersDevice) {

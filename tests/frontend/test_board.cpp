@@ -457,6 +457,39 @@ double holding_V(const DeviceParams& p, double x0) {
 // sample mode: settle 0.5 ms, ramp 3 ms, hold 0.5 ms, record 20 ms at 200 kHz.  The
 // record identifies h and alpha as the sample mode does (tests/runner/test_runner: within
 // 0.05 % and 0.05 deg).
+// The read-out chain on the board: the capture's zeroing over the settle (the device at
+// rest) takes the offsets out and reports them in the header; the record is then the
+// same motion through the pick-off, x and g (y cos s + x sin s).
+TEST(FrontEndBoard, ReadoutChainShowsInTheCaptureRecord) {
+  std::vector<float> rec[2];
+  RecordHeader hdr[2];
+  const ReadoutChain chain{3e-9, -2e-9, 1.1, deg2rad(5)};
+  for (int k = 0; k < 2; ++k) {
+    FrontEndBoardConfig c = device(0.01, 30);
+    c.device.set_Q(1e4);
+    c.noise_m = 0;
+    if (k == 1) c.readout = chain;
+    FrontEndBoard b(c);
+    ASSERT_TRUE(b.set_mode(Mode::Hold));
+    ASSERT_TRUE(b.set_capture_timing(0.5e-3, 3e-3, 0.5e-3));
+    ASSERT_TRUE(b.start_capture(3, holding_V(c.device, 1e-7), deg2rad(20), 5e-3));
+    for (int i = 0; i < 100 && !b.record_ready(); ++i) b.tick();
+    ASSERT_TRUE(b.record_ready());
+    rec[k] = b.record_xy();
+    hdr[k] = b.record_header();
+  }
+  EXPECT_NEAR(hdr[1].zero_x_m - hdr[0].zero_x_m, 3e-9, 1e-13);
+  EXPECT_NEAR(hdr[1].zero_y_m - hdr[0].zero_y_m, -2e-9, 1e-13);
+  ASSERT_EQ(rec[0].size(), rec[1].size());
+  double worst = 0;
+  for (std::size_t k = 0; k + 1 < rec[0].size(); k += 2) {
+    const double x = rec[0][k], y = rec[0][k + 1];
+    const double want_y = 1.1 * (y * std::cos(deg2rad(5)) + x * std::sin(deg2rad(5)));
+    worst = std::max({worst, std::abs(rec[1][k] - x), std::abs(rec[1][k + 1] - want_y)});
+  }
+  EXPECT_LT(worst, 5e-13);  // the capacitances' quantum (1e-6 fF): 0.15 pm here
+}
+
 TEST(FrontEndBoard, CaptureRecordIdentifiesTheDevice) {
   FrontEndBoardConfig c = device(0.10, 10);
   c.device.set_Q(1e4);

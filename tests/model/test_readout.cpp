@@ -72,3 +72,17 @@ TEST(Readout, AveragedPatternOfATurningLineRefersToTheWindowCentre) {
   EXPECT_THROW(AveragedPattern(0, dt), std::invalid_argument);
   EXPECT_THROW(AveragedPattern(21, 0.0), std::invalid_argument);
 }
+
+// The read-out chain: the identity by default; offsets add; the y pick-off is
+// g (y cos s + x sin s).
+TEST(Readout, ReadoutChainMapsTheDeflection) {
+  const Eigen::Vector2d q(1e-7, -4e-8);
+  ReadoutChain none;
+  EXPECT_TRUE(none.identity());
+  EXPECT_EQ(none.apply(q), q);
+  ReadoutChain c{3e-9, -2e-9, 1.1, deg2rad(5)};
+  EXPECT_FALSE(c.identity());
+  const Eigen::Vector2d m = c.apply(q);
+  EXPECT_DOUBLE_EQ(m.x(), 1e-7 + 3e-9);
+  EXPECT_NEAR(m.y(), 1.1 * (-4e-8 * std::cos(deg2rad(5)) + 1e-7 * std::sin(deg2rad(5))) - 2e-9, 1e-22);
+}

@@ -33,7 +33,8 @@ Emulator::Emulator(const EmulatorConfig& cfg)
       dev_(cfg.model.device),
       rot_(cfg.model.rotation),
       noise_rng_(cfg.emulator.seed),
-      outbox_(cfg.emulator.seed ^ 0x9E3779B97F4A7C15ULL) {
+      outbox_(cfg.emulator.seed ^ 0x9E3779B97F4A7C15ULL),
+      readout_(cfg.emulator.readout_chain()) {
   const EmulatorOptions& o = cfg_.emulator;
   require(std::isfinite(o.control_rate_Hz) && o.control_rate_Hz > 0, "control_rate_Hz must be > 0");
   require(std::isfinite(o.time_scale) && o.time_scale > 0, "time_scale must be > 0");
@@ -43,6 +44,9 @@ Emulator::Emulator(const EmulatorConfig& cfg)
   require(std::isfinite(o.capacitance_quantum_fF) && o.capacitance_quantum_fF >= 0,
           "capacitance_quantum_fF must be >= 0");
   require(std::isfinite(o.resend_s) && o.resend_s > 0, "resend_s must be > 0");
+  require(std::isfinite(o.readout_offset_x_m) && std::isfinite(o.readout_offset_y_m) && o.pickoff_gain_y > 0 &&
+              std::isfinite(o.pickoff_gain_y) && std::abs(o.pickoff_skew_deg) <= 45,
+          "the read-out chain needs finite offsets, a gain > 0 and |skew| <= 45 deg");
   require(std::isfinite(o.x0_m) && std::abs(o.x0_m) < dev_.el.d_m, "x0_m must be inside the gap");
   // Clamped below 2^64: a finite but huge deadline (1e300 s) is "never", not UB (fuzz_config).
   deadline_periods_ = static_cast<std::uint64_t>(
@@ -110,7 +114,7 @@ std::uint16_t Emulator::status_bits(double wall_s) const {
 void Emulator::produce_sample() {
   const ElectrodeGeometry& el = plant_->params().el;
   const double sigma = cfg_.emulator.noise_m;
-  Eigen::Vector2d q = u_.head<2>();
+  Eigen::Vector2d q = readout_.apply(u_.head<2>());  // the chain first, then the C/V noise
   if (sigma > 0) q += sigma * Eigen::Vector2d(normal_(noise_rng_), normal_(noise_rng_));
   std::uint16_t bits = at_stop_ ? kSamplePullIn : 0;
   bool clipped = false;

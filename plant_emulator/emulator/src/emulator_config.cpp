@@ -1,10 +1,15 @@
 #include "gyro/emulator/emulator_config.hpp"
 
 #include <cmath>
+#include <string>
 
 namespace gyro::emu {
 
 const char* to_string(Mode m) { return m == Mode::Lockstep ? "lockstep" : "realtime"; }
+
+ReadoutChain EmulatorOptions::readout_chain() const {
+  return {readout_offset_x_m, readout_offset_y_m, pickoff_gain_y, pickoff_skew_deg * 3.141592653589793 / 180};
+}
 
 const params::Table<EmulatorOptions>& emulator_table() {
   static const auto t = [] {
@@ -13,6 +18,13 @@ const params::Table<EmulatorOptions>& emulator_table() {
     t.real("noise_m", &O::noise_m, "m", params::nonneg(), "rms position-equivalent read-out noise on x and y");
     t.real("capacitance_quantum_fF", &O::capacitance_quantum_fF, "fF", params::nonneg(),
            "read-out quantisation (0: none beyond the wire LSB)");
+    t.real("readout_offset_x_m", &O::readout_offset_x_m, "m", params::any(),
+           "read-out chain: a constant offset on x (position-equivalent; below a tenth of the gap)");
+    t.real("readout_offset_y_m", &O::readout_offset_y_m, "m", params::any(), "... and on y");
+    t.real("pickoff_gain_y", &O::pickoff_gain_y, "1", params::between(0.5, 2.0),
+           "read-out chain: the y pick-off's gain over x's, y_m = g (y cos s + x sin s)");
+    t.real("pickoff_skew_deg", &O::pickoff_skew_deg, "deg", params::between(-45, 45),
+           "read-out chain: the y pick-off's axis turned towards x by s");
     t.real("deadline_s", &O::deadline_s, "s", params::positive(),
            "wall seconds without a valid drive before the electrodes go to 0 V (status bit 0x0004)");
     t.real("voltage_limit_V", &O::voltage_limit_V, "V", params::positive(), "|V| applied to any electrode");
@@ -54,6 +66,12 @@ EmulatorConfig read_emulator_config(const params::Document& doc) {
   if (!(std::abs(o.x0_m) < 0.5 * d_m))
     throw ConfigError(doc.where("emulator", "x0_m") + ": emulator.x0_m: must be below half the gap d = " +
                       std::to_string(d_m) + " m");
+  for (const char* key : {"readout_offset_x_m", "readout_offset_y_m"}) {
+    const double v = std::string(key) == "readout_offset_x_m" ? o.readout_offset_x_m : o.readout_offset_y_m;
+    if (!(std::abs(v) < 0.1 * d_m))
+      throw ConfigError(doc.where("emulator", key) + ": emulator." + key + ": must be below a tenth of the gap d = " +
+                        std::to_string(d_m) + " m");
+  }
   // The true-angle windows hold a mechanical period of samples (gyro::AveragedPattern, at
   // most 1e6): bound it, so a slow device at a fast rate is refused here, by name, rather
   // than by the window's constructor.  The sample mode's window runs at the loop's rate,

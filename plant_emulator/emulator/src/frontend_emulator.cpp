@@ -56,6 +56,7 @@ fe::FrontEndBoardConfig board_config(const EmulatorConfig& cfg) {
   b.inner_rate_Hz = cfg.frontend.inner_rate_Hz;
   b.loop_rate_Hz = cfg.frontend.loop_rate_Hz;
   b.noise_m = cfg.emulator.noise_m;
+  b.readout = cfg.emulator.readout_chain();
   b.capacitance_quantum_fF = cfg.emulator.capacitance_quantum_fF;
   b.voltage_limit_V = cfg.emulator.voltage_limit_V;
   b.seed = cfg.emulator.seed;

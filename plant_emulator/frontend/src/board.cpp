@@ -36,6 +36,9 @@ const FrontEndBoardConfig& checked(const FrontEndBoardConfig& c) {
   require(c.u0.allFinite() && std::abs(c.u0[0]) < c.device.el.d_m && std::abs(c.u0[1]) < c.device.el.d_m,
           "the initial state must be finite and inside the gap");
   require(std::isfinite(c.pll_centre_Hz) && c.pll_centre_Hz >= 0, "pll_centre_Hz must be >= 0");
+  require(std::isfinite(c.readout.offset_x_m) && std::isfinite(c.readout.offset_y_m) &&
+              finite_pos(c.readout.gain_y) && std::abs(c.readout.skew_rad) <= kPi / 4,
+          "the read-out chain needs finite offsets, a gain > 0 and |skew| <= 45 deg");
   return c;
 }
 
@@ -168,7 +171,7 @@ void FrontEndBoard::advance_plant() {
 }
 
 Eigen::Vector2d FrontEndBoard::read_out() {
-  Eigen::Vector2d q = u_.head<2>();
+  Eigen::Vector2d q = cfg_.readout.apply(u_.head<2>());
   if (cfg_.noise_m > 0) q += cfg_.noise_m * Eigen::Vector2d(normal_(rng_), normal_(rng_));
   bool clipped = false;
   std::array<double, 8> C = measured_capacitances_fF(dev_.el, q, cfg_.capacitance_quantum_fF, clipped);

@@ -220,6 +220,7 @@ class Emulator {
   // Frames waiting for their due time, with the injected faults (link_faults.hpp; a ring:
   // a std::deque here allocated and freed a block every few frames).
   FaultyOutbox outbox_;
+  ReadoutChain readout_;  // the read-out chain's offsets and pick-off (emulator options)
   EmulatorStats stats_;
   std::function<void(const std::string&)> log_;
 };

@@ -9,6 +9,7 @@
 
 #include "gyro/bus/bus_config.hpp"
 #include "gyro/model/config.hpp"
+#include "gyro/model/readout.hpp"
 
 namespace gyro::emu {
 
@@ -22,6 +23,11 @@ struct EmulatorOptions {
   double control_rate_Hz = 200000;      // [loop] device periods per device second
   double noise_m = 1e-9;                // rms position-equivalent read-out noise, x and y
   double capacitance_quantum_fF = 1e-6; // read-out quantisation (0: none beyond the wire LSB)
+  // The read-out chain's offsets, the y pick-off's gain over x and its skew (gyro::ReadoutChain),
+  // applied to the deflection before the noise and the capacitances.
+  double readout_offset_x_m = 0, readout_offset_y_m = 0;
+  double pickoff_gain_y = 1, pickoff_skew_deg = 0;
+  ReadoutChain readout_chain() const;
   double time_scale = 1.0;              // [loop] realtime: device seconds per wall second
   double deadline_s = 0.5;              // wall seconds without a valid drive -> safe
   double voltage_limit_V = 20;          // |V| applied to any electrode

@@ -7,7 +7,8 @@
 //  1. the plant advances over [t_k, t_k + T_s] with the electrode voltages held
 //     (ExponentialIntegrator: exact linear part, Lawson RK4 for the rest, one sub-step of
 //     at most 0.35 rad; tests/frontend/test_board checks it against RKF78);
-//  2. the read-out at t_k + T_s: the deflection plus white noise (noise_m rms on x and y),
+//  2. the read-out at t_k + T_s: the deflection through the read-out chain (offsets and
+//     the y pick-off's gain and skew, gyro::ReadoutChain) plus white noise (noise_m rms),
 //     the eight capacitances, quantised to capacitance_quantum_fF, clipped just inside the
 //     gap (status 0x0001), and x, y from deflection_from_capacitances (gyro_model's, the
 //     same read-out as the sample-mode emulator);
@@ -95,6 +96,7 @@ struct FrontEndBoardConfig {
   double inner_rate_Hz = 200e3;  // read-out, demodulation, loops, plant steps
   double loop_rate_Hz = 2e3;     // ticks: one telemetry each
   double noise_m = 1e-9;         // rms position-equivalent read-out noise on x and y
+  ReadoutChain readout;          // offsets and the y pick-off, before the noise (readout.hpp)
   double capacitance_quantum_fF = 1e-6;  // read-out quantisation (0: none)
   double voltage_limit_V = 20;   // |V| on any electrode; DC voltages beyond it are refused
   std::uint64_t seed = 1;        // read-out noise

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <Eigen/Dense>
+#include <cmath>
 #include <cstddef>
 #include <vector>
 
@@ -65,6 +66,24 @@ class AveragedPattern {
   std::vector<Sample> ring_;  // 2 delay + 1 samples, oldest overwritten
   std::size_t head_ = 0, filled_ = 0;
   double phi_rad_ = 0, a_m_ = 0, b_m_ = 0;
+};
+
+// The read-out chain between the deflection and what the electronics report, in
+// position-equivalent terms: a constant offset per channel, and the y pick-off's gain
+// relative to x's with its axis turned by skew towards x:
+//   x_m = x + offset_x,   y_m = gain_y (y cos skew + x sin skew) + offset_y.
+// The identity by default.  What a bench's C/V stage and pick-off electrodes add to the
+// mechanics (the discrepancy analysis names these as readout_offset and pickoff_mismatch).
+// Pure, real-time safe.
+struct ReadoutChain {
+  double offset_x_m = 0, offset_y_m = 0;
+  double gain_y = 1;     // y channel gain over x (> 0)
+  double skew_rad = 0;   // the y pick-off's axis turned towards x
+  bool identity() const { return offset_x_m == 0 && offset_y_m == 0 && gain_y == 1 && skew_rad == 0; }
+  Eigen::Vector2d apply(const Eigen::Vector2d& q_m) const {
+    return {q_m.x() + offset_x_m,
+            gain_y * (q_m.y() * std::cos(skew_rad) + q_m.x() * std::sin(skew_rad)) + offset_y_m};
+  }
 };
 
 // Unwraps phi (defined mod pi) into a continuous angle across calls.
