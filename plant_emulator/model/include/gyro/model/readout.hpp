@@ -81,6 +81,7 @@ struct ReadoutChain {
   double skew_rad = 0;   // the y pick-off's axis turned towards x
   bool identity() const { return offset_x_m == 0 && offset_y_m == 0 && gain_y == 1 && skew_rad == 0; }
   Eigen::Vector2d apply(const Eigen::Vector2d& q_m) const {
+    if (identity()) return q_m;  // the default: no trigonometry at 200 kHz
     return {q_m.x() + offset_x_m,
             gain_y * (q_m.y() * std::cos(skew_rad) + q_m.x() * std::sin(skew_rad)) + offset_y_m};
   }
