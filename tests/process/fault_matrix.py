@@ -587,8 +587,11 @@ def case_duplicate_reorder(check, rig):
         n_dup += 1
         rig.raw(0x120, rig.sample_log[-150], to=(0,))      # an old one, late (reordered)
         n_old += 1
-        p = bytearray(rig.last_sample)                      # a valid frame numbered ahead
-        struct.pack_into("<H", p, 0, (struct.unpack_from("<H", p, 0)[0] + 1000) & 0xFFFF)
+        # A valid frame numbered a quarter of the counter ahead.  It was +1000 once:
+        # under load this script's newest sample can lag the runner by more than that
+        # (50 ms of lockstep), and the frame then counted stale, not ahead (62 of 75).
+        p = bytearray(rig.last_sample)
+        struct.pack_into("<H", p, 0, (struct.unpack_from("<H", p, 0)[0] + 0x4000) & 0xFFFF)
         rig.raw(0x120, seal(p), to=(0,))
         n_ahead += 1
     print(f"injected {n_dup} duplicates, {n_old} old (reordered), {n_ahead} ahead")
