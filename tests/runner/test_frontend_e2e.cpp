@@ -22,16 +22,6 @@ using bus::RunState;
 
 namespace {
 
-RotationProfile rotation() {
-  RotationProfile r = RotationProfile::constant(deg2rad(1000));
-  RotationTerm s;
-  s.kind = RotationTerm::Kind::Sine;
-  s.a = deg2rad(200);
-  s.f = 10;
-  r.add(s);
-  return r;
-}
-
 struct E2e {
   bus::MemoryBus mb{3};
   emu::EmulatorConfig ecfg;
@@ -47,7 +37,7 @@ struct E2e {
   E2e() {
     ecfg.model.device = paper_device(0.10, 10);
     ecfg.model.device.set_Q(1e4);
-    ecfg.model.rotation = rotation();
+    ecfg.model.rotation = RotationProfile::realistic();
     ecfg.emulator.frontend = true;
     ecfg.emulator.noise_m = 1e-9;
     ecfg.emulator.truth_every = 20;  // 100 Hz, as the bus budget counts it

@@ -23,18 +23,6 @@ using namespace gyro;
 
 namespace {
 
-// 1000 deg/s + 200 deg/s sin(2 pi 10 Hz t): a realistic rate, slow enough that a frequency
-// split's drag on the pattern does not average out.
-RotationProfile realistic_rotation() {
-  RotationProfile r = RotationProfile::constant(deg2rad(1000));
-  RotationTerm s;
-  s.kind = RotationTerm::Kind::Sine;
-  s.a = deg2rad(200);
-  s.f = 10;
-  r.add(s);
-  return r;
-}
-
 struct AngleFrame {
   double t_s, phi_rad;
   std::uint64_t device_time_ns;
@@ -192,7 +180,7 @@ AngleRun run_angle_case(const RotationProfile& rot, double operate_s = 0.1) {
 // by sample) and the drag of the pattern by the quadrature loop's late skew force are
 // what this catches.
 TEST(OperateAngle, EveryFrameFollowsTheDeviceUnderARealisticRateAndThePerturbation) {
-  const AngleRun r = run_angle_case(realistic_rotation());
+  const AngleRun r = run_angle_case(RotationProfile::realistic());
   EXPECT_NEAR(r.truth0_deg, 0.0, 0.5) << "the truth restarts from the principal value at rest";
   EXPECT_GE(r.frames_after_10ms, 85u);
   EXPECT_EQ(r.with_truth_frame, r.frames_after_10ms) << "angle and truth frames share device times";

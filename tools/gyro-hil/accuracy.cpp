@@ -26,23 +26,11 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// 1000 deg/s plus 200 deg/s sin(2 pi 10 Hz t): a realistic rate whose sine does not let a
-// frequency split's drag average out over the run.
-RotationProfile realistic_profile() {
-  RotationProfile r = RotationProfile::constant(deg2rad(1000));
-  RotationTerm s;
-  s.kind = RotationTerm::Kind::Sine;
-  s.a = deg2rad(200);
-  s.f = 10;
-  r.add(s);
-  return r;
-}
-
 AccuracySetup setup(const AccuracyOptions& o, bool frontend, const std::vector<std::string>& more = {}) {
   std::vector<std::string> sets = o.sets;
   sets.insert(sets.end(), more.begin(), more.end());
   AccuracySetup s = accuracy_setup(o.cfg_path, sets, frontend);
-  if (o.profile == "realistic") s.emu.model.rotation = realistic_profile();
+  if (o.profile == "realistic") s.emu.model.rotation = RotationProfile::realistic();
   return s;
 }
 

@@ -93,6 +93,20 @@ void finish(const FaultCode fault, const RunnerResults& res, AccuracyResult& r, 
   r.wall_s = wall_since(t0);
 }
 
+// Either loop (FeLoop, SampleLoop): StartCalibration, then rounds until the comparison has
+// its end, a fault, t_max device seconds, or limit_wall_s of wall time (checked every
+// check_every rounds); then the result's common part.
+template <class Loop>
+void run_to_end(Loop& L, double t_max_s, std::uint64_t check_every, double limit_wall_s, Clock::time_point t_start) {
+  L.run.command(bus::CommandCode::StartCalibration);
+  std::uint64_t rounds = 0;
+  while (!L.cmp.ended && L.run.fault() == FaultCode::None && L.t_dev() < t_max_s) {
+    L.step();
+    if (++rounds % check_every == 0 && wall_since(t_start) > limit_wall_s) break;
+  }
+  finish(L.run.fault(), L.run.results(), L.result, L.traffic, L.cmp, t_start);
+}
+
 // ---- front-end mode ---------------------------------------------------------------------
 
 bus::IsoTpConfig record_channel_config(const RunnerConfig& rc, const bus::BusConfig& bc) {
@@ -220,14 +234,8 @@ AccuracyResult run_frontend_accuracy(const AccuracySetup& s, const AccuracyCase&
   auto L = std::make_unique<FeLoop>(s, c);
   AccuracyResult& r = L->result;
   r.mode = "frontend";
-  L->run.command(bus::CommandCode::StartCalibration);
-  const double t_max = 30 + c.operate_s + c.drift_to_s;  // device seconds: calibration takes about 1
-  std::uint64_t rounds = 0;
-  while (!L->cmp.ended && L->run.fault() == FaultCode::None && L->t_dev() < t_max) {
-    L->step();
-    if (++rounds % 4096 == 0 && wall_since(t_start) > c.limit_wall_s) break;
-  }
-  finish(L->run.fault(), L->run.results(), r, L->traffic, L->cmp, t_start);
+  // device seconds: calibration takes about 1
+  run_to_end(*L, 30 + c.operate_s + c.drift_to_s, 4096, c.limit_wall_s, t_start);
   r.retrims = L->run.frontend().retrims;
   if (c.drift_h_rel_per_s != 0 && L->cmp.t0 >= 0) {
     const double G = mean_force_per_volt(s.runner.nominal.el, L->run.frontend().trim_now.v);
@@ -337,14 +345,7 @@ AccuracyResult run_sample_accuracy(const AccuracySetup& s, const AccuracyCase& c
   auto L = std::make_unique<SampleLoop>(s, c);
   AccuracyResult& r = L->result;
   r.mode = "sample";
-  L->run.command(bus::CommandCode::StartCalibration);
-  const double t_max = 2 + c.operate_s;  // device seconds: calibration takes about 0.04
-  std::uint64_t rounds = 0;
-  while (!L->cmp.ended && L->run.fault() == FaultCode::None && L->t_dev() < t_max) {
-    L->step();
-    if (++rounds % 65536 == 0 && wall_since(t_start) > c.limit_wall_s) break;
-  }
-  finish(L->run.fault(), L->run.results(), r, L->traffic, L->cmp, t_start);
+  run_to_end(*L, 2 + c.operate_s, 65536, c.limit_wall_s, t_start);  // calibration: about 0.04 s
   return r;
 }
 

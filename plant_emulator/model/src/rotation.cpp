@@ -16,6 +16,16 @@ RotationProfile RotationProfile::constant(double rate) {
   return p;
 }
 
+RotationProfile RotationProfile::realistic() {
+  RotationProfile p = constant(deg2rad(1000));
+  RotationTerm s;
+  s.kind = RotationTerm::Kind::Sine;
+  s.a = deg2rad(200);
+  s.f = 10;
+  p.add(s);
+  return p;
+}
+
 RotationProfile& RotationProfile::add(const RotationTerm& t) {
   auto bad = [](const char* f) { throw std::invalid_argument(std::string("rotation.") + f); };
   if (!std::isfinite(t.a)) bad("rate: must be finite");

@@ -23,6 +23,10 @@ class RotationProfile {
  public:
   RotationProfile() = default;
   static RotationProfile constant(double rate_rad_per_s);
+  // 1000 deg/s plus 200 deg/s sin(2 pi 10 Hz t): the realistic profile of the accuracy
+  // runs (`gyro-hil accuracy`), slow enough that a frequency split's drag on the pattern
+  // does not average out over a run.
+  static RotationProfile realistic();
 
   RotationProfile& add(const RotationTerm& term);  // throws on invalid term
   const std::vector<RotationTerm>& terms() const { return terms_; }
