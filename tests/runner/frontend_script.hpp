@@ -294,6 +294,18 @@ struct FeBench {
     for (int i = 0; i < max_steps && run->state() != s; ++i) step();
     return run->state() == s;
   }
+  // The re-trim's scene: calibrate into OPERATE, 20 ms under 1000 deg/s, then a 1 % mismatch
+  // at 30 deg appears (the scripted effort is what a loop would need).  False: no OPERATE.
+  bool operate_then_perturb() {
+    step(5);
+    run->command(bus::CommandCode::StartCalibration);
+    if (!run_until(RunState::Operate, 80000)) return false;
+    fe->rate_rad_s = deg2rad(1000);
+    step(200);
+    fe->truth.perturb_h_N_per_m = 0.01 * truth.kn_N_per_m;
+    fe->truth.perturb_alpha_rad = deg2rad(30);
+    return true;
+  }
 };
 
 }  // namespace gyro::test

@@ -187,14 +187,7 @@ TEST(FrontEndRunner, ARepeatedTelemetryIsAnsweredAgain) {
 
 TEST(FrontEndRunner, RetrimMovesAPersistingMismatchIntoTheTrim) {
   FeBench b;
-  b.step(5);
-  b.run->command(bus::CommandCode::StartCalibration);
-  ASSERT_TRUE(b.run_until(RunState::Operate, 80000)) << b.run->results().fault_reason;
-  b.fe->rate_rad_s = deg2rad(1000);
-  b.step(200);
-  // A 1 % mismatch at 30 deg appears; the scripted effort is what a loop would need.
-  b.fe->truth.perturb_h_N_per_m = 0.01 * b.truth.kn_N_per_m;
-  b.fe->truth.perturb_alpha_rad = deg2rad(30);
+  ASSERT_TRUE(b.operate_then_perturb()) << b.run->results().fault_reason;
   const std::size_t dcs_before = b.fe->dcs.size();
   double first = 0, last = 0;
   for (int k = 0; k < 2000; ++k) {  // 1 s
@@ -235,13 +228,7 @@ TEST(FrontEndRunner, RetrimRateZeroMeansNoRetrim) {
   FeBench b;
   b.cfg.frontend.retrim_rate_Hz = 0;
   b.build();
-  b.step(5);
-  b.run->command(bus::CommandCode::StartCalibration);
-  ASSERT_TRUE(b.run_until(RunState::Operate, 80000)) << b.run->results().fault_reason;
-  b.fe->rate_rad_s = deg2rad(1000);
-  b.step(200);
-  b.fe->truth.perturb_h_N_per_m = 0.01 * b.truth.kn_N_per_m;
-  b.fe->truth.perturb_alpha_rad = deg2rad(30);
+  ASSERT_TRUE(b.operate_then_perturb()) << b.run->results().fault_reason;
   const std::size_t dcs_before = b.fe->dcs.size();
   b.step(2000);
   EXPECT_EQ(b.fe->dcs.size(), dcs_before);
