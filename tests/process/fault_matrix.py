@@ -205,35 +205,46 @@ class Rig:
         5 drop burst n."""
         self.cmd("InjectFault", kind, (a0, a1, a2), to=(1,))
 
+    recv_bytes = 256  # one UDP datagram: sample mode's frames are small
+
     def pump(self, seconds, until=None):
         end = time.time() + seconds
         while True:
             try:
-                d = self.me.recv(256)
+                d = self.me.recv(self.recv_bytes)
             except socket.timeout:
                 d = None
             now = time.time()
             if d:
                 for can_id, data in frames(d):
-                    if can_id == 0x110:
-                        self.drives.append((now, self.state, data))
-                    elif can_id == 0x120 and len(data) == 48:
-                        self.last_sample = data
-                        self.sample_log.append(data)
-                        if len(self.sample_log) > 4096:
-                            del self.sample_log[:2048]
-                        self.samples.append((now, struct.unpack_from("<H", data, 0)[0],
-                                             struct.unpack_from("<H", data, 10)[0]))
-                    elif can_id == 0x200 and len(data) == 32 and crc16(data[:30]) == struct.unpack_from("<H", data, 30)[0]:
-                        st = STATES.get(data[1], data[1])
-                        self.fault = struct.unpack_from("<H", data, 2)[0]
-                        if st != self.state:
-                            self.states.append((now, st))
-                        self.state = st
+                    self.on_frame(now, can_id, data)
             if until is not None and until():
                 return True
             if now >= end:
                 return until() if until is not None else True
+
+    def on_frame(self, now, can_id, data):
+        """Sample mode's frames: drives, samples, then the runner's Status."""
+        if can_id == 0x110:
+            self.drives.append((now, self.state, data))
+        elif can_id == 0x120 and len(data) == 48:
+            self.last_sample = data
+            self.sample_log.append(data)
+            if len(self.sample_log) > 4096:
+                del self.sample_log[:2048]
+            self.samples.append((now, struct.unpack_from("<H", data, 0)[0],
+                                 struct.unpack_from("<H", data, 10)[0]))
+        else:
+            self.on_status(now, can_id, data)
+
+    def on_status(self, now, can_id, data):
+        """The runner's Status frame (0x200): its state and fault code."""
+        if can_id == 0x200 and len(data) == 32 and crc_ok(data):
+            st = STATES.get(data[1], data[1])
+            self.fault = struct.unpack_from("<H", data, 2)[0]
+            if st != self.state:
+                self.states.append((now, st))
+            self.state = st
 
     def wait_state(self, s, seconds=30):
         return self.pump(seconds, lambda: self.state == s)
@@ -906,6 +917,8 @@ def crc_ok(p):
 class FeRig(Rig):
     """Rig in front-end mode: telemetry, FeCommands, DcVoltages and AngleRates seen."""
 
+    recv_bytes = 512  # FeTelemetry and DcVoltages are 48-byte FD frames
+
     def __init__(self, build, src, work, runner=None, emulator=None, extra_sets=()):
         super().__init__(build, src, work, runner, emulator, extra_sets=["loop.link=frontend", *extra_sets])
         self.tms = []        # (time, seq, status bits, mode)
@@ -928,28 +941,8 @@ class FeRig(Rig):
             self.answers += 1
         elif can_id in (ISOTP_DATA, ISOTP_FC):
             self.isotp += 1
-        elif can_id == 0x200 and len(data) == 32 and crc_ok(data):
-            st = STATES.get(data[1], data[1])
-            self.fault = struct.unpack_from("<H", data, 2)[0]
-            if st != self.state:
-                self.states.append((now, st))
-            self.state = st
-
-    def pump(self, seconds, until=None):
-        end = time.time() + seconds
-        while True:
-            try:
-                d = self.me.recv(512)
-            except socket.timeout:
-                d = None
-            now = time.time()
-            if d:
-                for can_id, data in frames(d):
-                    self.on_frame(now, can_id, data)
-            if until is not None and until():
-                return True
-            if now >= end:
-                return until() if until is not None else True
+        else:
+            self.on_status(now, can_id, data)
 
     def start(self):
         """The board first, then the runner: the runner sends its calibration bias once
