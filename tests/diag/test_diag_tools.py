@@ -478,11 +478,14 @@ STUB_CANSEND = """#!/bin/sh
 printf '%s\\n' "$*" >>"$STUB_OUT/cansend.args"
 case "$2" in 060##1??07*) touch "$STUB_OUT/requested" ;; esac
 """
-# isotprecv: prints the blocks of $STUB_BLOCKS, then, once a RequestBlocks was sent,
-# those of $STUB_BLOCKS2, then waits to be ended (as isotprecv -l does).
+# isotprecv: prints the blocks of $STUB_BLOCKS (and, with $STUB_TAIL1, a line that
+# arrives in two parts 1.5 s apart: longer than capture.py's 1 s wait for a block), then,
+# once a RequestBlocks was sent, those of $STUB_BLOCKS2, then waits to be ended (as
+# isotprecv -l does).
 STUB_ISOTPRECV = """#!/bin/sh
 printf '%s\\n' "$*" >>"$STUB_OUT/isotprecv.args"
 cat "$STUB_BLOCKS"
+if [ -n "$STUB_TAIL1" ]; then cat "$STUB_TAIL1"; sleep 1.5; cat "$STUB_TAIL2"; fi
 i=0
 while [ $i -lt 100 ]; do
     if [ -e "$STUB_OUT/requested" ]; then cat "$STUB_BLOCKS2"; break; fi
@@ -677,6 +680,26 @@ class TestScripts(unittest.TestCase):
                 for a in self.args_of("cansend")]
         self.assertEqual([c["code"] for c in sent], ["StartCapture", "RequestBlocks"])
         self.assertEqual((sent[1]["arg_u8"], sent[1]["arg0"], sent[1]["arg1"]), (9, 2.0, 1.0))
+        self.assertTrue(os.path.exists(out))
+
+    def test_capture_joins_a_block_split_across_a_wait(self):
+        # A block's line half delivered when the wait for it ends: capture.py asks for it
+        # again, and the rest of the line that comes next completes it (it is not parsed
+        # alone as a block: "tag 0x.., not 'R'", as a slow front end once showed).
+        samples = [(1e-9 * k, 2e-9 * k) for k in range(10)]
+        blocks = record_blocks(6, samples)
+        last = blocks[-1]
+        env = self.capture_env(blocks[:-1])
+        tails = []
+        for name, text in (("tail1", last[:len(last) // 2]), ("tail2", last[len(last) // 2:] + "\n")):
+            tails.append(os.path.join(self.tmp.name, name))
+            with open(tails[-1], "w") as f:
+                f.write(text)
+        env.update(STUB_TAIL1=tails[0], STUB_TAIL2=tails[1])
+        out = os.path.join(self.tmp.name, "rec.csv")
+        r = self.capture(env, "vcan0", "6", out)
+        self.assertNotIn("dropped a block", r.stderr)
+        self.assertIn("10 samples at 200000 Hz in 4 blocks", r.stderr)
         self.assertTrue(os.path.exists(out))
 
     def test_capture_fails_naming_the_missing_blocks(self):

@@ -78,12 +78,22 @@ TEST(DiscrepancyModel, MatchesThePlantWithEveryExtension) {
 // ------------------------------------------------------ hidden effects ----------
 // A record of the emulator with effects drawn from seeded ranges: 100 ms at 200 kHz,
 // released from 0.1 um, 0.2-0.7 nm read-out noise, h/kn 0.3-3 % at 5-40 deg, Q per case.
+// What the record shows beyond the effects:
+enum class Scene {
+  Plain,      // a free ring-down, no rotation
+  Rotating,   // a constant rate of 100-300 rad/s, h/kn 0.05-0.5 % (a trimmed device: an
+              // untrimmed 3 % split at these rates locks the pattern to a stiffness axis)
+  Static,     // released along a stiffness axis, no rotation: one mode, the axis stays put
+  Parasitic,  // plus a decaying parasitic mode outside the library (see draw)
+};
 struct HiddenCase {
   std::string name;
   std::vector<Extension> effects;
   std::uint64_t seed;
   double Q_lo, Q_hi;  // where the effect shows: decay-borne effects need a ring-down that decays
   double strength = 1;  // scales the effects' ranges below
+  Scene scene = Scene::Plain;
+  std::vector<Extension> hidden_only = {};  // hidden, but not for the record to tell (Static)
 };
 
 constexpr double kRecordSeconds = 0.1;
@@ -93,6 +103,7 @@ void PrintTo(const HiddenCase& c, std::ostream* os) { *os << c.name; }
 struct Drawn {
   emu::EmulatorConfig cfg;
   MeasuredRecord rec;
+  double parasitic_Hz = 0;
 };
 
 double uni(std::mt19937_64& g, double a, double b) { return std::uniform_real_distribution<double>(a, b)(g); }
@@ -101,7 +112,9 @@ Drawn draw(const HiddenCase& c) {
   std::mt19937_64 g(c.seed);
   Drawn d;
   auto& dev = d.cfg.model.device;
-  dev = paper_device(uni(g, 0.003, 0.03), uni(g, 5, 40));
+  const bool rotating = c.scene == Scene::Rotating;
+  dev = paper_device(rotating ? uni(g, 0.0005, 0.005) : uni(g, 0.003, 0.03), uni(g, 5, 40));
+  if (c.scene == Scene::Static) dev.alpha_rad = 0;  // released along x, a stiffness axis
   const double Q = uni(g, c.Q_lo, c.Q_hi);
   dev.set_Q(Q);
   const double A = 0.1e-6;
@@ -109,7 +122,11 @@ Drawn draw(const HiddenCase& c) {
   d.cfg.emulator.noise_m = uni(g, 0.2e-9, 0.7e-9);
   d.cfg.emulator.seed = g();
   d.cfg.emulator.control_rate_Hz = 200e3;
-  for (Extension e : c.effects) {
+  std::vector<Extension> all = c.effects;
+  all.insert(all.end(), c.hidden_only.begin(), c.hidden_only.end());
+  const auto sign = [&] { return g() % 2 ? 1.0 : -1.0; };
+  auto& ro = d.cfg.emulator;
+  for (Extension e : all) {
     switch (e) {
       case Extension::Anisodamping: {
         const double lbar = dev.omega_n() / Q, r = std::min(0.9, c.strength * uni(g, 0.4, 0.8));
@@ -130,13 +147,37 @@ Drawn draw(const HiddenCase& c) {
       case Extension::NonlinearDamping:
         dev.mu_per_m2 = c.strength * uni(g, 2.0, 4.0) / (A * A);
         break;
+      case Extension::ReadoutOffset:
+        // From about the noise (a board trims its C/V offset to that) to 5 % of the amplitude.
+        ro.readout_offset_x_m = sign() * uni(g, 0.5e-9, 5e-9);
+        ro.readout_offset_y_m = sign() * uni(g, 0.5e-9, 5e-9);
+        break;
+      case Extension::PickoffMismatch:
+        // Gain 2-10 % off (electrode gap and C/V gain tolerances), axis 0.5-3 deg
+        // (lithographic alignment of the pick-off electrodes).
+        ro.pickoff_gain_y = 1 + sign() * uni(g, 0.02, 0.10);
+        ro.pickoff_skew_deg = sign() * uni(g, 0.5, 3.0);
+        break;
     }
   }
+  if (rotating) d.cfg.model.rotation = RotationProfile::constant(uni(g, 100, 300));
   const auto run = emu::run_free_vibration(d.cfg, kRecordSeconds);
   d.rec.source = c.name;
   d.rec.t_s = run.t_s;
   d.rec.x_m = run.x_m;
   d.rec.y_m = run.y_m;
+  if (rotating) d.rec.omega_rad_per_s = run.omega_rad_per_s;
+  if (c.scene == Scene::Parasitic) {
+    // A parasitic mode coupling into the pick-offs (a rocking or out-of-plane mode at
+    // 1.3-1.7 f_n, 2-5 nm, decaying in 20-50 ms): no library effect makes a line there.
+    d.parasitic_Hz = dev.omega_n() / (2 * kPi) * uni(g, 1.3, 1.7);
+    const double a = uni(g, 2e-9, 5e-9), tau = uni(g, 0.02, 0.05), ph = uni(g, 0, 2 * kPi), ky = uni(g, 0.3, 1);
+    for (std::size_t k = 0; k < d.rec.size(); ++k) {
+      const double t = d.rec.t_s[k], e = a * std::exp(-t / tau), w = 2 * kPi * d.parasitic_Hz * t + ph;
+      d.rec.x_m[k] += e * std::cos(w);
+      d.rec.y_m[k] += ky * e * std::sin(w);
+    }
+  }
   return d;
 }
 
@@ -163,8 +204,17 @@ TEST_P(HiddenEffect, IsNamedAndRecovered) {
   std::printf("    gain %.2f; kn %.6g (true %.6g), h/kn %.5f (%.5f), alpha %.3f (%.3f) deg, Q %.1f (%.1f)\n", an.gain,
               p.kn_N_per_m, dev.kn_N_per_m, p.h_N_per_m / p.kn_N_per_m, dev.h_N_per_m / dev.kn_N_per_m,
               rad2deg(p.alpha_rad), rad2deg(dev.alpha_rad), p.Q(dev.m_kg), dev.Q());
-  if (!want.empty()) {
+  // A mechanical effect grows with the record, and the paper's model must predict it at
+  // least twice as badly.  A read-out effect of a few per cent stays of the noise's size
+  // (the rms gain is then bounded by sqrt(1 + (effect / noise)^2)): the held-out part must
+  // be explained to the noise instead.
+  bool mechanical = false;
+  for (Extension e : c.effects) mechanical = mechanical || !is_readout(e);
+  if (mechanical) {
     EXPECT_GE(an.gain, 2.0);
+  } else if (!want.empty()) {
+    EXPECT_GE(an.gain, 1.2);
+    EXPECT_LT(an.chosen.rms_holdout_m, 1.05 * an.unexplained.noise_m);
   }
   if (want.has(Extension::Anisodamping)) {
     // Canonical order of the truth: tau1 <= tau2.
@@ -188,6 +238,46 @@ TEST_P(HiddenEffect, IsNamedAndRecovered) {
     std::printf("    mu %.5g (%.5g)\n", p.mu_per_m2, dev.mu_per_m2);
     EXPECT_NEAR(p.mu_per_m2 / dev.mu_per_m2, 1, 0.15);
   }
+  const auto& ro = d.cfg.emulator;
+  if (want.has(Extension::ReadoutOffset)) {
+    std::printf("    offset x %.4f (%.4f) nm, y %.4f (%.4f) nm\n", 1e9 * p.offset_x_m, 1e9 * ro.readout_offset_x_m,
+                1e9 * p.offset_y_m, 1e9 * ro.readout_offset_y_m);
+    EXPECT_NEAR(p.offset_x_m, ro.readout_offset_x_m, 0.03 * std::abs(ro.readout_offset_x_m) + 0.02e-9);
+    EXPECT_NEAR(p.offset_y_m, ro.readout_offset_y_m, 0.03 * std::abs(ro.readout_offset_y_m) + 0.02e-9);
+  }
+  const Observability* pickoff = nullptr;
+  for (const auto& o : an.observability)
+    if (o.effect == Extension::PickoffMismatch) pickoff = &o;
+  ASSERT_NE(pickoff, nullptr);
+  std::printf("    pickoff_mismatch: %s\n", pickoff->why.c_str());
+  if (want.has(Extension::PickoffMismatch)) {
+    std::printf("    gain_y %.5f (%.5f), skew %.4f (%.4f) deg\n", p.gain_y, ro.pickoff_gain_y, rad2deg(p.skew_rad),
+                ro.pickoff_skew_deg);
+    EXPECT_NEAR(p.gain_y, ro.pickoff_gain_y, 0.003);
+    EXPECT_NEAR(rad2deg(p.skew_rad), ro.pickoff_skew_deg, 0.1);
+    EXPECT_TRUE(pickoff->observable);
+  }
+  if (c.scene == Scene::Static) {
+    EXPECT_FALSE(pickoff->observable) << "the pattern stays put: it cannot tell";
+  }
+  // Nothing a cause would explain is left over, and only the parasitic mode is unexplained.
+  const Unexplained& u = an.unexplained;
+  std::printf("    unexplained: %s\n", u.note.c_str());
+  for (const auto& rj : an.rejected) std::printf("    rejected %s: %s\n", rj.ext.str().c_str(), rj.reason.c_str());
+  if (c.scene == Scene::Parasitic) {
+    EXPECT_TRUE(u.significant);
+    ASSERT_FALSE(u.lines.empty());
+    double nearest = kInf;
+    for (const auto& l : u.lines) nearest = std::min(nearest, std::abs(l.frequency_Hz - d.parasitic_Hz));
+    EXPECT_LT(nearest, 5.0) << "the parasitic mode at " << d.parasitic_Hz << " Hz is not among the lines";
+  } else {
+    EXPECT_FALSE(u.significant);
+  }
+  for (const auto& cand : an.candidates) {
+    if (cand.ext == an.causes) {
+      EXPECT_TRUE(cand.train.physical) << cand.train.bound;
+    }
+  }
 }
 
 std::vector<HiddenCase> hidden_cases() {
@@ -204,6 +294,13 @@ std::vector<HiddenCase> hidden_cases() {
   v.push_back({"aniso_cubic_61", {E::Anisodamping, E::CubicStiffness}, 61, 800, 1500});
   v.push_back({"drift_nldamping_62", {E::StiffnessDrift, E::NonlinearDamping}, 62, 800, 1500});
   v.push_back({"cubic_drift_63", {E::CubicStiffness, E::StiffnessDrift}, 63, 700, 1200, 2});
+  // The read-out chain.
+  three("offset", {E::ReadoutOffset}, 71, 1000, 1e5);
+  for (std::uint64_t s = 81; s < 84; ++s)
+    v.push_back({"pickoff_rotating_" + std::to_string(s), {E::PickoffMismatch}, s, 2000, 2e4, 1, Scene::Rotating});
+  v.push_back({"pickoff_static_91", {}, 91, 2000, 2e4, 1, Scene::Static, {E::PickoffMismatch}});
+  v.push_back({"none_rotating_92", {}, 92, 1000, 1e5, 1, Scene::Rotating});
+  v.push_back({"unexplained_parasitic_93", {}, 93, 2000, 2e4, 1, Scene::Parasitic});
   return v;
 }
 

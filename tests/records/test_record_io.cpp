@@ -43,6 +43,22 @@ TEST(RecordCsv, ReadsMetadataColumnsAndVoltages) {
   ASSERT_EQ(r.warnings.size(), 1u);  // temp ignored, said so
 }
 
+// A front-end capture as tools/diag/capture.sh writes it: unit-suffixed column names and
+// the record header as metadata.
+TEST(RecordCsv, ReadsACaptureAsTheDiagnosticsSaveIt) {
+  const auto r = parse(
+      "# record_id=5\n# samples=2\n# sample_rate_Hz=200000.0\n# release_time_ns=1134500000\n"
+      "# zero_x_m=2.99e-09\n# zero_y_m=-2.01e-09\nt_s,x_m,y_m\n0,1e-7,0\n5e-06,9.5e-08,1e-10\n");
+  ASSERT_EQ(r.size(), 2u);
+  EXPECT_DOUBLE_EQ(r.t_s[1], 5e-6);
+  EXPECT_DOUBLE_EQ(r.x_m[1], 9.5e-8);
+  EXPECT_DOUBLE_EQ(r.y_m[1], 1e-10);
+  EXPECT_TRUE(r.warnings.empty());
+  EXPECT_DOUBLE_EQ(r.meta_number("zero_x_m", 0), 2.99e-9);
+  EXPECT_NE(error_of("# sample_rate_Hz=-3\nt_s,x_m,y_m\n0,0,0\n").find("sample_rate_Hz"), std::string::npos);
+  EXPECT_NE(error_of("t_s,x,y,t\n0,0,0,0\n").find("appears twice"), std::string::npos);
+}
+
 TEST(RecordCsv, RoundTripsExactly) {
   MeasuredRecord r;
   r.source = "x";

@@ -35,6 +35,10 @@ set(GYRO_VCAN_CHECKS
   "demo_frontend_socketcan::bash ${CMAKE_CURRENT_SOURCE_DIR}/demo-frontend-socketcan.sh $<TARGET_FILE:gyro-hil> ${PROJECT_SOURCE_DIR} vcan0"
   # tools/diag scripts (cansend/candump) driving gyro-emulator + gyro-rt started by hand.
   "diag_scripts_live::bash ${CMAKE_CURRENT_SOURCE_DIR}/diag-live.sh $<TARGET_FILE:gyro-emulator> $<TARGET_FILE:gyro-rt> ${PROJECT_SOURCE_DIR} vcan0"
+  # A front-end capture saved by tools/diag/capture.sh (isotprecv) from a board with a
+  # read-out offset: its zero takes the offset.  analyze_frontend_capture (below)
+  # analyses the record on the host.
+  "capture_save::bash ${CMAKE_CURRENT_SOURCE_DIR}/capture-save.sh $<TARGET_FILE:gyro-emulator> ${PROJECT_SOURCE_DIR} vcan0"
   # Fault matrix, the SocketCAN part: a cangen flood from a third node (foreign
   # ID filtered in the kernel, wrong-length frames on our IDs counted), cansend error
   # frames (counted) and bus-off (FAULT code 6, Safe 0 V drives, latched until Rearm).
@@ -46,3 +50,9 @@ add_test(NAME vcan_tier
 # No COST: started first, its VM (one core of plain emulation) overlapped the rest and
 # took 408 s instead of 260 s, for a total of 417 s against 403 s when it runs last.
 set_tests_properties(vcan_tier PROPERTIES LABELS vcan TIMEOUT 1000 SKIP_RETURN_CODE 77)
+# The capture the tier saved, analysed as it is by gyro-analyze (natively: under the VM's
+# emulation the analysis alone takes a minute).
+add_test(NAME analyze_frontend_capture
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/analyze/frontend_capture.py ${PROJECT_BINARY_DIR}
+          ${GYRO_VCAN_OUT} ${CMAKE_CURRENT_BINARY_DIR}/analyze_frontend_capture)
+set_tests_properties(analyze_frontend_capture PROPERTIES LABELS vcan DEPENDS vcan_tier TIMEOUT 300 SKIP_RETURN_CODE 77)

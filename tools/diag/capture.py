@@ -145,6 +145,9 @@ class Capture:
         self.blocks: dict = {}
         self.count = None
         self.bad: list = []
+        # isotprecv's output not yet ended by a newline: a 2 KiB block is a 6 KiB line,
+        # which a slow front end (or a loaded machine) may deliver across a wait's end.
+        self.buf = b""
 
     def send(self, code: str, arg_u8: int, args: tuple) -> None:
         data = gf.encode_fe_command(code, seq=self.seq % 256, arg_u8=arg_u8, args=args)
@@ -178,7 +181,6 @@ def read_lines(proc, cap: Capture, wait_s: float) -> bool:
     """Feeds isotprecv's lines to cap until the record is complete (True) or no line
     came for wait_s (False)."""
     fd = proc.stdout.fileno()
-    buf = b""
     deadline = time.monotonic() + wait_s
     while not cap.complete():
         left = deadline - time.monotonic()
@@ -187,8 +189,8 @@ def read_lines(proc, cap: Capture, wait_s: float) -> bool:
         chunk = os.read(fd, 65536)
         if not chunk:
             return False  # isotprecv ended
-        buf += chunk
-        *lines, buf = buf.split(b"\n")
+        cap.buf += chunk
+        *lines, cap.buf = cap.buf.split(b"\n")
         for ln in lines:
             if ln.strip():
                 cap.take(ln.decode("ascii", "replace").replace(" ", ""))

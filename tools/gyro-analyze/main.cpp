@@ -48,6 +48,14 @@ json params_json(const ModelParams& p, const NominalDevice& dev, ExtensionSet ex
   if (ext.has(Extension::CubicStiffness)) j["k3_N_per_m3"] = p.k3_N_per_m3;
   if (ext.has(Extension::StiffnessDrift)) j["dkn_per_s"] = p.dkn_per_s;
   if (ext.has(Extension::NonlinearDamping)) j["mu_per_m2"] = p.mu_per_m2;
+  if (ext.has(Extension::ReadoutOffset)) {
+    j["offset_x_m"] = p.offset_x_m;
+    j["offset_y_m"] = p.offset_y_m;
+  }
+  if (ext.has(Extension::PickoffMismatch)) {
+    j["gain_y_over_x"] = p.gain_y;
+    j["skew_deg"] = rad2deg(p.skew_rad);
+  }
   return j;
 }
 
@@ -58,7 +66,36 @@ json sigma_json(const ModelParams& s, ExtensionSet ext) {
   if (ext.has(Extension::CubicStiffness)) j["k3_N_per_m3"] = s.k3_N_per_m3;
   if (ext.has(Extension::StiffnessDrift)) j["dkn_per_s"] = s.dkn_per_s;
   if (ext.has(Extension::NonlinearDamping)) j["mu_per_m2"] = s.mu_per_m2;
+  if (ext.has(Extension::ReadoutOffset)) {
+    j["offset_x_m"] = s.offset_x_m;
+    j["offset_y_m"] = s.offset_y_m;
+  }
+  if (ext.has(Extension::PickoffMismatch)) {
+    j["gain_y_over_x"] = s.gain_y;
+    j["skew_deg"] = rad2deg(s.skew_rad);
+  }
   return j;
+}
+
+json unexplained_json(const Unexplained& u) {
+  json lines = json::array();
+  for (const auto& l : u.lines)
+    lines.push_back({{"frequency_Hz", l.frequency_Hz}, {"amplitude_x_m", l.amplitude_x_m}, {"amplitude_y_m", l.amplitude_y_m}});
+  return {{"significant", u.significant}, {"rms_residual_m", u.rms_residual_m}, {"noise_m", u.noise_m},
+          {"rms_excess_m", u.rms_excess_m}, {"lines", lines},
+          {"envelope", {{"t_s", u.envelope_t_s}, {"rms_m", u.envelope_rms_m}}}, {"note", u.note}};
+}
+
+json observability_json(const std::vector<Observability>& v, ExtensionSet causes) {
+  json out = json::array();
+  for (const auto& o : v) {
+    json j = {{"effect", to_string(o.effect)}, {"named", causes.has(o.effect)}, {"observable", o.observable},
+              {"why", o.why}};
+    if (o.effect == Extension::ReadoutOffset) j["sigma"] = {{"offset_x_m", num(o.sigma_a)}, {"offset_y_m", num(o.sigma_b)}};
+    else j["sigma"] = {{"gain_y_over_x", num(o.sigma_a)}, {"skew_deg", num(rad2deg(o.sigma_b))}};
+    out.push_back(j);
+  }
+  return out;
 }
 
 void write_plot_data(const fs::path& dir, const MeasuredRecord& r, const Analysis& an) {
@@ -79,6 +116,12 @@ void write_plot_data(const fs::path& dir, const MeasuredRecord& r, const Analysi
     for (std::size_t k = 0; k < s->t_s.size(); ++k)
       f << name << "," << s->t_s[k] << "," << s->amplitude_m[k] << "," << s->freq_Hz[k] << "," << s->phi_rad[k]
         << "," << s->quadrature_m[k] << "\n";
+  std::ofstream sp(dir / "discrepancy_residual_spectrum.csv");
+  sp << "f_Hz,psd_m2_per_Hz,floor_m2_per_Hz\n";
+  sp.precision(10);
+  const auto& u = an.unexplained;
+  for (std::size_t k = 0; k < u.psd_f_Hz.size(); ++k)
+    sp << u.psd_f_Hz[k] << "," << u.psd_m2_per_Hz[k] << "," << u.floor_m2_per_Hz[k] << "\n";
 }
 
 // gyro-analyze discrepancy's options.
@@ -148,7 +191,7 @@ void print_input(const Input& in, const DiscrepancyOptions& o) {
   const std::string& kind = in.kind;
   const std::string& file = o.file;
   const std::string& cfg_path = o.cfg_path;
-  const double fs_meta = r.meta_number("sample_rate_hz", 0);
+  const double fs_meta = r.meta_number("sample_rate_hz", r.meta_number("sample_rate_Hz", 0));
   std::printf("gyro-analyze discrepancy: %s (%s)\n", file.c_str(), kind.c_str());
   std::printf("  %zu samples over %.4f s at %.0f Hz%s; %s; rate %s\n", r.size(), r.t_s.back() - r.t_s.front(),
               r.mean_rate_Hz(), fs_meta > 0 && std::abs(fs_meta / r.mean_rate_Hz() - 1) > 1e-3 ? " (metadata says otherwise!)" : "",
@@ -159,6 +202,10 @@ void print_input(const Input& in, const DiscrepancyOptions& o) {
                 "%zu periods missing, %zu samples flagged by the device\n",
                 ls.lines, ls.samples, ls.drives, ls.duplicate_samples, ls.undecodable, ls.gaps, ls.flagged);
   for (const auto& w : r.warnings) std::printf("  note: %s\n", w.c_str());
+  if (r.metadata.count("zero_x_m") || r.metadata.count("zero_y_m"))  // a front-end capture (docs/frontend.md §5)
+    std::printf("  note: the front end subtracted its zero (%.4g nm, %.4g nm, averaged over the settle): a read-out "
+                "offset is not in this record\n",
+                1e9 * r.meta_number("zero_x_m", 0), 1e9 * r.meta_number("zero_y_m", 0));
   std::printf("  nominal device: m = %.4g kg, kn = %.4g N/m (f_n = %.1f Hz)%s\n", dev.m_kg, dev.kn_N_per_m,
               std::sqrt(dev.kn_N_per_m / dev.m_kg) / (2 * kPi), cfg_path.empty() ? ", the paper's" : "");
   std::fflush(stdout);
@@ -201,7 +248,18 @@ void print_analysis(const Analysis& an, const NominalDevice& dev, double train_f
       std::printf("     stiffness_drift: dkn = %.5g +- %.2g 1/s\n", p.dkn_per_s, sg.dkn_per_s);
     if (an.causes.has(Extension::NonlinearDamping))
       std::printf("     nonlinear_damping: mu = %.5g +- %.2g 1/m^2\n", p.mu_per_m2, sg.mu_per_m2);
+    if (an.causes.has(Extension::ReadoutOffset))
+      std::printf("     readout_offset: offset_x = %.4g +- %.2g nm, offset_y = %.4g +- %.2g nm\n", 1e9 * p.offset_x_m,
+                  1e9 * sg.offset_x_m, 1e9 * p.offset_y_m, 1e9 * sg.offset_y_m);
+    if (an.causes.has(Extension::PickoffMismatch))
+      std::printf("     pickoff_mismatch: gain_y/x = %.5f +- %.2g, skew = %.4f +- %.2g deg\n", p.gain_y, sg.gain_y,
+                  rad2deg(p.skew_rad), rad2deg(sg.skew_rad));
   }
+  for (const auto& rj : an.rejected)
+    std::printf("   rejected (outside the physical bounds, not a cause): %s: %s\n", rj.ext.str().c_str(), rj.reason.c_str());
+  std::printf("   what the record can tell of the read-out chain:\n");
+  for (const auto& o : an.observability)
+    std::printf("     %s%s: %s\n", to_string(o.effect), an.causes.has(o.effect) ? " (named)" : "", o.why.c_str());
   std::printf("\n4. Validation on the held-out part\n");
   std::printf("   rms residual: paper's model %.3f nm, extended %.3f nm: gain %.2f x\n", 1e9 * an.nominal.rms_holdout_m,
               1e9 * an.chosen.rms_holdout_m, an.gain);
@@ -209,6 +267,12 @@ void print_analysis(const Analysis& an, const NominalDevice& dev, double train_f
               an.chosen.train.bic);
   std::printf("   residual of the chosen model on the whole record: %.3f nm rms (the noise, if the model is right)\n",
               1e9 * an.noise_estimate_m);
+  const auto& u = an.unexplained;
+  std::printf("\n5. What the chosen model leaves unexplained\n");
+  std::printf("   %s\n", u.note.c_str());
+  std::printf("   => %s\n", u.significant ? "significant excess (not forced onto a cause)" : "no significant excess");
+  for (const auto& l : u.lines)
+    std::printf("   line %10.2f Hz: x %.4g nm, y %.4g nm\n", l.frequency_Hz, 1e9 * l.amplitude_x_m, 1e9 * l.amplitude_y_m);
 
 }
 
@@ -242,9 +306,15 @@ json analysis_json(const Analysis& an, const Input& in, const std::string& file,
   json cands = json::array();
   for (const auto& c : an.candidates)
     cands.push_back({{"model", c.ext.str()}, {"bic", c.train.bic}, {"rms_train_m", c.train.rms_m},
-                     {"rms_holdout_m", c.rms_holdout_m}, {"params", c.train.n_params}});
+                     {"rms_holdout_m", num(c.rms_holdout_m)}, {"params", c.train.n_params},
+                     {"physical", c.train.physical}, {"bound", c.train.bound}});
   out["candidates"] = cands;
   out["selection"] = an.log;
+  json rej = json::array();
+  for (const auto& rj : an.rejected) rej.push_back({{"model", rj.ext.str()}, {"reason", rj.reason}});
+  out["rejected"] = rej;
+  out["observability"] = observability_json(an.observability, an.causes);
+  out["unexplained"] = unexplained_json(an.unexplained);
   out["elapsed_s"] = elapsed;
   return out;
 }

@@ -1,13 +1,17 @@
 #!/usr/bin/python3
 """PNG plots of `gyro-analyze discrepancy --plots DIR`: residuals in time and the
 signatures that tell the causes apart (decay envelope, frequency against amplitude and
-time, pattern angle, quadrature), for the data and both fitted models.
+time, pattern angle, quadrature), for the data and both fitted models; and what the
+chosen model leaves unexplained (the residual's spectrum against its noise floor, the
+lines found, the residual's envelope).
     discrepancy_plots.py DIR
-reads DIR/discrepancy_trace.csv, DIR/discrepancy_signatures.csv, DIR/discrepancy.json."""
+reads DIR/discrepancy_trace.csv, DIR/discrepancy_signatures.csv,
+DIR/discrepancy_residual_spectrum.csv, DIR/discrepancy.json."""
 import csv
 import json
 import os
 import sys
+from textwrap import wrap
 
 import matplotlib
 
@@ -105,6 +109,43 @@ def main(d):
     fig.suptitle("What the paper's model gets wrong: signatures of %s" % os.path.basename(rep["record"]["file"]))
     fig.tight_layout()
     fig.savefig(os.path.join(d, "discrepancy_signatures.png"), dpi=110)
+    plt.close(fig)
+    unexplained_plot(d, rep)
+
+
+def unexplained_plot(d, rep):
+    """discrepancy_unexplained.png: the residual's spectrum, its floor and lines; its envelope."""
+    path = os.path.join(d, "discrepancy_residual_spectrum.csv")
+    if not os.path.exists(path):
+        return
+    sp = np.genfromtxt(path, delimiter=",", names=True)
+    u = rep["unexplained"]
+    fig, ax = plt.subplots(1, 2, figsize=(14, 5), gridspec_kw={"width_ratios": [2, 1]})
+    ax[0].semilogy(sp["f_Hz"] / 1e3, np.sqrt(sp["psd_m2_per_Hz"]) * 1e9, "C0", lw=0.6, label="residual (x, y mean)")
+    ax[0].semilogy(sp["f_Hz"] / 1e3, np.sqrt(sp["floor_m2_per_Hz"]) * 1e9, "k", lw=1.2, label="noise floor")
+    for ln in u["lines"]:
+        ax[0].axvline(ln["frequency_Hz"] / 1e3, color="C3", ls=":", lw=1)
+        ax[0].text(ln["frequency_Hz"] / 1e3, ax[0].get_ylim()[1] * 0.5, " %.1f Hz\n x %.3g nm\n y %.3g nm" %
+                   (ln["frequency_Hz"], ln["amplitude_x_m"] * 1e9, ln["amplitude_y_m"] * 1e9), fontsize=7, va="top",
+                   color="C3")
+    ax[0].set_xlabel("f (kHz)")
+    ax[0].set_ylabel("amplitude spectral density (nm/sqrt(Hz))")
+    ax[0].set_title("residual of the chosen model: %s" % ("significant excess" if u["significant"] else
+                                                         "no significant excess"), fontsize=10)
+    ax[0].legend(fontsize=8)
+    ax[0].grid(alpha=0.3)
+    env = u["envelope"]
+    ax[1].plot(np.array(env["t_s"]) * 1e3, np.array(env["rms_m"]) * 1e9, "C0o-", ms=3, label="residual rms")
+    ax[1].axhline(u["noise_m"] * 1e9, color="k", lw=1.2, label="noise (from the floor)")
+    ax[1].set_xlabel("t (ms)")
+    ax[1].set_ylabel("nm")
+    ax[1].set_ylim(bottom=0)
+    ax[1].set_title("envelope", fontsize=10)
+    ax[1].legend(fontsize=8)
+    ax[1].grid(alpha=0.3)
+    fig.suptitle("\n".join(wrap(u["note"], 150)), fontsize=9)
+    fig.tight_layout()
+    fig.savefig(os.path.join(d, "discrepancy_unexplained.png"), dpi=110)
     plt.close(fig)
 
 

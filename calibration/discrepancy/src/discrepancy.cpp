@@ -4,12 +4,14 @@
 #include <cmath>
 #include <complex>
 #include <future>
+#include <iomanip>
 #include <map>
 #include <mutex>
 #include <sstream>
 #include <unsupported/Eigen/NonLinearOptimization>
 
 #include "gyro/identification/identification.hpp"
+#include "gyro/identification/spectrum.hpp"
 #include "gyro/model/lawson.hpp"
 #include "gyro/model/motion.hpp"
 
@@ -21,6 +23,8 @@ const char* to_string(Extension e) {
     case Extension::CubicStiffness: return "cubic_stiffness";
     case Extension::StiffnessDrift: return "stiffness_drift";
     case Extension::NonlinearDamping: return "nonlinear_damping";
+    case Extension::ReadoutOffset: return "readout_offset";
+    case Extension::PickoffMismatch: return "pickoff_mismatch";
   }
   return "?";
 }
@@ -103,8 +107,11 @@ DeviceParams ModelParams::device(const NominalDevice& dev) const {
   return d;
 }
 
-bool simulate_model(const MeasuredRecord& r, const NominalDevice& dev, const ModelParams& p,
-                    std::size_t n, std::vector<double>& xo, std::vector<double>& yo) {
+namespace {
+
+// The motion alone (x, y of the mass), before the read-out chain.
+bool simulate_motion(const MeasuredRecord& r, const NominalDevice& dev, const ModelParams& p, std::size_t n,
+                     std::vector<double>& xo, std::vector<double>& yo) {
   n = std::min(n, r.size());
   xo.assign(n, std::numeric_limits<double>::quiet_NaN());
   yo.assign(n, std::numeric_limits<double>::quiet_NaN());
@@ -149,13 +156,46 @@ bool simulate_model(const MeasuredRecord& r, const NominalDevice& dev, const Mod
   return true;
 }
 
+// The read-out chain on motion outputs (x, y) -> what the electronics record; the
+// identity costs nothing.  NaN stays NaN.
+void apply_readout(const ModelParams& p, const std::vector<double>& x, const std::vector<double>& y,
+                   std::vector<double>& xo, std::vector<double>& yo) {
+  const std::size_t n = x.size();
+  xo.resize(n);
+  yo.resize(n);
+  if (p.offset_x_m == 0 && p.offset_y_m == 0 && p.gain_y == 1 && p.skew_rad == 0) {
+    std::copy(x.begin(), x.end(), xo.begin());
+    std::copy(y.begin(), y.end(), yo.begin());
+    return;
+  }
+  const double gc = p.gain_y * std::cos(p.skew_rad), gs = p.gain_y * std::sin(p.skew_rad);
+  for (std::size_t k = 0; k < n; ++k) {
+    const double xk = x[k], yk = y[k];
+    xo[k] = xk + p.offset_x_m;
+    yo[k] = gc * yk + gs * xk + p.offset_y_m;
+  }
+}
+
+}  // namespace
+
+bool simulate_model(const MeasuredRecord& r, const NominalDevice& dev, const ModelParams& p, std::size_t n,
+                    std::vector<double>& xo, std::vector<double>& yo) {
+  std::vector<double> x, y;
+  const bool ok = simulate_motion(r, dev, p, n, x, y);
+  apply_readout(p, x, y, xo, yo);
+  return ok;
+}
+
 namespace {
 
 // ---- the fit's parameter vector ---------------------------------------------------
 // theta (dimensionless, O(1) effect on the output over the fitted span T):
 //   0 kn (relative), 1-2 h cos2a, h sin2a (relative to kn), 3 mean decay rate,
-//   4-5 decay-rate mismatch (cos, sin 2 theta_tau), 6 k3, 7 dkn_per_s, 8 mu, 9-12 u0.
-constexpr int kTheta = 13;
+//   4-5 decay-rate mismatch (cos, sin 2 theta_tau), 6 k3, 7 dkn_per_s, 8 mu, 9-12 u0,
+//   13-14 read-out offsets (relative to the amplitude), 15 gain_y - 1, 16 skew (rad).
+// 0..12 move the motion; 13..16 only the output map (no new simulation for them).
+constexpr int kTheta = 17;
+constexpr int kMotionTheta = 13;
 
 // The stiffness and damping parameters are the *effective* ones over the fitted span (at
 // its mean r^2 and mean time), so that k3, dkn and mu change the shape of the response, not
@@ -215,6 +255,10 @@ Eigen::Matrix<double, kTheta, 1> to_theta(const ModelParams& p, const Scales& s)
   th[10] = p.u0[1] / s.A;
   th[11] = p.u0[2] / (s.A * s.wn);
   th[12] = p.u0[3] / (s.A * s.wn);
+  th[13] = p.offset_x_m / s.A;
+  th[14] = p.offset_y_m / s.A;
+  th[15] = p.gain_y - 1.0;
+  th[16] = p.skew_rad;
   return th;
 }
 
@@ -240,6 +284,10 @@ ModelParams from_theta(const Eigen::Matrix<double, kTheta, 1>& th, const Scales&
   p.tau1_s = l1 != 0 ? 2.0 / l1 : kInf;
   p.tau2_s = l2 != 0 ? 2.0 / l2 : kInf;
   p.u0 << s.A * th[9], s.A * th[10], s.A * s.wn * th[11], s.A * s.wn * th[12];
+  p.offset_x_m = s.A * th[13];
+  p.offset_y_m = s.A * th[14];
+  p.gain_y = 1.0 + th[15];
+  p.skew_rad = th[16];
   return p;
 }
 
@@ -250,6 +298,8 @@ std::vector<int> free_indices(ExtensionSet ext) {
   if (ext.has(Extension::StiffnessDrift)) f.push_back(7);
   if (ext.has(Extension::NonlinearDamping)) f.push_back(8);
   for (int i = 9; i < 13; ++i) f.push_back(i);
+  if (ext.has(Extension::ReadoutOffset)) { f.push_back(13); f.push_back(14); }
+  if (ext.has(Extension::PickoffMismatch)) { f.push_back(15); f.push_back(16); }
   return f;
 }
 
@@ -263,6 +313,8 @@ ModelParams restrict_to(ModelParams p, ExtensionSet ext) {
   if (!ext.has(Extension::CubicStiffness)) p.k3_N_per_m3 = 0;
   if (!ext.has(Extension::StiffnessDrift)) p.dkn_per_s = 0;
   if (!ext.has(Extension::NonlinearDamping)) p.mu_per_m2 = 0;
+  if (!ext.has(Extension::ReadoutOffset)) p.offset_x_m = p.offset_y_m = 0;
+  if (!ext.has(Extension::PickoffMismatch)) { p.gain_y = 1; p.skew_rad = 0; }
   return p;
 }
 
@@ -273,14 +325,23 @@ struct Residuals {
   using ValueType = Eigen::VectorXd;
   using JacobianType = Eigen::MatrixXd;
 
+  Residuals(const MeasuredRecord& r_, const NominalDevice& dev_, const Scales& s_, std::vector<int> free_,
+            std::size_t n_, const ModelParams& at)
+      : r(r_), dev(dev_), s(s_), fixed(to_theta(at, s_)), free(std::move(free_)), n(n_) {}
+
   const MeasuredRecord& r;
   const NominalDevice& dev;
   Scales s;
-  Eigen::Matrix<double, kTheta, 1> fixed;
+  Eigen::Matrix<double, kTheta, 1> fixed;  // theta at `at`; the free entries are z's
   std::vector<int> free;
   std::size_t n;
   mutable std::vector<double> xs, ys;
   mutable long evaluations = 0;
+  // The motion of the last evaluation: a step in a read-out parameter alone re-maps it
+  // instead of simulating again.
+  mutable std::vector<double> xm, ym;
+  mutable Eigen::Matrix<double, kMotionTheta, 1> motion_of{};
+  mutable bool have_motion = false;
 
   int inputs() const { return static_cast<int>(free.size()); }
   int values() const { return static_cast<int>(2 * n); }
@@ -291,7 +352,14 @@ struct Residuals {
   }
   int operator()(const Eigen::VectorXd& z, Eigen::VectorXd& f) const {
     ++evaluations;
-    simulate_model(r, dev, from_theta(full(z), s), n, xs, ys);
+    const auto th = full(z);
+    const ModelParams p = from_theta(th, s);
+    if (!have_motion || th.head<kMotionTheta>() != motion_of) {
+      simulate_motion(r, dev, p, n, xm, ym);
+      motion_of = th.head<kMotionTheta>();
+      have_motion = true;
+    }
+    apply_readout(p, xm, ym, xs, ys);
     f.resize(static_cast<Eigen::Index>(2 * n));
     const double iA = 1.0 / s.A;
     for (std::size_t k = 0; k < n; ++k) {
@@ -309,7 +377,12 @@ struct Residuals {
     Eigen::VectorXd f0, f1;
     (*this)(z, f0);
     J.resize(f0.size(), z.size());
-    for (Eigen::Index j = 0; j < z.size(); ++j) {
+    // The read-out columns first, while the cached motion is still z's.
+    std::vector<Eigen::Index> order;
+    for (int pass = 0; pass < 2; ++pass)
+      for (Eigen::Index j = 0; j < z.size(); ++j)
+        if ((free[static_cast<std::size_t>(j)] >= kMotionTheta) == (pass == 0)) order.push_back(j);
+    for (Eigen::Index j : order) {
       Eigen::VectorXd zj = z;
       const double h = 1e-6 * std::max(1.0, std::abs(z[j]));
       zj[j] += h;
@@ -367,22 +440,23 @@ ModelParams parameter_sigma(const Residuals& res, const Eigen::VectorXd& z, cons
   res.df(z, J);
   const Eigen::MatrixXd C = (J.transpose() * J).ldlt().solve(Eigen::MatrixXd::Identity(z.size(), z.size())) * s2;
   const auto field = [&](const ModelParams& q) {
-    return std::array<double, 12>{q.kn_N_per_m, q.h_N_per_m, q.alpha_rad, q.tau1_s, q.tau2_s,
+    return std::array<double, 16>{q.kn_N_per_m, q.h_N_per_m, q.alpha_rad, q.tau1_s, q.tau2_s,
                                   q.theta_tau_rad, q.k3_N_per_m3, q.dkn_per_s, q.mu_per_m2,
-                                  q.u0[0], q.u0[1], q.Q(dev.m_kg)};
+                                  q.u0[0], q.u0[1], q.Q(dev.m_kg), q.offset_x_m, q.offset_y_m,
+                                  q.gain_y, q.skew_rad};
   };
   const auto base = field(p);
-  Eigen::MatrixXd G(12, z.size());
+  Eigen::MatrixXd G(16, z.size());
   for (Eigen::Index j = 0; j < z.size(); ++j) {
     const double step = 1e-6 * std::max(1.0, std::abs(z[j]));
     Eigen::VectorXd zj = z;
     zj[j] += step;
     const auto fj = field(from_theta(res.full(zj), res.s));
-    for (int i = 0; i < 12; ++i) G(i, j) = (fj[static_cast<std::size_t>(i)] - base[static_cast<std::size_t>(i)]) / step;
+    for (int i = 0; i < 16; ++i) G(i, j) = (fj[static_cast<std::size_t>(i)] - base[static_cast<std::size_t>(i)]) / step;
   }
   const Eigen::MatrixXd CP = G * C * G.transpose();
-  std::array<double, 12> sd{};
-  for (int i = 0; i < 12; ++i) sd[static_cast<std::size_t>(i)] = std::sqrt(std::max(0.0, CP(i, i)));
+  std::array<double, 16> sd{};
+  for (int i = 0; i < 16; ++i) sd[static_cast<std::size_t>(i)] = std::sqrt(std::max(0.0, CP(i, i)));
   ModelParams sigma;
   sigma.kn_N_per_m = sd[0];
   sigma.h_N_per_m = sd[1];
@@ -393,7 +467,28 @@ ModelParams parameter_sigma(const Residuals& res, const Eigen::VectorXd& z, cons
   sigma.k3_N_per_m3 = sd[6];
   sigma.dkn_per_s = sd[7];
   sigma.mu_per_m2 = sd[8];
+  sigma.offset_x_m = sd[12];
+  sigma.offset_y_m = sd[13];
+  sigma.gain_y = sd[14];
+  sigma.skew_rad = sd[15];
   return sigma;
+}
+
+// Physical bounds of a fitted model over a record whose largest deflection^2 is r2_max;
+// returns "" or what is outside.
+std::string bound_violation(const ModelParams& p, double r2_max) {
+  std::ostringstream os;
+  os.precision(4);
+  if (!(p.kn_N_per_m > 0)) os << "kn = " << p.kn_N_per_m << " N/m is not a spring";
+  else if (p.tau1_s < 0 || p.tau2_s < 0)
+    os << "tau" << (p.tau1_s < 0 ? 1 : 2) << " = " << (p.tau1_s < 0 ? p.tau1_s : p.tau2_s)
+       << " s: a negative time constant is no physical damping (the axis would gain energy)";
+  else if (p.mu_per_m2 != 0 && 1 + p.mu_per_m2 * r2_max < 0)
+    os << "mu = " << p.mu_per_m2 << " 1/m^2 makes the damping negative at the record's amplitude";
+  else if (!(p.gain_y > 0)) os << "gain_y/x = " << p.gain_y << ": a pick-off gain must be > 0";
+  else if (!(std::abs(p.skew_rad) < kPi / 4))
+    os << "skew = " << rad2deg(p.skew_rad) << " deg: beyond 45 deg the y pick-off reads x";
+  return os.str();
 }
 
 }  // namespace
@@ -410,8 +505,7 @@ FitResult fit_model(const MeasuredRecord& r, const NominalDevice& dev, Extension
   const std::vector<double> stages = opt.stages.empty() ? continuation_stages(r, dev, p, n) : opt.stages;
   for (double frac : stages) {
     const std::size_t ns = std::clamp<std::size_t>(static_cast<std::size_t>(frac * static_cast<double>(n)), 16, n);
-    Residuals res{r, dev, scales_for(r, dev, p, ns), {}, free, ns, {}, {}, 0};
-    res.fixed = to_theta(p, res.s);
+    Residuals res(r, dev, scales_for(r, dev, p, ns), free, ns, p);
     Eigen::VectorXd z(static_cast<Eigen::Index>(free.size()));
     for (std::size_t i = 0; i < free.size(); ++i) z[static_cast<Eigen::Index>(i)] = res.fixed[free[i]];
     Eigen::LevenbergMarquardt<Residuals> lm(res);
@@ -427,6 +521,10 @@ FitResult fit_model(const MeasuredRecord& r, const NominalDevice& dev, Extension
   std::vector<double> xs, ys;
   out.ok = simulate_model(r, dev, p, n, xs, ys);
   out.sse_m2 = sse_of(r, xs, ys, 0, n);
+  double r2_max = 0;
+  for (std::size_t k = 0; k < n; ++k) r2_max = std::max(r2_max, r.x_m[k] * r.x_m[k] + r.y_m[k] * r.y_m[k]);
+  out.bound = bound_violation(p, r2_max);
+  out.physical = out.bound.empty();
   out.n_params = static_cast<int>(free.size());
   const double N = 2.0 * static_cast<double>(n);
   out.rms_m = std::sqrt(out.sse_m2 / N);
@@ -698,7 +796,16 @@ class Selection {
     for (const auto& c : out) {
       cache_[c.ext.bits] = c;
       an_.candidates.push_back(c);
+      if (c.train.ok && !c.train.physical) {
+        an_.rejected.push_back({c.ext, c.train.bound});
+        an_.log.push_back("reject " + c.ext.str() + ": " + c.train.bound);
+      }
     }
+  }
+  // A candidate that may stand: it fitted, stayed finite and is physical.
+  bool usable(ExtensionSet e) const {
+    const auto it = cache_.find(e.bits);
+    return it != cache_.end() && it->second.train.ok && it->second.train.physical;
   }
 
   ExtensionSet forward(ExtensionSet cur);
@@ -715,16 +822,21 @@ class Selection {
   // A candidate that adds an extension is fitted twice from the model it extends: with
   // continuation from a short span (the added effect is then picked up while the phase is
   // still in the basin) and warm (one stage over the whole training span); the better fit
-  // counts.  The paper's model is fitted with continuation only.
+  // counts.  The paper's model is fitted with continuation only.  A read-out effect leaves
+  // the motion as it was, so its candidate starts in the basin: warm only.
   CandidateFit fit_candidate(const Job& job) {
     CandidateFit c;
     c.ext = job.ext;
-    c.train = fit_model(r_, dev_, job.ext, job.start, an_.n_train, opt_.fit);
+    const bool warm_only = job.added && is_readout(*job.added);
+    if (!warm_only) c.train = fit_model(r_, dev_, job.ext, job.start, an_.n_train, opt_.fit);
     if (job.added) {
       FitOptions warm = opt_.fit;
       warm.stages = {1.0};
       const FitResult w = fit_model(r_, dev_, job.ext, job.start, an_.n_train, warm);
-      if (w.ok && (!c.train.ok || w.sse_m2 <= c.train.sse_m2)) c.train = w;
+      // A physical fit is preferred to an unphysical one, then the lower misfit.
+      const auto rank = [](const FitResult& f) { return f.ok ? (f.physical ? 2 : 1) : 0; };
+      if (warm_only || rank(w) > rank(c.train) || (rank(w) == rank(c.train) && w.sse_m2 <= c.train.sse_m2))
+        c.train = w;
     }
     c.rms_holdout_m = c.train.ok ? holdout_rms(c.train) : kInf;
     report("fitted " + job.ext.str() + ": training rms " + std::to_string(c.train.rms_m * 1e9) +
@@ -739,7 +851,7 @@ class Selection {
   const Progress& progress_;
   std::map<std::uint8_t, CandidateFit> cache_;
   std::mutex mu_;
-  double done_ = 0, total_ = 1 + kExtensionCount + 3 + 2;
+  double done_ = 0, total_ = 1 + kExtensionCount + 5 + 2;
 };
 
 // Forward selection: add the extension that lowers the BIC most, while it earns its place
@@ -756,7 +868,7 @@ ExtensionSet Selection::forward(ExtensionSet cur) {
     for (Extension e : kAllExtensions) {
       if (cur.has(e)) continue;
       const CandidateFit& c = at(cur.with(e));
-      if (c.train.ok && (!best || c.train.bic < best->train.bic)) best = &c;
+      if (usable(c.ext) && (!best || c.train.bic < best->train.bic)) best = &c;
     }
     if (!best) return cur;
     const CandidateFit& now = at(cur);
@@ -784,6 +896,7 @@ ExtensionSet Selection::backward(ExtensionSet cur) {
       if (!cur.has(e)) continue;
       const ExtensionSet less = cur.without(e);
       if (!has(less)) fit_batch({Job{less, at(cur).train.p, std::nullopt}});
+      if (!usable(less)) continue;
       const double dbic = at(less).train.bic - at(cur).train.bic;
       if (dbic <= opt_.min_delta_bic) {
         an_.log.push_back("drop " + std::string(to_string(e)) + ": the BIC rises by only " + std::to_string(dbic));
@@ -820,6 +933,15 @@ void fit_whole_record(const MeasuredRecord& r, const NominalDevice& dev, const A
   sel.report("paper's model on the whole record");
   an.extended_full = an.causes.empty() ? an.nominal_full : fit_model(r, dev, an.causes, an.chosen.train.p, an.n, whole);
   if (!an.causes.empty()) sel.report("extended model on the whole record");
+  if (!an.causes.empty() && an.extended_full.ok && !an.extended_full.physical) {
+    // Physical on the training part, not on the whole record: not a cause either.
+    an.rejected.push_back({an.causes, "on the whole record: " + an.extended_full.bound});
+    an.log.push_back("reject " + an.causes.str() + " on the whole record: " + an.extended_full.bound + ": none");
+    an.causes = ExtensionSet{};
+    an.chosen = an.nominal;
+    an.gain = 1;
+    an.extended_full = an.nominal_full;
+  }
   an.noise_estimate_m = an.extended_full.rms_m;
   simulate_model(r, dev, an.nominal_full.p, an.n, an.x_nominal_m, an.y_nominal_m);
   simulate_model(r, dev, an.extended_full.p, an.n, an.x_extended_m, an.y_extended_m);
@@ -835,6 +957,255 @@ void compute_signatures(const MeasuredRecord& r, Analysis& an) {
             S.quad_rate_data_nm_per_s);
   summarize(an.sig_nominal, S.envelope_curvature_nominal, S.dfreq_dA2_nominal, S.dfreq_dt_nominal,
             S.phi_rate_nominal_deg_per_s, S.quad_rate_nominal_nm_per_s);
+}
+
+
+// ---- what the record can tell: the read-out effects' observability ----------------
+// At the chosen model's whole-record fit, the Jacobian of the output in the chosen
+// model's parameters and in the read-out ones.  A read-out parameter's 1-sigma is the
+// residual variance over the part of its column that the other columns (the chosen
+// model's and its effect's other parameter) cannot reproduce.
+constexpr double kObservableGain = 0.01;           // 5 sigma of gain_y at most 1 %
+constexpr double kObservableSkewRad = 0.5 * kPi / 180;  // ... of skew at most 0.5 deg
+
+void assess_observability(const MeasuredRecord& r, const NominalDevice& dev, Analysis& an) {
+  const FitResult& f = an.extended_full;
+  if (!f.ok) return;
+  std::vector<int> cols = free_indices(an.causes);
+  for (int i = kMotionTheta; i < kTheta; ++i)
+    if (std::find(cols.begin(), cols.end(), i) == cols.end()) cols.push_back(i);
+  Residuals res(r, dev, scales_for(r, dev, f.p, an.n), cols, an.n, f.p);
+  Eigen::VectorXd z(static_cast<Eigen::Index>(cols.size()));
+  for (std::size_t i = 0; i < cols.size(); ++i) z[static_cast<Eigen::Index>(i)] = res.fixed[cols[i]];
+  Eigen::MatrixXd J;
+  res.df(z, J);
+  Eigen::VectorXd f0;
+  res(z, f0);
+  const double s2 = f0.squaredNorm() / std::max(1.0, static_cast<double>(f0.size() - z.size()));
+  const auto col_of = [&](int theta) {
+    return static_cast<Eigen::Index>(std::find(cols.begin(), cols.end(), theta) - cols.begin());
+  };
+  // 1 sigma (scaled units) of theta index `j`, with `others` as nuisance parameters.
+  const auto sigma_of = [&](int j, const std::vector<int>& others) {
+    Eigen::MatrixXd M(J.rows(), static_cast<Eigen::Index>(others.size()));
+    for (std::size_t i = 0; i < others.size(); ++i) M.col(static_cast<Eigen::Index>(i)) = J.col(col_of(others[i]));
+    const Eigen::VectorXd c = J.col(col_of(j));
+    const Eigen::VectorXd left = c - M * M.colPivHouseholderQr().solve(c);
+    const double info = left.squaredNorm();
+    // Below rounding of the column itself: nothing of it is the effect's own.
+    return info > 1e-20 * c.squaredNorm() && info > 0 ? std::sqrt(s2 / info) : kInf;
+  };
+  // The nuisance parameters of effect e's pair (a, a+1): the chosen model's own
+  // parameters other than that pair (the other read-out effect's only if it is chosen).
+  const auto nuisance_for = [&](int a) {
+    std::vector<int> o;
+    for (int i : free_indices(an.causes))
+      if (i != a && i != a + 1) o.push_back(i);
+    return o;
+  };
+  double phi_lo = 0, phi_hi = 0;
+  if (!an.sig_data.phi_rad.empty()) {
+    phi_lo = *std::min_element(an.sig_data.phi_rad.begin(), an.sig_data.phi_rad.end());
+    phi_hi = *std::max_element(an.sig_data.phi_rad.begin(), an.sig_data.phi_rad.end());
+  }
+  const double A = res.s.A;
+  std::ostringstream os;
+  os.precision(3);
+  for (Extension e : {Extension::ReadoutOffset, Extension::PickoffMismatch}) {
+    const int a = e == Extension::ReadoutOffset ? 13 : 15, b = a + 1;
+    const std::vector<int> nuis = nuisance_for(a);
+    auto na = nuis, nb = nuis;
+    na.push_back(b);
+    nb.push_back(a);
+    Observability o;
+    o.effect = e;
+    const double sa = sigma_of(a, na), sb = sigma_of(b, nb);
+    os.str("");
+    if (e == Extension::ReadoutOffset) {
+      o.sigma_a = A * sa;
+      o.sigma_b = A * sb;
+      o.observable = std::isfinite(sa) && std::isfinite(sb) && 5 * std::max(o.sigma_a, o.sigma_b) <= std::max(an.unexplained.noise_m, 1e-15);
+      os << (o.observable ? "observable: " : "not observable: ") << "offsets known to +-" << 1e9 * o.sigma_a << " nm (x), +-" << 1e9 * o.sigma_b
+         << " nm (y) at 1 sigma: free vibration has zero mean, a constant is its own";
+    } else {
+      o.sigma_a = sa;
+      o.sigma_b = sb;
+      o.observable = 5 * sa <= kObservableGain && 5 * sb <= kObservableSkewRad;
+      const double sweep = rad2deg(phi_hi - phi_lo);
+      bool rotating = false;
+      for (std::size_t k = 0; k < r.size() && !rotating; ++k) rotating = r.omega(k) != 0;
+      const auto pm = [](double v, double scale, const char* unit) {
+        std::ostringstream q;
+        q.precision(3);
+        if (std::isfinite(v)) q << "+-" << v * scale << unit;
+        else q << "unbounded";
+        return q.str();
+      };
+      const std::string sig = "gain_y/x " + pm(sa, 1, "") + ", skew " + pm(sb, 180 / kPi, " deg") + " at 1 sigma";
+      if (o.observable) {
+        os << "observable: " << sig << " (the pattern axis moves through " << sweep << " deg"
+           << (rotating ? " under the record's rotation)" : ")");
+      } else if (!rotating) {
+        os << "not observable in this record (" << sig << "): without rotation the record shows the motion along "
+           << "at most the two modes' directions, and the stiffness axis, the y gain and the skew are three "
+              "unknowns for those two angles: a y gain or skew only turns the apparent axes, which the fitted alpha "
+              "absorbs (alpha is the axis as the pick-offs see it). A record whose pattern moves through angles "
+              "(rotation, a driven record) can tell";
+      } else {
+        os << "not observable in this record (" << sig << "): the pattern axis moves through only " << sweep
+           << " deg; a y gain or skew is told from the stiffness axis only as the pattern turns through angles";
+      }
+    }
+    o.why = os.str();
+    an.observability.push_back(o);
+  }
+}
+
+// ---- the unexplained excess ---------------------------------------------------------
+// Periodogram (Hann) of the chosen model's residual; its floor is a running median over
+// ~1 % of the band (lines and a narrow misfit are outliers to it), scaled from the median
+// of x+y power (chi^2 with 4 degrees of freedom: median = 0.839 mean) to a mean.  The
+// noise is the floor's power; the excess what the residual carries beyond it.
+void assess_unexplained(const MeasuredRecord& r, Analysis& an) {
+  Unexplained& u = an.unexplained;
+  const std::vector<double>& xm = an.x_extended_m;
+  const std::vector<double>& ym = an.y_extended_m;
+  const std::size_t n = an.n;
+  std::vector<double> rx(n), ry(n);
+  double ss = 0, mx = 0, my = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    rx[k] = r.x_m[k] - xm[k];
+    ry[k] = r.y_m[k] - ym[k];
+    if (!std::isfinite(rx[k]) || !std::isfinite(ry[k])) {
+      u.note = "the chosen model did not stay finite over the record: no residual to assess";
+      return;
+    }
+    ss += rx[k] * rx[k] + ry[k] * ry[k];
+    mx += rx[k];
+    my += ry[k];
+  }
+  mx /= static_cast<double>(n);
+  my /= static_cast<double>(n);
+  u.rms_residual_m = std::sqrt(ss / (2.0 * static_cast<double>(n)));
+  const double fs = an.fs_Hz;
+  const Spectrum SX = amplitude_spectrum(rx, fs, true, 1), SY = amplitude_spectrum(ry, fs, true, 1);
+  const std::size_t K = SX.magnitude.size();  // bins 0 .. n/2
+  double w2 = 0, w1 = 0;                      // sums of the Hann window and its square
+  for (std::size_t k = 0; k < n; ++k) {
+    const double w = 0.5 * (1 - std::cos(2 * kPi * static_cast<double>(k) / static_cast<double>(n - 1)));
+    w1 += w;
+    w2 += w * w;
+  }
+  std::vector<double> P(K);
+  for (std::size_t k = 0; k < K; ++k) P[k] = SX.magnitude[k] * SX.magnitude[k] + SY.magnitude[k] * SY.magnitude[k];
+  // Running median in blocks of W/4 bins over windows of W bins (bins 1 .. K-2).
+  const std::size_t lo = 1, hi = K > 2 ? K - 1 : K;
+  const std::size_t W = std::max<std::size_t>(64, (hi - lo) / 100);
+  const std::size_t step = std::max<std::size_t>(1, W / 4);
+  std::vector<double> floor(K, 0.0), buf;
+  for (std::size_t b = lo; b < hi; b += step) {
+    const std::size_t c = std::min(b + step / 2, hi - 1);
+    const std::size_t a0 = c > lo + W / 2 ? c - W / 2 : lo;
+    const std::size_t a1 = std::min(hi, a0 + W);
+    buf.assign(P.begin() + static_cast<long>(a0), P.begin() + static_cast<long>(a1));
+    std::nth_element(buf.begin(), buf.begin() + static_cast<long>(buf.size() / 2), buf.end());
+    const double med = buf[buf.size() / 2] / 0.8392;
+    for (std::size_t k = b; k < std::min(b + step, hi); ++k) floor[k] = med;
+  }
+  double fsum = 0;
+  for (std::size_t k = lo; k < hi; ++k) fsum += floor[k];
+  // E|X_k|^2 = sigma^2 sum(w^2) per channel for white noise; the floor is x+y.
+  const double noise2 = hi > lo ? fsum / static_cast<double>(hi - lo) / (2 * w2) : 0;
+  u.noise_m = std::sqrt(noise2);
+  const double rms2 = u.rms_residual_m * u.rms_residual_m;
+  u.rms_excess_m = std::sqrt(std::max(0.0, rms2 - noise2));
+  // The excess variance relative to the noise, against the scatter of both estimates.
+  const double sd = std::sqrt(1.0 / static_cast<double>(n) + 2.0 / static_cast<double>(std::max<std::size_t>(hi - lo, 1)));
+  const double ratio = noise2 > 0 ? rms2 / noise2 - 1 : kInf;
+  u.significant = ratio > std::max(0.1, 8 * sd);
+  // Lines: local maxima 12x above the floor (noise alone: below 1e-3 over the band).
+  struct Peak { std::size_t k; double p; };
+  std::vector<Peak> peaks;
+  for (std::size_t k = std::max<std::size_t>(lo, 3); k + 1 < hi; ++k)
+    if (P[k] > 12 * floor[k] && P[k] >= P[k - 1] && P[k] > P[k + 1]) peaks.push_back({k, P[k]});
+  std::sort(peaks.begin(), peaks.end(), [](const Peak& a, const Peak& b) { return a.p > b.p; });
+  std::vector<std::size_t> taken;
+  const auto ls_amplitude = [&](const std::vector<double>& v, double f) {
+    double cc = 0, sn2 = 0, cs = 0, vc = 0, vs = 0;
+    const double w = 2 * kPi * f;
+    for (std::size_t k = 0; k < n; ++k) {
+      const double t = r.t_s[k] - r.t_s[0], c = std::cos(w * t), sn = std::sin(w * t);
+      cc += c * c; sn2 += sn * sn; cs += c * sn; vc += v[k] * c; vs += v[k] * sn;
+    }
+    const double det = cc * sn2 - cs * cs;
+    if (!(std::abs(det) > 0)) return 0.0;
+    const double a = (vc * sn2 - vs * cs) / det, b = (vs * cc - vc * cs) / det;
+    return std::hypot(a, b);
+  };
+  if (std::abs(mx) * std::sqrt(static_cast<double>(n)) > 6 * u.noise_m ||
+      std::abs(my) * std::sqrt(static_cast<double>(n)) > 6 * u.noise_m)
+    if (std::hypot(mx, my) > 0.1 * u.noise_m) u.lines.push_back({0.0, mx, my});
+  for (const Peak& pk : peaks) {
+    if (u.lines.size() >= 5) break;
+    bool near = false;
+    for (std::size_t t : taken) near = near || (pk.k + 4 > t && pk.k < t + 4);
+    if (near) continue;
+    taken.push_back(pk.k);
+    // Parabolic interpolation of ln P around the bin.
+    const double a = std::log(std::max(P[pk.k - 1], 1e-300)), b = std::log(P[pk.k]),
+                 c = std::log(std::max(P[pk.k + 1], 1e-300));
+    const double den = a - 2 * b + c;
+    const double d = den != 0 ? std::clamp(0.5 * (a - c) / den, -0.5, 0.5) : 0.0;
+    const double f = (static_cast<double>(pk.k) + d) * fs / static_cast<double>(n);
+    u.lines.push_back({f, ls_amplitude(rx, f), ls_amplitude(ry, f)});
+  }
+  // The envelope: the residual's rms in 20 windows.
+  const std::size_t nw = 20, M = std::max<std::size_t>(1, n / nw);
+  for (std::size_t a = 0; a + M <= n; a += M) {
+    double e = 0;
+    for (std::size_t k = a; k < a + M; ++k) e += rx[k] * rx[k] + ry[k] * ry[k];
+    u.envelope_t_s.push_back(0.5 * (r.t_s[a] + r.t_s[a + M - 1]));
+    u.envelope_rms_m.push_back(std::sqrt(e / (2.0 * static_cast<double>(M))));
+  }
+  // The spectrum for plots: one-sided PSD per channel (mean of x and y), thinned by
+  // taking each group's largest bin (lines stay visible) and its mean floor.
+  const double to_psd = 2.0 / (2.0 * fs * w2);
+  const std::size_t g = std::max<std::size_t>(1, (hi - lo) / 4000);
+  for (std::size_t a = lo; a < hi; a += g) {
+    double pm = 0, fl = 0;
+    std::size_t km = a, cnt = 0;
+    for (std::size_t k = a; k < std::min(a + g, hi); ++k, ++cnt) {
+      if (P[k] > pm) { pm = P[k]; km = k; }
+      fl += floor[k];
+    }
+    u.psd_f_Hz.push_back(static_cast<double>(km) * fs / static_cast<double>(n));
+    u.psd_m2_per_Hz.push_back(pm * to_psd);
+    u.floor_m2_per_Hz.push_back(fl / static_cast<double>(cnt) * to_psd);
+  }
+  (void)w1;
+  std::ostringstream os;
+  os.precision(3);
+  os << "residual " << 1e9 * u.rms_residual_m << " nm rms against " << 1e9 * u.noise_m
+     << " nm of noise (the residual spectrum's floor)";
+  if (!u.significant) {
+    os << ": the chosen model explains the record to the noise";
+  } else {
+    os << ": " << 1e9 * u.rms_excess_m << " nm rms that no cause in the library explains";
+    if (!u.lines.empty()) {
+      os << "; strongest line" << (u.lines.size() > 1 ? "s" : "");
+      for (std::size_t i = 0; i < std::min<std::size_t>(3, u.lines.size()); ++i)
+        os << (i ? "," : "") << " " << std::fixed << std::setprecision(1) << u.lines[i].frequency_Hz << " Hz (x "
+           << std::setprecision(3) << 1e9 * u.lines[i].amplitude_x_m << " nm, y " << 1e9 * u.lines[i].amplitude_y_m
+           << " nm)";
+    }
+    if (u.envelope_rms_m.size() >= 2) {
+      const double e0 = u.envelope_rms_m.front(), e1 = u.envelope_rms_m.back();
+      os << std::setprecision(3) << "; residual rms " << 1e9 * e0 << " nm in the first twentieth of the record, "
+         << 1e9 * e1 << " nm in the last";
+    }
+    os << ". It is not assigned to any cause.";
+  }
+  u.note = os.str();
 }
 
 }  // namespace
@@ -857,6 +1228,8 @@ Analysis analyze_discrepancy(const MeasuredRecord& r, const NominalDevice& dev, 
   an.gain = an.nominal.rms_holdout_m / an.chosen.rms_holdout_m;
   fit_whole_record(r, dev, opt, an, sel);
   compute_signatures(r, an);
+  assess_unexplained(r, an);
+  assess_observability(r, dev, an);
   if (progress) progress(1.0, "done: causes " + an.causes.str());
   return an;
 }

@@ -116,7 +116,7 @@ class CsvReader {
     // key=value when the key is one word (free-text comments may contain '=' too).
     if (key.empty() || key.find_first_of(" \t") != std::string::npos) return;
     r_.metadata[key] = std::string(trim(body.substr(eq + 1)));
-    if (key == "sample_rate_hz" || key == "mass_kg" || key == "nominal_stiffness_N_per_m") {
+    if (key == "sample_rate_hz" || key == "sample_rate_Hz" || key == "mass_kg" || key == "nominal_stiffness_N_per_m") {
       double v = 0;
       if (!parse_double(r_.metadata[key], v) || !std::isfinite(v) || !(v > 0))
         fail("metadata " + key + ": '" + r_.metadata[key] + "' is not a positive number");
@@ -131,10 +131,11 @@ class CsvReader {
     for (std::size_t c = 0; c < cells.size(); ++c) {
       const std::string name(cells[c]);
       int* slot = nullptr;
-      if (name == "t") slot = &it_;
-      else if (name == "x") slot = &ix_;
-      else if (name == "y") slot = &iy_;
-      else if (name == "omega") slot = &iw_;
+      // The unit-suffixed names are the same columns (tools/diag/capture.sh writes them).
+      if (name == "t" || name == "t_s") slot = &it_;
+      else if (name == "x" || name == "x_m") slot = &ix_;
+      else if (name == "y" || name == "y_m") slot = &iy_;
+      else if (name == "omega" || name == "omega_rad_per_s") slot = &iw_;
       for (std::size_t k = 0; k < kVoltageColumns.size(); ++k)
         if (name == kVoltageColumns[k]) slot = &iv_[k];
       if (!slot) {

@@ -28,12 +28,22 @@
 
 namespace gyro {
 
-enum class Extension : std::uint8_t { Anisodamping = 0, CubicStiffness, StiffnessDrift, NonlinearDamping };
-inline constexpr int kExtensionCount = 4;
+// The library of causes: four of the mechanics, two of the read-out chain (what the
+// electronics add between the deflection and the recorded x, y; see ModelParams).
+enum class Extension : std::uint8_t {
+  Anisodamping = 0, CubicStiffness, StiffnessDrift, NonlinearDamping, ReadoutOffset, PickoffMismatch
+};
+inline constexpr int kExtensionCount = 6;
 inline constexpr std::array<Extension, kExtensionCount> kAllExtensions = {
     Extension::Anisodamping, Extension::CubicStiffness, Extension::StiffnessDrift,
-    Extension::NonlinearDamping};
-const char* to_string(Extension e);  // "anisodamping", "cubic_stiffness", ...
+    Extension::NonlinearDamping, Extension::ReadoutOffset, Extension::PickoffMismatch};
+// "anisodamping", "cubic_stiffness", "stiffness_drift", "nonlinear_damping",
+// "readout_offset", "pickoff_mismatch"
+const char* to_string(Extension e);
+// The read-out chain's effects change only the output map, never the motion.
+inline constexpr bool is_readout(Extension e) {
+  return e == Extension::ReadoutOffset || e == Extension::PickoffMismatch;
+}
 std::optional<Extension> extension_from_string(std::string_view s);
 
 // A set of extensions as a bit mask (bit i: Extension i).
@@ -56,6 +66,9 @@ struct ModelParams {
   double kn_N_per_m = 0, h_N_per_m = 0, alpha_rad = 0;
   double tau1_s = kInf, tau2_s = kInf, theta_tau_rad = 0;  // canonical: tau1 <= tau2
   double k3_N_per_m3 = 0, dkn_per_s = 0, mu_per_m2 = 0;
+  // The read-out chain (gyro_model's ReadoutChain): what is recorded is
+  //   x_m = x + offset_x,   y_m = gain_y (y cos skew + x sin skew) + offset_y.
+  double offset_x_m = 0, offset_y_m = 0, gain_y = 1, skew_rad = 0;
   State u0 = State::Zero();  // state at the record's first sample
   // Isotropic-equivalent Q from the mean decay rate 1/tau1 + 1/tau2 = wn/Q.
   double Q(double m_kg) const;
@@ -76,8 +89,9 @@ struct NominalDevice {
 // linear part (stiffness, damping, rotation) is propagated exactly by a matrix
 // exponential; the extensions and the electrode force by integrating-factor (Lawson) RK4
 // in sub-steps of at most 0.25 rad of the natural frequency (gyro/model/lawson.hpp), so
-// their error scales with the extension itself.  Returns false if the state left the gap
-// or went non-finite (then the remaining outputs are NaN).
+// their error scales with the extension itself.  The outputs are what the read-out chain
+// reports (p's offsets, gain and skew).  Returns false if the state left the gap or went
+// non-finite (then the remaining outputs are NaN).
 bool simulate_model(const MeasuredRecord& r, const NominalDevice& dev, const ModelParams& p,
                     std::size_t n, std::vector<double>& x_m, std::vector<double>& y_m);
 
@@ -91,6 +105,11 @@ struct FitResult {
   double bic = 0;             // 2n ln(sse/2n) + k ln(2n)
   int iterations = 0;
   bool ok = false;            // the fit ran and the model stayed finite
+  // The fitted parameters are physical: decay rates >= 0 (time constants > 0), damping
+  // that stays >= 0 at every amplitude of the record, kn > 0, pick-off gain > 0 and
+  // |skew| < 45 deg.  A fit outside is rejected as a cause; `bound` says why.
+  bool physical = true;
+  std::string bound;
   // 1-sigma uncertainty of the reported parameters (Gauss-Newton covariance scaled by
   // the residual variance); same fields as ModelParams, zero where not estimated.
   ModelParams sigma;
@@ -151,6 +170,46 @@ struct SignatureSummary {
   double quad_rate_data_nm_per_s = 0, quad_rate_nominal_nm_per_s = 0;
 };
 
+// Whether the record can tell a read-out effect apart from the rest of the chosen model:
+// the 1-sigma uncertainty its parameters would have if added to it (the part of the
+// effect's signature that no combination of the model's own parameters reproduces).
+// A pick-off gain or skew on a pattern that stays put only turns the apparent axis (the
+// fitted alpha absorbs it); an offset is always seen (free vibration has zero mean).
+struct Observability {
+  Extension effect = Extension::ReadoutOffset;
+  bool observable = false;
+  // 1 sigma of each parameter: offsets (m), or gain_y (1) and skew (rad).
+  double sigma_a = 0, sigma_b = 0;
+  std::string why;
+};
+
+// A spectral line of the chosen model's residual (x and y amplitudes at one frequency).
+struct ResidualLine {
+  double frequency_Hz = 0, amplitude_x_m = 0, amplitude_y_m = 0;
+};
+
+// What the chosen model leaves above the noise.  The noise comes from the residual's own
+// spectrum away from its lines (a running median of the periodogram), not from the model.
+struct Unexplained {
+  bool significant = false;
+  double rms_residual_m = 0;   // of the chosen model on the whole record (x and y)
+  double noise_m = 0;          // per channel, from the spectrum's floor
+  double rms_excess_m = 0;     // sqrt(rms^2 - noise^2)
+  std::vector<ResidualLine> lines;  // strongest first, at most 5
+  // The residual's rms in consecutive windows (its envelope), and the windows' centres.
+  std::vector<double> envelope_t_s, envelope_rms_m;
+  // Periodogram of the residual (x + y power, one-sided, m^2/Hz) and its noise floor,
+  // for plots; thinned to at most ~4000 points.
+  std::vector<double> psd_f_Hz, psd_m2_per_Hz, floor_m2_per_Hz;
+  std::string note;
+};
+
+// A candidate whose best fit left the physical bounds: reported, never a cause.
+struct RejectedFit {
+  ExtensionSet ext;
+  std::string reason;
+};
+
 struct Analysis {
   NominalDevice dev;
   std::size_t n = 0, n_train = 0;
@@ -164,6 +223,9 @@ struct Analysis {
   std::vector<std::string> log;      // the selection steps, readable
   ExtensionSet causes;
   double gain = 1;                   // rms_holdout nominal / chosen
+  std::vector<RejectedFit> rejected;     // candidates outside the physical bounds
+  std::vector<Observability> observability;  // the read-out effects, chosen or not
+  Unexplained unexplained;
   // Curves for plots: model outputs on the whole record (from the full fits) and the
   // signatures of the data and of both models.
   std::vector<double> x_nominal_m, y_nominal_m, x_extended_m, y_extended_m;

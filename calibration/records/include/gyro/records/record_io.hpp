@@ -4,8 +4,10 @@
 // whose message names the source, the line and the column.  Not real-time.
 //
 // CSV layout:
-//   # free text, or key=value metadata (sample_rate_hz, mass_kg, nominal_stiffness_N_per_m)
-//   t,x,y[,omega][,vx1,vx2,vx3,vx4,vy1,vy2,vy3,vy4]     (any order; unknown columns ignored)
+//   # free text, or key=value metadata (sample_rate_hz or sample_rate_Hz, mass_kg,
+//   #   nominal_stiffness_N_per_m; a front-end capture's zero_x_m, zero_y_m)
+//   t,x,y[,omega][,vx1,vx2,vx3,vx4,vy1,vy2,vy3,vy4]     (any order; unknown columns ignored;
+//   t_s, x_m, y_m, omega_rad_per_s are the same columns by their unit-suffixed names)
 //   0,1e-7,0,...
 // t in s (strictly increasing), x and y in m, omega in rad/s, voltages in V.  The voltages
 // (and omega) of row k act from t_k to t_{k+1} (zero-order hold), as a controller's drive does.
