@@ -100,3 +100,63 @@ TEST(Demodulator, RefusesBadPllSettings) {
   EXPECT_THROW(Demodulator(kFs, 1000, bad), std::invalid_argument);
   EXPECT_THROW(Demodulator(kFs, kFs / 4, DemodOptions{}), std::invalid_argument);
 }
+
+// The quadrature loop's path (DemodOptions::quad_notch): one average and a FIR with its
+// zeros at +-2 omega_hat.  On a fixed pattern it reads Q/E exactly, with a delay of
+// n/2 + 1 samples (the two averages: n).
+TEST(Demodulator, QuadraturePathReadsAFixedPatternWithHalfTheDelay) {
+  Demodulator d(kFs, 1000, DemodOptions{});
+  ASSERT_TRUE(d.set_pll(7400, 200));
+  const double f = 7525, a = 1e-7, q = 0.05e-7, th = deg2rad(35);
+  run(d, a, q, th, f, 40);
+  ASSERT_TRUE(d.locked());
+  const Averaged& v = d.quad_averaged();
+  EXPECT_NEAR(v.Q_m2 / v.E_m2, 2 * a * q / (a * a + q * q), 1e-6);
+  EXPECT_NEAR(v.theta_rad(), th, 1e-6);
+  const double n = std::floor(kFs / (d.omega_rad_s() / (2 * kPi)));  // 26
+  EXPECT_DOUBLE_EQ(d.quad_delay_s(), (0.5 * n + 1) / kFs);
+  EXPECT_DOUBLE_EQ(d.delay_s(), n / kFs);
+  DemodOptions off;
+  off.quad_notch = false;
+  Demodulator d2(kFs, 1000, off);
+  EXPECT_DOUBLE_EQ(d2.quad_delay_s(), d2.delay_s());
+}
+
+// Why the FIR: a line pattern (no quadrature) turning at Omega in the device frame puts
+// the products' ripple at 2 omega +- Omega, off the average's zero, where its response is
+// odd about the zero: what leaks through one average is a bias of Q/E of Omega/omega,
+// a quadrature that is not there (a loop acting on it drags the pattern: 0.6 % of the
+// angle under 1000 deg/s with the paper's device).  The FIR's zeros at +-2 omega_hat make
+// the leak second order, as a second average does, at half its delay.
+TEST(Demodulator, QuadraturePathSeesNoQuadratureOnATurningPattern) {
+  DemodOptions single;
+  single.average_stages = 1;
+  single.quad_notch = false;  // quad_averaged() is then the one average's output
+  Demodulator one(kFs, 1000, single), fir(kFs, 1000, DemodOptions{});
+  const double f = 7525, a = 1e-7, W = 300;  // rad/s, the pattern's turn in the device frame
+  ASSERT_TRUE(one.set_pll(f, 200));
+  ASSERT_TRUE(fir.set_pll(f, 200));
+  double max_one = 0, max_fir = 0;
+  for (long k = 0, t = 0; t < 40; ++t) {
+    one.start_tick();
+    fir.start_tick();
+    for (int i = 0; i < 100; ++i, ++k) {
+      const double ts = static_cast<double>(k) / kFs;
+      const Eigen::Vector2d p = pattern(a, 0, 0.4 - W * ts, 2 * kPi * f * ts + 0.3);
+      one.update(p.x(), p.y());
+      fir.update(p.x(), p.y());
+      if (t >= 20) {
+        const Averaged& q1 = one.quad_averaged();
+        const Averaged& q2 = fir.quad_averaged();
+        max_one = std::max(max_one, std::abs(q1.Q_m2 / q1.E_m2));
+        max_fir = std::max(max_fir, std::abs(q2.Q_m2 / q2.E_m2));
+      }
+    }
+    one.finish_tick();
+    fir.finish_tick();
+  }
+  const double w_ratio = W / (2 * kPi * f);  // 6.3e-3
+  EXPECT_GT(max_one, 0.5 * w_ratio);  // measured: Omega / omega itself
+  EXPECT_LT(max_fir, 1e-6);           // measured: 9e-8
+
+}

@@ -222,7 +222,11 @@ Eigen::Vector2d FrontEndBoard::loop_feedback(const Averaged& a) {
     tick_E_sat_ = tick_E_sat_ || energy_.saturated;
   }
   if (quad_on_ && demod_.has_signal()) {
-    u_Q_ = quad_.update(-a.Q_m2 / E, dt_s_, cfg_.u_Q_limit_V_per_m);
+    // eps from the demodulator's quadrature path (one average and a 2 omega_hat FIR: half
+    // the two averages' delay, demodulator.hpp), not from a.
+    const Averaged& aq = demod_.quad_averaged();
+    const double eps = aq.E_m2 > 0 ? aq.Q_m2 / aq.E_m2 : 0.0;
+    u_Q_ = quad_.update(-eps, dt_s_, cfg_.u_Q_limit_V_per_m);
     tick_Q_sat_ = tick_Q_sat_ || quad_.saturated;
   }
   const double cm = demod_.cos_mid(), sm = demod_.sin_mid();

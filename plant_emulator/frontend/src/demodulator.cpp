@@ -64,6 +64,10 @@ bool Demodulator::set_pll(double centre_Hz, double bandwidth_Hz) {
 void Demodulator::start_tick() {
   avg_.set_window(omega_ / (2 * kPi), fs_);  // within range: omega_ is clamped
   avg2_.set_window(omega_ / (2 * kPi), fs_);
+  // The FIR's zeros follow omega_hat as the averages' window does.  2 omega_hat T_s is in
+  // (0, 1.96] rad (centre <= fs/8, omega_hat <= 1.25 centre), so 2 - c > 0.
+  fir_c_ = 2 * std::cos(2 * omega_ / fs_);
+  fir_g_ = 1.0 / (2 - fir_c_);
   const double half = 0.5 * omega_ / fs_;
   cos_half_ = std::cos(half);
   sin_half_ = std::sin(half);
@@ -86,6 +90,12 @@ void Demodulator::finish_tick() {
 const Averaged& Demodulator::update(double x, double y) {
   const double c = std::cos(psi_), s = std::sin(psi_);
   PeriodAverage::Vec4 m = avg_.push(PeriodAverage::Vec4(2 * x * c, 2 * x * s, 2 * y * c, 2 * y * s));
+  if (opt_.quad_notch) {  // the quadrature loop's path: the FIR's zeros at +-2 omega_hat
+    const PeriodAverage::Vec4 q = (m - fir_c_ * fir1_ + fir2_) * fir_g_;
+    fir2_ = fir1_;
+    fir1_ = m;
+    quad_av_ = averaged_variables(q[0], q[1], q[2], q[3]);
+  }
   if (opt_.average_stages == 2) m = avg2_.push(m);
   if (opt_.tick_mean) {
     tick_sum_ += m;

@@ -24,7 +24,9 @@
 // The loops (Run), docs/frontend.md §4, each a PI with a clamped effort and conditional
 // integration (the integral stops growing while the clamp acts in its direction):
 //  - energy: e = a_ref - sqrt(E), u_E (V) = kp e + ki int e dt, |u_E| <= u_E_limit_V;
-//  - quadrature: eps = Q/E, u_Q (V/m) = -(kp eps + ki int eps dt), |u_Q| <= u_Q_limit_V_per_m;
+//  - quadrature: eps = Q/E from the demodulator's quadrature path (one average and a FIR
+//    with zeros at +-2 omega_hat: delay n/2 + 1 samples, half the two averages'), u_Q (V/m)
+//    = -(kp eps + ki int eps dt), |u_Q| <= u_Q_limit_V_per_m;
 //  - synthesis: n = (cos theta, sin theta), theta = 1/2 atan2(S, R), taken with the sign of
 //    (Cx, Cy) (the PLL may lock with a phase error of pi, which flips both);
 //    (v_x, v_y) = u_E (-sin psi_m) n + u_Q p_m (-sin theta, cos theta), where psi_m is the

@@ -9,6 +9,18 @@
 // +-0.005 in Q/E at 300 rad/s (tests/frontend/test_board: SingleAverageLeavesARipple).
 // Two make the null double (2e-5 deg).  The delay is n/2 samples an average,
 // n = floor(fs / f_ref): n samples for two, within one inner sample of one period.
+// The quadrature loop's input (quad_notch): Q/E from the first average followed by a
+// three-tap FIR, y_k = (m_k - 2 cos(2 omega_hat T_s) m_{k-1} + m_{k-2}) / (2 - 2 cos(2 omega_hat T_s)),
+// whose two zeros sit exactly at +-2 omega_hat.  With the average's own zero there it has
+// the double null of the two averages, for a delay of n/2 + 1 samples instead of n: half
+// the phase lag at the loop's crossover (at 1.5 kHz, 32 deg less for the paper's device at
+// 7.5 kHz), so the loop can be faster.  Why the double null matters for the loop: a
+// pattern turning at Omega in the device frame moves the products' ripple to
+// 2 omega +- Omega, where one average's response is odd about its zero, and what leaks
+// through is not a ripple but a bias: one average alone reads a turning line as a
+// quadrature Q/E = Omega/omega, and the loop's answer to it drags the pattern (0.6 % of the
+// angle under 1000 deg/s, tests/frontend/test_demodulator: QuadraturePathSeesNo...).  The FIR's zeros make the leak second order, as the
+// second average does.  Its gain is 1 at 0 and within 2 % up to 2 kHz.
 // The PLL drives L = 2(Cx Sx + Cy Sy) to 0.  For a pattern whose displacement is
 // a n cos(psi - e) (phase error e), L/E = (a^2 - q^2)/(a^2 + q^2) sin 2e, about 2e: so
 //     omega_hat = omega_centre - kp L/E - ki int L/E dt,
@@ -45,6 +57,9 @@ struct DemodOptions {
   // The telemetry's values: the mean of the averages over the tick's samples (true), or
   // the last sample's (false).  The loops always act on the per-sample averages.
   bool tick_mean = true;
+  // The quadrature loop's Q/E (quad_averaged()): one average and the 2 omega_hat FIR
+  // (true), or the two averages, as the telemetry (false: only to measure what it gains).
+  bool quad_notch = true;
 };
 
 class Demodulator {
@@ -66,6 +81,13 @@ class Demodulator {
   const Averaged& update(double x_m, double y_m);
 
   const Averaged& averaged() const { return av_; }
+  // The quadrature loop's input (see quad_notch): the last sample's values through the
+  // first average and the 2 omega_hat FIR, delay n/2 + 1 samples (with quad_notch false,
+  // averaged()).
+  const Averaged& quad_averaged() const { return opt_.quad_notch ? quad_av_ : av_; }
+  double quad_delay_s() const {
+    return opt_.quad_notch ? (avg_.delay_samples() + 1.0) / fs_ : delay_s();
+  }
   // The telemetry's values (docs/frontend.md §3), set by finish_tick(): with tick_mean, the
   // mean of Cx, Sx, Cy, Sy over the tick's samples, else the last sample's.  Why a mean:
   // the two averages span two carrier periods (~0.2 ms) of a 0.5 ms tick, and their
@@ -93,7 +115,11 @@ class Demodulator {
   double fs_, min_centre_Hz_;
   DemodOptions opt_;
   PeriodAverage avg_, avg2_;
-  Averaged av_, tick_av_;
+  Averaged av_, tick_av_, quad_av_;
+  // The quadrature path's FIR: the first average's last two outputs, 2 cos(2 omega_hat T_s)
+  // and 1 / (2 - 2 cos(2 omega_hat T_s)), set each tick with the averages' window.
+  PeriodAverage::Vec4 fir1_ = PeriodAverage::Vec4::Zero(), fir2_ = PeriodAverage::Vec4::Zero();
+  double fir_c_ = 2, fir_g_ = 1;
   PeriodAverage::Vec4 tick_sum_ = PeriodAverage::Vec4::Zero();
   long tick_n_ = 0;          // samples in tick_sum_ (0 without tick_mean)
   double centre_Hz_ = 0, bandwidth_Hz_ = 0;

@@ -74,11 +74,15 @@ struct RunnerConfig {
   double capture_start_s = 0.1;      // the capture must show in the telemetry within this
   double fe_energy_crossover_Hz = 10.0;   // energy loop crossover (frontend_loops.hpp)
   // Quadrature loop crossover.  High, because a mismatch turns a quadrature the loop leaves
-  // into angle: under 1000 deg/s a fresh 1 % mismatch drifts the pattern by about
-  // Delta_omega^2 Omega / (2 omega_c^2 / 4) rad/s, 17 deg/s at 1 kHz, until the re-trim
-  // takes it out.  Limited by the averages' one-period delay (36 deg of phase at 1 kHz) and
-  // by the PLL: beyond about 1.5 kHz the loop drags the pattern (measured on our board).
-  double fe_quad_crossover_Hz = 1000.0;
+  // into angle (docs/frontend.md §8).  Under 1000 deg/s a fresh 1 % mismatch drifts the
+  // pattern by about Delta_omega^2 Omega / (2 omega_c omega_z) rad/s (~ omega_c^-2) until the
+  // re-trim takes it out, and the step itself turns it once by about
+  // (Delta_omega/2) cos 2(theta - alpha) times Delta_omega sin 2(alpha - theta) / (omega_c omega_z):
+  // up to 0.45 deg at 1 kHz, 0.2 deg at 1.5 kHz.  Limited by the delay of the board's
+  // quadrature path (one average and a 2 omega FIR, n/2 + 1 = 14 samples: 38 deg of phase at
+  // 1.5 kHz for the paper's device, against 56 deg for the two averages); 2.5 kHz was unstable on our board.  A board whose loop
+  // acts on the two averages (delay n) wants 1 kHz.
+  double fe_quad_crossover_Hz = 1500.0;
   // Both loops' PI zero at crossover / this.  2 rather than the textbook 4: the integral
   // is what keeps a mismatch's quadrature (and so the angle's drift, ~ 1 / ki) small while
   // the re-trim has not yet taken it out; the quadrature loop keeps about 25 deg of phase
