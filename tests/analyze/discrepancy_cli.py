@@ -12,7 +12,9 @@ within 0.1 deg) and the held-out gain (>= 2 when a mechanical effect is hidden; 
 leave the held-out part explained to the noise, with a gain >= 1.2); that nothing is
 left unexplained, except in the case that hides something outside the library (a pickup
 line added to the CSV), which must name no cause and report the line; and, where the
-pattern stays put, that the pick-off mismatch is said to be unobservable.
+pattern stays put, that the pick-off mismatch is said to be unobservable and the record
+to show one mode only (kn and h then not determined separately), a caveat no other
+record carries.
     discrepancy_cli.py BUILD SOURCE --case NAME [--out DIR]     (--list: the cases)"""
 import argparse
 import json
@@ -48,6 +50,7 @@ CASES = {
     "csv_offset": (["readout_offset"], "csv", (2000, 20000), 111),
     "bus_offset": (["readout_offset"], "bus", (2000, 20000), 211),
     "csv_pickoff_rotating": (["pickoff_mismatch"], "csv", (2000, 20000), 112, {"rate": (100, 300)}),
+    "bus_pickoff_rotating": (["pickoff_mismatch"], "bus", (2000, 20000), 212, {"rate": (100, 300)}),
     "csv_pickoff_static": ([], "csv", (2000, 20000), 113, {"static": True, "hidden": ["pickoff_mismatch"]}),
     "csv_none_rotating": ([], "csv", (2000, 20000), 114, {"rate": (100, 300)}),
     "csv_unexplained_line": ([], "csv", (2000, 20000), 115, {"line": True}),
@@ -265,6 +268,11 @@ def main():
                   (best["frequency_Hz"], line[0], best["amplitude_x_m"] * 1e9, line[1] * 1e9))
     elif un["significant"] is not False:
         fails.append("unexplained excess where the library explains the record: " + un["note"])
+    for c in j["caveats"]:
+        print("  the record cannot tell: " + c)
+    one_mode = any(c.startswith("one mode only") for c in j["caveats"])
+    if one_mode != bool(opts.get("static")):
+        fails.append("one-mode caveat %s, released %s" % (one_mode, "along an axis" if opts.get("static") else "off-axis"))
     if opts.get("static"):
         po = obs["pickoff_mismatch"]
         print("  pickoff_mismatch: observable %s: %s" % (po["observable"], po["why"]))

@@ -260,6 +260,14 @@ TEST_P(HiddenEffect, IsNamedAndRecovered) {
   if (c.scene == Scene::Static) {
     EXPECT_FALSE(pickoff->observable) << "the pattern stays put: it cannot tell";
   }
+  // One mode only (kn and h not determined separately) where, and only where, the device
+  // is released along a stiffness axis.
+  bool one_mode = false;
+  for (const auto& cv : an.caveats) {
+    std::printf("    the record cannot tell: %s\n", cv.c_str());
+    one_mode = one_mode || cv.rfind("one mode only", 0) == 0;
+  }
+  EXPECT_EQ(one_mode, c.scene == Scene::Static);
   // Nothing a cause would explain is left over, and only the parasitic mode is unexplained.
   const Unexplained& u = an.unexplained;
   std::printf("    unexplained: %s\n", u.note.c_str());
@@ -302,6 +310,30 @@ std::vector<HiddenCase> hidden_cases() {
   v.push_back({"none_rotating_92", {}, 92, 1000, 1e5, 1, Scene::Rotating});
   v.push_back({"unexplained_parasitic_93", {}, 93, 2000, 2e4, 1, Scene::Parasitic});
   return v;
+}
+
+// A pick-off gain on a rotating device makes the amplitude vary with the pattern angle,
+// which the nearest mechanical effect, anisodamping, fits with a negative time constant:
+// that fit is flagged, listed as rejected, and never named.
+TEST(PhysicalBounds, ANegativeTimeConstantIsRejectedNotNamed) {
+  const Drawn d = draw({"bounds", {Extension::PickoffMismatch}, 83, 2000, 2e4, 1, Scene::Rotating});
+  const auto& dev = d.cfg.model.device;
+  NominalDevice nd{dev.m_kg, 1.55, dev.el};
+  const ModelParams p0 = initial_guess(d.rec, nd);
+  const FitResult aniso = fit_model(d.rec, nd, ExtensionSet{}.with(Extension::Anisodamping), p0, d.rec.size() / 2);
+  std::printf("    anisodamping alone: tau1 %.4g s, tau2 %.4g s: %s\n", aniso.p.tau1_s, aniso.p.tau2_s, aniso.bound.c_str());
+  ASSERT_TRUE(aniso.ok);
+  EXPECT_FALSE(aniso.physical);
+  EXPECT_LT(std::min(aniso.p.tau1_s, aniso.p.tau2_s), 0);
+  EXPECT_NE(aniso.bound.find("negative time constant"), std::string::npos) << aniso.bound;
+  const Analysis an = analyze_discrepancy(d.rec, nd);
+  EXPECT_EQ(an.causes.str(), "pickoff_mismatch");
+  bool listed = false;
+  for (const auto& rj : an.rejected) listed = listed || rj.ext == ExtensionSet{}.with(Extension::Anisodamping);
+  EXPECT_TRUE(listed);
+  // ... and a physical fit passes the same check.
+  const FitResult paper = fit_model(d.rec, nd, ExtensionSet{}, p0, d.rec.size() / 2);
+  EXPECT_TRUE(paper.physical) << paper.bound;
 }
 
 INSTANTIATE_TEST_SUITE_P(Emulator, HiddenEffect, ::testing::ValuesIn(hidden_cases()),

@@ -58,10 +58,11 @@ built=$(date +%s)
 echo "run-sanitized: built in $((built - start)) s"
 
 rc=0
-# One noise seed of each hidden-effect case (the _x1 instances) and one bus analysis:
+# One noise seed of each hidden-effect case (the _x1 instances) and the bus analyses of
+# a clean record and an offset:
 # the other seeds run the same code on other numbers, and under the sanitizers they cost
 # 570 s of CPU (40 % of this run) for no new paths.
-skip='HiddenEffect\.IsNamedAndRecovered/.*_[1-8][23]$|^analyze_bus_(anisodamping|cubic_drift)$'
+skip='HiddenEffect\.IsNamedAndRecovered/.*_[1-8][23]$|^analyze_bus_(anisodamping|cubic_drift|pickoff_rotating)$'
 ctest --test-dir "$build" -L 'unit|process' -LE 'vcan|latency|bench|fuzz|sanitize' -E "$skip" \
   --output-on-failure -j"$jobs" "${extra[@]}" || rc=$?
 echo "run-sanitized: tests in $(( $(date +%s) - built )) s, total $(( $(date +%s) - start )) s"

@@ -257,6 +257,7 @@ void print_analysis(const Analysis& an, const NominalDevice& dev, double train_f
   }
   for (const auto& rj : an.rejected)
     std::printf("   rejected (outside the physical bounds, not a cause): %s: %s\n", rj.ext.str().c_str(), rj.reason.c_str());
+  for (const auto& c : an.caveats) std::printf("   the record cannot tell: %s\n", c.c_str());
   std::printf("   what the record can tell of the read-out chain:\n");
   for (const auto& o : an.observability)
     std::printf("     %s%s: %s\n", to_string(o.effect), an.causes.has(o.effect) ? " (named)" : "", o.why.c_str());
@@ -314,6 +315,7 @@ json analysis_json(const Analysis& an, const Input& in, const std::string& file,
   for (const auto& rj : an.rejected) rej.push_back({{"model", rj.ext.str()}, {"reason", rj.reason}});
   out["rejected"] = rej;
   out["observability"] = observability_json(an.observability, an.causes);
+  out["caveats"] = an.caveats;
   out["unexplained"] = unexplained_json(an.unexplained);
   out["elapsed_s"] = elapsed;
   return out;

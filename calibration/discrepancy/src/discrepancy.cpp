@@ -968,6 +968,43 @@ void compute_signatures(const MeasuredRecord& r, Analysis& an) {
 constexpr double kObservableGain = 0.01;           // 5 sigma of gain_y at most 1 %
 constexpr double kObservableSkewRad = 0.5 * kPi / 180;  // ... of skew at most 0.5 deg
 
+// Without rotation, a record tells the stiffness split only if it shows both modes.
+// Released along a stiffness axis it shows one: its frequency fixes the stiffness along
+// that axis, and kn and h trade along a line (the fit lands anywhere on it).  The model's
+// motion projected on each stiffness axis over the record (vibration, or a static
+// deflection by the electrodes, which shows that axis's stiffness too): the weaker axis
+// is seen when its rms, over the record's samples, stands 20 times above the noise.
+void one_mode_caveat(const MeasuredRecord& r, const NominalDevice& dev, Analysis& an) {
+  for (std::size_t k = 0; k < r.size(); ++k)
+    if (r.omega(k) != 0) return;  // rotation couples the modes: the pattern moves
+  const ModelParams& p = an.extended_full.p;
+  const MotionCoefficients c = motion_coefficients(p.device(dev));
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(c.K0_N_per_m);
+  if (es.info() != Eigen::Success || !(es.eigenvalues().minCoeff() > 0)) return;
+  std::vector<double> x, y;
+  if (!simulate_motion(r, dev, p, an.n, x, y)) return;
+  double a[2] = {0, 0};
+  for (std::size_t k = 0; k < x.size(); ++k)
+    for (int i = 0; i < 2; ++i) {
+      const double eta = es.eigenvectors()(0, i) * x[k] + es.eigenvectors()(1, i) * y[k];
+      a[i] += eta * eta;
+    }
+  for (double& v : a) v = std::sqrt(v / static_cast<double>(std::max<std::size_t>(x.size(), 1)));
+  const double weak = std::min(a[0], a[1]), noise = an.unexplained.noise_m;
+  if (!(noise > 0) || weak * std::sqrt(static_cast<double>(an.n)) > 20 * noise) return;
+  const int strong = a[0] >= a[1] ? 0 : 1;
+  const double f = std::sqrt(es.eigenvalues()[strong] / c.m_kg) / (2 * kPi);
+  std::ostringstream os;
+  os.precision(4);
+  double axis = rad2deg(std::atan2(es.eigenvectors()(1, strong), es.eigenvectors()(0, strong)));
+  while (axis > 90) axis -= 180;  // an axis, not a direction
+  while (axis <= -90) axis += 180;
+  os << "one mode only: the record shows a single mode (" << f << " Hz, along " << axis
+     << " deg); the motion along the other stiffness axis, " << 1e9 * weak << " nm rms, is not above the noise. kn and h are not determined separately: the reported values reproduce that "
+        "mode's frequency, and the other mode's frequency (the split) is not in the record";
+  an.caveats.push_back(os.str());
+}
+
 void assess_observability(const MeasuredRecord& r, const NominalDevice& dev, Analysis& an) {
   const FitResult& f = an.extended_full;
   if (!f.ok) return;
@@ -1011,6 +1048,7 @@ void assess_observability(const MeasuredRecord& r, const NominalDevice& dev, Ana
   const double A = res.s.A;
   std::ostringstream os;
   os.precision(3);
+  one_mode_caveat(r, dev, an);
   for (Extension e : {Extension::ReadoutOffset, Extension::PickoffMismatch}) {
     const int a = e == Extension::ReadoutOffset ? 13 : 15, b = a + 1;
     const std::vector<int> nuis = nuisance_for(a);
@@ -1223,6 +1261,12 @@ Analysis analyze_discrepancy(const MeasuredRecord& r, const NominalDevice& dev, 
     throw RecordError(r.source + ": the paper's model could not be fitted to the record (the fit left the gap or "
                                  "diverged): is the nominal device right for it?");
   an.log.push_back("paper's model  " + describe(an.nominal));
+  if (!an.nominal.train.physical) {
+    // Nothing to fall back to: the paper's model is the reference.  Said, not hidden.
+    an.log.push_back("the paper's model itself leaves the physical bounds: " + an.nominal.train.bound);
+    an.caveats.push_back("the paper's model fits this record only outside the physical bounds (" +
+                         an.nominal.train.bound + "): is the record driven, or the nominal device wrong?");
+  }
   an.causes = sel.require_holdout_gain(sel.backward(sel.forward(ExtensionSet{})));
   an.chosen = sel.at(an.causes);
   an.gain = an.nominal.rms_holdout_m / an.chosen.rms_holdout_m;

@@ -225,6 +225,9 @@ struct Analysis {
   double gain = 1;                   // rms_holdout nominal / chosen
   std::vector<RejectedFit> rejected;     // candidates outside the physical bounds
   std::vector<Observability> observability;  // the read-out effects, chosen or not
+  // What the record cannot tell of the reported model (e.g. a free record of one mode:
+  // kn and h are then not determined separately), in words.
+  std::vector<std::string> caveats;
   Unexplained unexplained;
   // Curves for plots: model outputs on the whole record (from the full fits) and the
   // signatures of the data and of both models.
