@@ -34,17 +34,10 @@ fs::path plot_script() {
 // JSON has no infinity: an undamped axis is null.
 json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
-json params_json(const ModelParams& p, const NominalDevice& dev, ExtensionSet ext) {
-  json j = {{"kn_N_per_m", p.kn_N_per_m}, {"h_rel", p.h_N_per_m / p.kn_N_per_m}, {"alpha_deg", rad2deg(p.alpha_rad)},
-            {"Q", num(p.Q(dev.m_kg))}};
-  if (ext.has(Extension::Anisodamping)) {
-    j["tau1_s"] = num(p.tau1_s);
-    j["tau2_s"] = num(p.tau2_s);
-    j["theta_tau_deg"] = rad2deg(p.theta_tau_rad);
-  } else {
-    j["tau1_s"] = num(p.tau1_s);  // isotropic: both the same
-    j["tau2_s"] = num(p.tau2_s);
-  }
+// The extensions' own parameters of p (values or their sigmas), as the JSON names them.
+json extension_json(const ModelParams& p, ExtensionSet ext) {
+  json j = json::object();
+  if (ext.has(Extension::Anisodamping)) j["theta_tau_deg"] = rad2deg(p.theta_tau_rad);
   if (ext.has(Extension::CubicStiffness)) j["k3_N_per_m3"] = p.k3_N_per_m3;
   if (ext.has(Extension::StiffnessDrift)) j["dkn_per_s"] = p.dkn_per_s;
   if (ext.has(Extension::NonlinearDamping)) j["mu_per_m2"] = p.mu_per_m2;
@@ -59,21 +52,18 @@ json params_json(const ModelParams& p, const NominalDevice& dev, ExtensionSet ex
   return j;
 }
 
+// tau1 and tau2 are both given; without anisodamping they are the same (isotropic).
+json params_json(const ModelParams& p, const NominalDevice& dev, ExtensionSet ext) {
+  json j = {{"kn_N_per_m", p.kn_N_per_m}, {"h_rel", p.h_N_per_m / p.kn_N_per_m}, {"alpha_deg", rad2deg(p.alpha_rad)},
+            {"Q", num(p.Q(dev.m_kg))}, {"tau1_s", num(p.tau1_s)}, {"tau2_s", num(p.tau2_s)}};
+  j.update(extension_json(p, ext));
+  return j;
+}
+
 json sigma_json(const ModelParams& s, ExtensionSet ext) {
   json j = {{"kn_N_per_m", s.kn_N_per_m}, {"h_N_per_m", s.h_N_per_m}, {"alpha_deg", rad2deg(s.alpha_rad)},
             {"tau1_s", num(s.tau1_s)}, {"tau2_s", num(s.tau2_s)}};
-  if (ext.has(Extension::Anisodamping)) j["theta_tau_deg"] = rad2deg(s.theta_tau_rad);
-  if (ext.has(Extension::CubicStiffness)) j["k3_N_per_m3"] = s.k3_N_per_m3;
-  if (ext.has(Extension::StiffnessDrift)) j["dkn_per_s"] = s.dkn_per_s;
-  if (ext.has(Extension::NonlinearDamping)) j["mu_per_m2"] = s.mu_per_m2;
-  if (ext.has(Extension::ReadoutOffset)) {
-    j["offset_x_m"] = s.offset_x_m;
-    j["offset_y_m"] = s.offset_y_m;
-  }
-  if (ext.has(Extension::PickoffMismatch)) {
-    j["gain_y_over_x"] = s.gain_y;
-    j["skew_deg"] = rad2deg(s.skew_rad);
-  }
+  j.update(extension_json(s, ext));
   return j;
 }
 
