@@ -123,6 +123,7 @@ add_test(NAME cli_paper_report
 set_tests_properties(cli_paper_report PROPERTIES LABELS cli TIMEOUT 600)
 add_subdirectory(bench)
 add_subdirectory(vcan)
+add_subdirectory(lot)      # lot studies on a Dask cluster (tools/lot/lot_dask.py)
 
 # DBC and diagnostics tools against the C++ codec; the bare UDP ping-pong peer.
 add_test(NAME dbc COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/diag/test_dbc.py

@@ -31,6 +31,8 @@ PACKAGES=(
     python3-numpy
     python3-scipy
     python3-matplotlib
+    # --- lot studies on a Dask cluster (tools/lot/lot_dask.py; dask-scheduler, dask-worker) ---
+    python3-distributed
     # --- vcan tier (tools/vcan/run-in-vm.sh: SocketCAN in a QEMU VM) ---
     qemu-system-x86
     busybox-static

@@ -1,0 +1,406 @@
+#!/usr/bin/python3
+"""A `gyro-sim lot` study on a Dask cluster (python3-distributed, Debian 12's dask 2022.12).
+
+  lot_dask.py LOT.toml --out DIR --scheduler tcp://HOST:PORT --gyro-sim /ABS/PATH/gyro-sim
+              [--batch B] [--connect-timeout S] [--batch-timeout S]
+
+`gyro-sim lot LOT.toml --out DIR --scheduler ADDR [--batch B]` runs this script; it can
+also be run by hand. The devices 0..devices-1 (`[lot] devices` in LOT.toml) are split into
+batches of B devices, one Dask task per batch. Each task runs, on its worker,
+
+  gyro-sim lot LOT.toml --first A --count N --rows-only --jobs 1 --out TMPDIR
+
+checks its exit code and returns the CSV text; the rows are the embedded run's rows,
+byte for byte. The client keeps each batch once (by its first index), checks that every
+index 0..devices-1 came back exactly once, writes DIR/devices.csv (the header once, the
+rows sorted by index) and runs `gyro-sim lot-summary LOT.toml --rows DIR/devices.csv
+--out DIR` for DIR/summary.json and the plots: the code the embedded run ends with.
+
+The workers need the gyro-sim binary at the same absolute path as this machine (a
+shared file system, e.g. an NFS-mounted build tree, or the same install on every
+machine); a worker that cannot find it fails its task with a message naming the worker
+and the path. The lot file's text travels with each task, so the workers need not see
+LOT.toml itself. Each batch's key is derived from the lot file's digest, the binary's
+path and the batch's range, so a re-run of a batch (Dask re-runs the tasks of a lost
+worker by itself) is the same task.
+
+Exit codes: 0 when the study completed (devices failing the spec are a result, not an
+error); 1 when a batch failed (the batch and gyro-sim's stderr are printed), a batch's
+rows are wrong or lot-summary failed; 2 on bad input (the lot file, the arguments) or
+when the scheduler cannot be reached. Progress goes to stderr.
+"""
+import argparse
+import hashlib
+import math
+import os
+import re
+import socket
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+PROG = "gyro-sim lot"
+DEFAULT_BATCH_S = 1.0       # aim of the automatic batch size: about a second per task
+DEVICE_S_GUESS = 0.05       # tens of ms of CPU per device (the C++ side's figure)
+
+
+class Fail(Exception):
+    """An error reported as one line `gyro-sim lot: error: ...` with an exit code."""
+
+    def __init__(self, message, rc):
+        super().__init__(message)
+        self.rc = rc
+
+
+def parse_args(argv):
+    ap = argparse.ArgumentParser(prog="lot_dask.py", description=__doc__.split("\n")[0])
+    ap.add_argument("lot", help="the lot file (TOML)")
+    ap.add_argument("--out", required=True, help="output directory")
+    ap.add_argument("--scheduler", required=True, help="the Dask scheduler, tcp://HOST:PORT")
+    ap.add_argument("--gyro-sim", required=True, dest="gyro_sim",
+                    help="absolute path of the gyro-sim binary (the same on every worker)")
+    ap.add_argument("--batch", type=int, default=0,
+                    help="devices per task (0: automatic, about 1 s of work per task)")
+    ap.add_argument("--connect-timeout", type=float, default=10.0,
+                    help="seconds to reach the scheduler (default 10)")
+    ap.add_argument("--batch-timeout", type=float, default=600.0,
+                    help="seconds one batch may take on its worker before it fails (default 600)")
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    return ap.parse_args(argv)
+
+
+def read_lot(path):
+    """The lot file's bytes and its device count; Fail(2) on unreadable or bad input."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as e:
+        raise Fail(f"{path}: cannot open: {e.strerror}", 2)
+    try:
+        doc = tomllib.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
+        raise Fail(f"{path}: {e}", 2)
+    devices = doc.get("lot", {}).get("devices") if isinstance(doc.get("lot"), dict) else None
+    if not isinstance(devices, int) or isinstance(devices, bool) or devices < 1:
+        raise Fail(f"{path}: lot.devices: must be an integer >= 1 (got {devices!r})", 2)
+    return data, devices
+
+
+def batches(devices, batch):
+    """[(first, count)] covering 0..devices-1 in order, `batch` devices each (the last fewer)."""
+    return [(a, min(batch, devices - a)) for a in range(0, devices, batch)]
+
+
+def auto_batch(devices, workers):
+    """About DEFAULT_BATCH_S of work per task, but at least ~4 tasks per worker thread."""
+    by_time = max(1, round(DEFAULT_BATCH_S / DEVICE_S_GUESS))
+    by_balance = max(1, math.ceil(devices / (4 * max(1, workers))))
+    return min(by_time, by_balance)
+
+
+def split_address(addr):
+    """(host, port) of tcp://HOST:PORT; Fail(2) when it is not one."""
+    scheme, sep, rest = addr.partition("://")
+    if not sep or scheme not in ("tcp", "tls"):
+        raise Fail(f"cannot reach the Dask scheduler at {addr}: not a tcp://HOST:PORT address", 2)
+    host, sep, port = rest.rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit():
+        raise Fail(f"cannot reach the Dask scheduler at {addr}: not a tcp://HOST:PORT address", 2)
+    return host, int(port)
+
+
+def probe(addr, timeout):
+    """A plain TCP connect first, for a clear reason (refused, unknown host, timed out)."""
+    host, port = split_address(addr)
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as e:
+        raise Fail(f"cannot reach the Dask scheduler at {addr}: cannot resolve host {host!r}: {e.strerror}", 2)
+    why = "no address"
+    for family, kind, proto, _, sockaddr in infos:
+        try:
+            with socket.socket(family, kind, proto) as s:
+                s.settimeout(timeout)
+                s.connect(sockaddr)
+                return
+        except ConnectionRefusedError:
+            why = f"connection refused (nothing listens on port {port})"
+        except socket.timeout:
+            why = f"no answer within {timeout:.0f} s"
+        except OSError as e:
+            why = e.strerror or str(e)
+    raise Fail(f"cannot reach the Dask scheduler at {addr}: {why}", 2)
+
+
+def connect(addr, timeout):
+    """A distributed.Client on addr within `timeout` seconds overall, or Fail(2)."""
+    t0 = time.monotonic()
+    probe(addr, min(5.0, timeout))
+    import logging
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    from distributed import Client
+    left = max(2.0, timeout - (time.monotonic() - t0))
+    try:
+        return Client(addr, timeout=left, set_as_default=False)
+    except (OSError, ValueError, TimeoutError) as e:
+        why = re.sub(r"after (\d+)\.\d+ s", r"after \1 s", str(e)) or type(e).__name__
+        raise Fail(f"cannot reach the Dask scheduler at {addr}: {why}", 2)
+
+
+def gyro_rows(lot_text, lot_name, gyro_sim, first, count, timeout):
+    """gyro-sim for devices first..first+count-1 in a temporary directory, here.
+
+    Returns (exit code, stderr text, devices.csv text or None); exit code None when it
+    did not finish within `timeout` s. FileNotFoundError when there is no binary."""
+    import ctypes
+    import shutil
+    import signal
+    import subprocess as subprocess_
+    import tempfile
+    from pathlib import Path as Path_
+    if not os.access(gyro_sim, os.X_OK):
+        raise FileNotFoundError(f"gyro-sim not found or not executable at {gyro_sim}")
+
+    try:  # a killed worker takes its gyro-sim with it (Linux: PR_SET_PDEATHSIG)
+        prctl = ctypes.CDLL(None, use_errno=True).prctl  # looked up before the fork
+    except (OSError, AttributeError):
+        prctl = None
+
+    def die_with_parent():
+        if prctl is not None:
+            prctl(1, int(signal.SIGKILL))
+
+    tmp = tempfile.mkdtemp(prefix=f"gyro-lot-{first}-")
+    try:
+        lot = Path_(tmp) / lot_name
+        lot.write_bytes(lot_text)
+        out = Path_(tmp) / "out"
+        cmd = [gyro_sim, "lot", str(lot), "--first", str(first), "--count", str(count),
+               "--rows-only", "--jobs", "1", "--out", str(out)]
+        try:
+            p = subprocess_.run(cmd, stdout=subprocess_.DEVNULL, stderr=subprocess_.PIPE, timeout=timeout,
+                                preexec_fn=die_with_parent)
+        except subprocess_.TimeoutExpired:
+            return None, "", None
+        err = p.stderr.decode("utf-8", "replace").strip()
+        try:
+            text = (out / "devices.csv").read_text()
+        except OSError:
+            text = None
+        return p.returncode, err, text
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def run_batch(lot_text, lot_name, gyro_sim, first, count, timeout):
+    """On a worker: the rows of devices first..first+count-1; returns (csv text, worker).
+
+    Sent by value with gyro_rows (cloudpickle pickles __main__'s functions), so the
+    workers need only python3-distributed and the gyro-sim binary, not this script."""
+    import socket as socket_
+    try:
+        from distributed import get_worker
+        w = get_worker()
+        where = f"{w.name} {w.address} ({socket_.gethostname()})" if w.name != w.address else \
+            f"{w.address} ({socket_.gethostname()})"
+    except Exception:
+        where = socket_.gethostname()
+    try:
+        rc, err, text = gyro_rows(lot_text, lot_name, gyro_sim, first, count, timeout)
+    except FileNotFoundError as e:
+        raise RuntimeError(f"worker {where}: {e}: the workers need the binary at the same path "
+                           "(a shared file system or the same install)")
+    if rc is None:
+        raise RuntimeError(f"worker {where}: gyro-sim did not finish within {timeout:.0f} s")
+    if rc != 0:
+        raise RuntimeError(f"worker {where}: gyro-sim exit {rc}" + (f"; its stderr:\n{err}" if err else " (no stderr)"))
+    if text is None:
+        raise RuntimeError(f"worker {where}: gyro-sim exit 0 but it wrote no devices.csv")
+    return text, where
+
+
+def check_rows(text, first, count):
+    """(header, {index: row line}) of one batch; ValueError unless exactly first..first+count-1."""
+    lines = text.splitlines()
+    if not lines or not lines[0].startswith("index"):
+        raise ValueError("no header line starting with 'index'")
+    rows = {}
+    for line in lines[1:]:
+        if not line:
+            continue
+        key = line.split(",", 1)[0]
+        if not key.isdigit():
+            raise ValueError(f"a row whose index is not an integer: {line[:60]!r}")
+        i = int(key)
+        if i in rows:
+            raise ValueError(f"index {i} twice")
+        rows[i] = line
+    want = set(range(first, first + count))
+    if set(rows) != want:
+        missing = sorted(want - set(rows))
+        extra = sorted(set(rows) - want)
+        raise ValueError(f"indices missing {missing[:10]}, unexpected {extra[:10]}")
+    return lines[0], rows
+
+
+def local_check(lot_text, lot_name, gyro_sim):
+    """gyro-sim on device 0 here, before the cluster: bad input is exit 2 at once."""
+    try:
+        rc, err, text = gyro_rows(lot_text, lot_name, gyro_sim, 0, 1, 300.0)
+    except FileNotFoundError as e:
+        raise Fail(str(e), 2)
+    if rc == 2:  # gyro-sim's own "gyro-sim: error: ..." names what is wrong
+        lines = [l for l in err.splitlines() if "error:" in l]
+        raise Fail(lines[-1].split("error:", 1)[1].strip() if lines else f"gyro-sim exit 2: {err}", 2)
+    if rc != 0 or text is None:
+        raise Fail(f"gyro-sim on device 0 here: exit {rc}" + (f"; its stderr:\n{err}" if err else ""), 1)
+    try:
+        return check_rows(text, 0, 1)[0]
+    except ValueError as e:
+        raise Fail(f"gyro-sim's rows for device 0: {e}", 1)
+
+
+class Progress:
+    """Batches done / total and devices/s on stderr, at most every `every` seconds."""
+
+    def __init__(self, total_batches, devices, quiet, every=0.5):
+        self.total, self.devices, self.every, self.quiet = total_batches, devices, every, quiet
+        self.t0 = time.monotonic()
+        self.last = -1e9
+
+    def update(self, done, devices_done, final=False):
+        now = time.monotonic()
+        if self.quiet or (not final and now - self.last < self.every):
+            return
+        self.last = now
+        dt = max(now - self.t0, 1e-9)
+        print(f"lot-dask: batches {done}/{self.total}, devices {devices_done}/{self.devices}, "
+              f"{devices_done / dt:.1f} devices/s, {dt:.1f} s", file=sys.stderr, flush=True)
+
+
+def collect(client, futures, spans, devices, quiet):
+    """Each batch's rows once, by its first index; Fail(1) on a failed or wrong batch."""
+    from distributed import as_completed
+    header, rows, by_worker = None, {}, {}
+    done = set()
+    progress = Progress(len(futures), devices, quiet)
+    for fut in as_completed(futures, loop=client.loop):
+        first, count = spans[fut.key]
+        if first in done:  # the same batch twice (cannot happen with stable keys; keep once)
+            continue
+        if fut.status != "finished":
+            why = "cancelled (was the scheduler lost?)"
+            if fut.status == "error":
+                exc = fut.exception()
+                why = f"{type(exc).__name__}: {exc}"
+            client.cancel(futures)
+            raise Fail(f"batch first={first} count={count} (devices {first}..{first + count - 1}) failed: {why}", 1)
+        text, where = fut.result()
+        try:
+            h, r = check_rows(text, first, count)
+        except ValueError as e:
+            client.cancel(futures)
+            raise Fail(f"batch first={first} count={count}: wrong rows from {where}: {e}", 1)
+        if header is not None and h != header:
+            client.cancel(futures)
+            raise Fail(f"batch first={first}: its header differs from the other batches'", 1)
+        header = h
+        rows.update(r)
+        done.add(first)
+        by_worker[where] = by_worker.get(where, 0) + 1
+        fut.release()
+        progress.update(len(done), len(rows), final=len(done) == len(futures))
+    return header, rows, by_worker
+
+
+def verify_all(rows, devices):
+    """Every index 0..devices-1 exactly once (rows is a dict: no index twice); else Fail(1)."""
+    missing = [i for i in range(devices) if i not in rows]
+    extra = sorted(i for i in rows if not 0 <= i < devices)
+    if missing or extra:
+        raise Fail(f"after the run: devices missing {missing[:20]}, unexpected {extra[:20]}", 1)
+
+
+def write_rows(out, header, rows):
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "devices.csv"
+    tmp = out / "devices.csv.part"
+    with open(tmp, "w", newline="") as f:
+        f.write(header + "\n")
+        for i in sorted(rows):
+            f.write(rows[i] + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def summarize(gyro_sim, lot, rows_path, out):
+    cmd = [gyro_sim, "lot-summary", str(lot), "--rows", str(rows_path), "--out", str(out)]
+    try:
+        p = subprocess.run(cmd, timeout=600)
+    except subprocess.TimeoutExpired:
+        raise Fail("gyro-sim lot-summary did not finish within 600 s", 1)
+    if p.returncode != 0:
+        raise Fail(f"gyro-sim lot-summary exit {p.returncode}", 1)
+
+
+def note(a, text):
+    if not a.quiet:
+        print(text, file=sys.stderr, flush=True)
+
+
+def run(a):
+    lot = Path(a.lot).resolve()
+    gyro_sim = a.gyro_sim
+    if not os.path.isabs(gyro_sim):
+        raise Fail(f"--gyro-sim {gyro_sim}: must be an absolute path (the workers run it at that path)", 2)
+    if a.batch < 0:
+        raise Fail(f"--batch {a.batch}: must be >= 1 (or 0: automatic)", 2)
+    lot_text, devices = read_lot(lot)
+    local_check(lot_text, lot.name, gyro_sim)
+    client = connect(a.scheduler, a.connect_timeout)
+    try:
+        workers = len(client.scheduler_info().get("workers", {}))
+        batch = a.batch or auto_batch(devices, workers)
+        spans_list = batches(devices, batch)
+        digest = hashlib.sha256(lot_text + b"\0" + gyro_sim.encode()).hexdigest()[:16]
+        note(a, f"lot-dask: {devices} devices in {len(spans_list)} batches of {batch} on {a.scheduler} "
+              f"({workers} workers now)")
+        t0 = time.monotonic()
+        futures, spans = [], {}
+        for first, count in spans_list:
+            key = f"gyro-lot-{digest}-{first}-{count}"
+            fut = client.submit(run_batch, lot_text, lot.name, gyro_sim, first, count, a.batch_timeout,
+                                key=key, retries=0)
+            futures.append(fut)
+            spans[fut.key] = (first, count)
+        header, rows, by_worker = collect(client, futures, spans, devices, a.quiet)
+        wall = time.monotonic() - t0
+    finally:
+        client.close(timeout=10)
+    verify_all(rows, devices)
+    out = Path(a.out)
+    rows_path = write_rows(out, header, rows)
+    shares = ", ".join(f"{w} {n}" for w, n in sorted(by_worker.items()))
+    note(a, f"lot-dask: {devices} devices in {wall:.2f} s ({devices / wall:.1f} devices/s); "
+         f"batches by worker: {shares}")
+    summarize(gyro_sim, lot, rows_path, out)
+    return 0
+
+
+def main(argv):
+    a = parse_args(argv)
+    try:
+        return run(a)
+    except Fail as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr, flush=True)
+        return e.rc
+    except KeyboardInterrupt:
+        print(f"{PROG}: error: interrupted", file=sys.stderr, flush=True)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
