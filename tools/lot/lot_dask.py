@@ -43,7 +43,6 @@ from pathlib import Path
 
 PROG = "gyro-sim lot"
 DEFAULT_BATCH_S = 1.0       # aim of the automatic batch size: about a second per task
-DEVICE_S_GUESS = 0.05       # tens of ms of CPU per device (the C++ side's figure)
 
 
 class Fail(Exception):
@@ -71,8 +70,10 @@ def parse_args(argv):
     return ap.parse_args(argv)
 
 
-def read_lot(path):
-    """The lot file's bytes and its device count; Fail(2) on unreadable or bad input."""
+def read_lot(path, gyro_sim):
+    """The lot file's bytes and its device count; Fail(2) on unreadable or bad input.
+
+    A lot file without [lot] devices has gyro-sim's default (`gyro-sim lot --print-config`)."""
     try:
         data = Path(path).read_bytes()
     except OSError as e:
@@ -81,10 +82,26 @@ def read_lot(path):
         doc = tomllib.loads(data.decode("utf-8"))
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
         raise Fail(f"{path}: {e}", 2)
-    devices = doc.get("lot", {}).get("devices") if isinstance(doc.get("lot"), dict) else None
+    head = doc.get("lot", {})
+    devices = head.get("devices") if isinstance(head, dict) else None
+    if devices is None:
+        devices = default_devices(gyro_sim)
     if not isinstance(devices, int) or isinstance(devices, bool) or devices < 1:
         raise Fail(f"{path}: lot.devices: must be an integer >= 1 (got {devices!r})", 2)
     return data, devices
+
+
+def default_devices(gyro_sim):
+    """[lot] devices of `gyro-sim lot --print-config` (the lot files' defaults)."""
+    try:
+        p = subprocess.run([gyro_sim, "lot", "--print-config"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           timeout=60)
+        value = tomllib.loads(p.stdout.decode("utf-8", "replace"))["lot"]["devices"] if p.returncode == 0 else None
+    except (OSError, subprocess.TimeoutExpired, tomllib.TOMLDecodeError, KeyError, TypeError) as e:
+        raise Fail(f"{gyro_sim} lot --print-config: no default for lot.devices ({e})", 2)
+    if value is None:
+        raise Fail(f"{gyro_sim} lot --print-config: exit {p.returncode}", 2)
+    return value
 
 
 def batches(devices, batch):
@@ -92,9 +109,10 @@ def batches(devices, batch):
     return [(a, min(batch, devices - a)) for a in range(0, devices, batch)]
 
 
-def auto_batch(devices, workers):
-    """About DEFAULT_BATCH_S of work per task, but at least ~4 tasks per worker thread."""
-    by_time = max(1, round(DEFAULT_BATCH_S / DEVICE_S_GUESS))
+def auto_batch(devices, workers, device_s):
+    """About DEFAULT_BATCH_S of work per task (device_s: the local check's time for one
+    device, process start included), but at least ~4 tasks per worker thread."""
+    by_time = max(1, min(1000, round(DEFAULT_BATCH_S / max(device_s, 1e-3))))
     by_balance = max(1, math.ceil(devices / (4 * max(1, workers))))
     return min(by_time, by_balance)
 
@@ -134,14 +152,37 @@ def probe(addr, timeout):
     raise Fail(f"cannot reach the Dask scheduler at {addr}: {why}", 2)
 
 
+def quiet_dask_logs():
+    """distributed's own log lines (a lost connection is logged with its traceback) off:
+    this script says what went wrong in one line. GYRO_LOT_DASK_LOGS=1 keeps them."""
+    import logging
+    if os.environ.get("GYRO_LOT_DASK_LOGS"):
+        return
+    for name in ("distributed", "tornado", "asyncio"):
+        logger = logging.getLogger(name)
+        logger.setLevel(logging.CRITICAL + 1)
+        for handler in logger.handlers:
+            handler.setLevel(logging.CRITICAL + 1)
+    for name in list(logging.root.manager.loggerDict):
+        if name.startswith(("distributed.", "tornado.")):
+            logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
+def cancel_quietly(client, futures):
+    """Cancels what is left; never raises (the scheduler may be the thing that is gone)."""
+    try:
+        if client.status == "running":
+            client.cancel(futures, asynchronous=False)
+    except Exception:
+        pass
+
+
 def connect(addr, timeout):
     """A distributed.Client on addr within `timeout` seconds overall, or Fail(2)."""
     t0 = time.monotonic()
     probe(addr, min(5.0, timeout))
-    import logging
-    for name in ("distributed", "tornado", "asyncio"):
-        logging.getLogger(name).setLevel(logging.CRITICAL)
     from distributed import Client
+    quiet_dask_logs()
     left = max(2.0, timeout - (time.monotonic() - t0))
     try:
         return Client(addr, timeout=left, set_as_default=False)
@@ -247,7 +288,9 @@ def check_rows(text, first, count):
 
 
 def local_check(lot_text, lot_name, gyro_sim):
-    """gyro-sim on device 0 here, before the cluster: bad input is exit 2 at once."""
+    """gyro-sim on device 0 here, before the cluster: bad input is exit 2 at once.
+    Returns the seconds it took (for the automatic batch size)."""
+    t0 = time.monotonic()
     try:
         rc, err, text = gyro_rows(lot_text, lot_name, gyro_sim, 0, 1, 300.0)
     except FileNotFoundError as e:
@@ -258,9 +301,10 @@ def local_check(lot_text, lot_name, gyro_sim):
     if rc != 0 or text is None:
         raise Fail(f"gyro-sim on device 0 here: exit {rc}" + (f"; its stderr:\n{err}" if err else ""), 1)
     try:
-        return check_rows(text, 0, 1)[0]
+        check_rows(text, 0, 1)
     except ValueError as e:
         raise Fail(f"gyro-sim's rows for device 0: {e}", 1)
+    return time.monotonic() - t0
 
 
 class Progress:
@@ -292,20 +336,23 @@ def collect(client, futures, spans, devices, quiet):
         if first in done:  # the same batch twice (cannot happen with stable keys; keep once)
             continue
         if fut.status != "finished":
-            why = "cancelled (was the scheduler lost?)"
+            why = "cancelled"
+            if client.status != "running":
+                raise Fail(f"lost the connection to the Dask scheduler at {client.scheduler.address} after "
+                           f"{len(done)} of {len(futures)} batches", 1)
             if fut.status == "error":
                 exc = fut.exception()
                 why = f"{type(exc).__name__}: {exc}"
-            client.cancel(futures)
+            cancel_quietly(client, futures)
             raise Fail(f"batch first={first} count={count} (devices {first}..{first + count - 1}) failed: {why}", 1)
         text, where = fut.result()
         try:
             h, r = check_rows(text, first, count)
         except ValueError as e:
-            client.cancel(futures)
+            cancel_quietly(client, futures)
             raise Fail(f"batch first={first} count={count}: wrong rows from {where}: {e}", 1)
         if header is not None and h != header:
-            client.cancel(futures)
+            cancel_quietly(client, futures)
             raise Fail(f"batch first={first}: its header differs from the other batches'", 1)
         header = h
         rows.update(r)
@@ -358,16 +405,18 @@ def run(a):
         raise Fail(f"--gyro-sim {gyro_sim}: must be an absolute path (the workers run it at that path)", 2)
     if a.batch < 0:
         raise Fail(f"--batch {a.batch}: must be >= 1 (or 0: automatic)", 2)
-    lot_text, devices = read_lot(lot)
-    local_check(lot_text, lot.name, gyro_sim)
+    lot_text, devices = read_lot(lot, gyro_sim)
+    device_s = local_check(lot_text, lot.name, gyro_sim)
     client = connect(a.scheduler, a.connect_timeout)
     try:
         workers = len(client.scheduler_info().get("workers", {}))
-        batch = a.batch or auto_batch(devices, workers)
+        batch = a.batch or auto_batch(devices, workers, device_s)
         spans_list = batches(devices, batch)
         digest = hashlib.sha256(lot_text + b"\0" + gyro_sim.encode()).hexdigest()[:16]
         note(a, f"lot-dask: {devices} devices in {len(spans_list)} batches of {batch} on {a.scheduler} "
-              f"({workers} workers now)")
+                f"({workers} workers now; device 0 took {device_s:.2f} s here)")
+        if workers == 0:
+            note(a, "lot-dask: no worker has joined the scheduler yet: the batches wait for one")
         t0 = time.monotonic()
         futures, spans = [], {}
         for first, count in spans_list:
@@ -379,7 +428,10 @@ def run(a):
         header, rows, by_worker = collect(client, futures, spans, devices, a.quiet)
         wall = time.monotonic() - t0
     finally:
-        client.close(timeout=10)
+        try:
+            client.close(timeout=10)
+        except Exception:
+            pass
     verify_all(rows, devices)
     out = Path(a.out)
     rows_path = write_rows(out, header, rows)
