@@ -438,7 +438,7 @@ def run(a):
     shares = ", ".join(f"{w} {n}" for w, n in sorted(by_worker.items()))
     note(a, f"lot-dask: {devices} devices in {wall:.2f} s ({devices / wall:.1f} devices/s); "
          f"batches by worker: {shares}")
-    summarize(gyro_sim, lot, rows_path, out)
+    summarize(gyro_sim, a.lot, rows_path, out)  # the path as given: summary.json names it
     return 0
 
 
