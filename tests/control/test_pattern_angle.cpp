@@ -183,8 +183,8 @@ TEST(PatternAngle, DelayAddsHalfTheTicksMean) {
 
 // The reference refined by the centred fit: over 200 noisy starts (0.14 deg a frame, under
 // 1000 deg/s + the 10 Hz, 200 deg/s sine), phi's offset against the truth is about 0.33 of
-// a measurement's noise, against about 0.7 with the reference from one frame.  Without
-// noise the fit adds no error.
+// a measurement's noise with +-10 frames, 0.26 with +-20, against about 0.7 with the
+// reference from one frame.  Without noise the fit adds almost no error.
 TEST(PatternAngle, TheReferenceFitCutsThePhiOffset) {
   auto offsets_rms = [](int fit, double noise_deg) {
     std::mt19937_64 rng(11);
@@ -210,9 +210,18 @@ TEST(PatternAngle, TheReferenceFitCutsThePhiOffset) {
     }
     return rad2deg(std::sqrt(se / runs));
   };
-  const double one = offsets_rms(0, 0.14), fitted = offsets_rms(10, 0.14);
-  std::printf("phi offset rms: reference from one frame %.4f deg, fitted %.4f deg\n", one, fitted);
+  const double one = offsets_rms(0, 0.14), fitted = offsets_rms(10, 0.14), wider = offsets_rms(20, 0.14);
+  std::printf("phi offset rms: reference from one frame %.4f deg, fitted +-10 frames %.4f deg, +-20 frames %.4f deg\n",
+              one, fitted, wider);
   EXPECT_LT(fitted, 0.65 * one);
-  EXPECT_LT(offsets_rms(10, 0.0), 2e-3);
+  // +-20 frames (the runner's default, runner.angle_reference_fit_frames): the fit's noise
+  // goes as 1 / sqrt(2 H + 1), sqrt(21 / 41) = 0.72 of +-10 frames'; the tracker's own noise
+  // in the 70 ms mean adds the same to both (0.80 here).
+  EXPECT_LT(wider, 0.85 * fitted);
+  EXPECT_GT(wider, 0.6 * fitted);
+  const double bias10 = offsets_rms(10, 0.0), bias20 = offsets_rms(20, 0.0);
+  std::printf("phi offset without noise: +-10 frames %.2e deg, +-20 frames %.2e deg\n", bias10, bias20);
+  EXPECT_LT(bias10, 2e-3);
+  EXPECT_LT(bias20, 4e-3);  // the sine's quartic term over +-10 ms
   EXPECT_THROW(PatternAngleOutput({.reference_frames = 5, .reference_fit_frames = 10}), std::invalid_argument);
 }

@@ -99,8 +99,9 @@ FeOperate::FeOperate(const RunnerConfig& cfg)
               .min_pattern_m2 = 0.05 * cfg.operate_amplitude_m * 0.05 * cfg.operate_amplitude_m,
               .start_pattern_m2 = 0.5 * cfg.operate_amplitude_m * 0.5 * cfg.operate_amplitude_m,
               .reference_frames = cfg.angle_reference_frames,
-              // refined from +-5 ms of frames: the reference's noise stays in phi for good
-              .reference_fit_frames = std::min(10, cfg.angle_reference_frames)}),
+              // refined from +-H frames (+-10 ms at the default 20): the reference's noise
+              // stays in phi for good
+              .reference_fit_frames = std::min(cfg.angle_reference_fit_frames, cfg.angle_reference_frames)}),
       est_({.tau_s = cfg.retrim_tau_s, .regularization = 0.02}) {}
 
 void FeOperate::reset(const TrimSolution& trim, const Identified& mech) {

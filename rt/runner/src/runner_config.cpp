@@ -33,6 +33,9 @@ void frontend_keys(params::Table<RunnerConfig>& t) {
          "front end: the angle and rate tracker's bandwidth (noise against lag on a changing rate)");
   t.integer<int>("angle_reference_frames", &R::angle_reference_frames, "frames", params::between(0, 100000),
                  "front end: frames the angle is tracked before phi's reference (its noise stays in phi)");
+  t.integer<int>("angle_reference_fit_frames", &R::angle_reference_fit_frames, "frames", params::between(0, 64),
+                 "front end: this many frames after it, phi's reference is refined from the raw angles of as many "
+                 "frames either side (at most angle_reference_frames; 0: not refined)");
   t.flag("retrim", &R::retrim, "front end: OPERATE moves the fitted mismatch into the trim");
   t.real("retrim_tau_s", &R::retrim_tau_s, "s", positive(), "front end: time constant of the re-trim fit");
   t.real("retrim_hold_s", &R::retrim_hold_s, "s", nonneg(),

@@ -63,9 +63,10 @@ struct PatternAngleConfig {
   // H > 0: H frames after the reference, the reference is refined once (phi steps by the
   // correction there): a quadratic fitted to the 2H + 1 raw measurements around it
   // (H before, H after), taken at the reference's time.  A centred fit's noise is about
-  // 1.5 / sqrt(2H + 1) of one measurement's (H = 10: 0.33), against the tracker's 0.68 at
-  // one frame; and the fit's error on a 10 Hz, 200 deg/s sine over +-5 ms is 1e-3 deg
-  // (its cubic part cancels in a centred fit).  Needs reference_frames >= H; every frame
+  // 1.5 / sqrt(2H + 1) of one measurement's (H = 10: 0.33, H = 20: 0.24), against the
+  // tracker's 0.68 at one frame; its cubic part cancels in a centred fit, and the quartic
+  // part of a 10 Hz, 200 deg/s sine leaves A (omega T)^4 / 24 x 3/35 at the centre (T = H
+  // frames): 1e-4 deg over +-5 ms, 2e-3 deg over +-10 ms.  Needs reference_frames >= H; every frame
   // of the window must carry a measurement (not Weak), else the reference stays.
   int reference_fit_frames = 0;
 };

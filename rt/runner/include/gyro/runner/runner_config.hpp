@@ -94,6 +94,12 @@ struct RunnerConfig {
   double fe_pll_bandwidth_Hz = 200.0;
   double angle_bandwidth_Hz = 80.0;       // the angle and rate tracker's poles (pattern_angle.hpp)
   int angle_reference_frames = 20;        // frames tracked before phi's reference (10 ms at 2 kHz)
+  // H: H frames after the reference, it is refined once from a quadratic fitted to the
+  // raw angles of the H frames before and after it (pattern_angle.hpp; at most
+  // angle_reference_frames).  Its error stays in phi for good: ~1.5 / sqrt(2 H + 1) of one
+  // frame's noise (H = 10: 0.030 deg rms over seeds 1-4, 20: 0.017 deg), and on the 10 Hz,
+  // 200 deg/s sine the fit's own error is 1e-4 deg at H = 10, 2e-3 deg at 20.
+  int angle_reference_fit_frames = 20;
   bool retrim = true;                     // OPERATE: move the fitted mismatch into the trim
   double retrim_tau_s = 0.02;             // the fit's time constant (retrim.hpp)
   // Efforts not used after a re-trim: the quadrature loop, its integral reset with the
