@@ -211,6 +211,10 @@ add_test(NAME accuracy_frontend_vs_sample COMMAND ${EXPECT} --timeout 170
          -- $<TARGET_FILE:gyro-hil> accuracy --max-truth-err-deg 0.3
             --out ${CMAKE_CURRENT_BINARY_DIR}/accuracy)
 set_tests_properties(accuracy_frontend_vs_sample PROPERTIES LABELS accuracy TIMEOUT 180)
+# accuracy --frames: the per-tick CSV reproduces the report's max |phi - truth| (0.1 s).
+add_test(NAME accuracy_frames_csv COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/accuracy_frames.py
+         $<TARGET_FILE:gyro-hil> ${CMAKE_CURRENT_BINARY_DIR}/accuracy_frames)
+set_tests_properties(accuracy_frames_csv PROPERTIES LABELS accuracy TIMEOUT 120)
 # Reliability: libFuzzer targets and the sanitized re-run of the unit and process
 # tests, each in its own nested build tree (the nested builds do not add these two tests).
 add_subdirectory(fuzz)

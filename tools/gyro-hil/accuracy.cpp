@@ -122,6 +122,7 @@ AccuracyCase operate_case(const AccuracyOptions& o) {
   c.perturb_h_rel = o.perturb_h_rel;
   c.perturb_alpha_deg = o.perturb_alpha_deg;
   c.perturb_at_s = o.perturb_at_s;
+  c.frames_csv = o.frames_csv;
   return c;
 }
 

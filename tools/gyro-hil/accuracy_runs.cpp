@@ -2,6 +2,8 @@
 
 #include <chrono>
 #include <cmath>
+#include <fstream>
+#include <iomanip>
 #include <limits>
 #include <memory>
 #include <stdexcept>
@@ -135,12 +137,19 @@ struct FeLoop {
   Traffic traffic;
   Comparison cmp;
   bool perturbed = false;
+  std::ofstream frames;  // AccuracyCase::frames_csv
 
   FeLoop(const AccuracySetup& s, const AccuracyCase& cs)
       : c(cs), codec(s.emu.bus), emu(s.emu), records(mb.node(0), record_channel_config(s.runner, s.emu.bus), false),
         run(s.runner, codec, mb.node(0), records), rot(s.emu.model.rotation),
         tick_s(1.0 / s.emu.frontend.loop_rate_Hz) {
     traffic.timing = bus::timing_of(s.emu.bus);
+    if (!c.frames_csv.empty()) {
+      frames.open(c.frames_csv);
+      if (!frames) throw std::runtime_error("cannot write " + c.frames_csv);
+      frames << std::setprecision(12)
+             << "kind,tick,device_s,Cx_m,Sx_m,Cy_m,Sy_m,omega_rad_s,status,mode,truth_rad,ideal_rad,phi_rad,rate_rad_s\n";
+    }
     emu.start(wall);
     note_tick();
   }
@@ -173,14 +182,31 @@ struct FeLoop {
         !emu.board().add_perturbation(c.drift_h_rel_per_s * tick_s, deg2rad(c.drift_alpha_deg)))
       throw std::runtime_error("the drift was refused");
   }
+  // The tick a 16-bit sequence number names: the newest one with those low bits.
+  std::uint64_t tick_of(std::uint16_t seq) const {
+    return ticks - static_cast<std::uint16_t>(static_cast<std::uint16_t>(ticks) - seq);
+  }
+  void record_telemetry(const bus::CanFrame& f) {
+    bus::FeTelemetry tm;
+    if (codec.kind(f) != bus::FrameKind::Telemetry || codec.decode(f, tm) != bus::CodecStatus::Ok) return;
+    const std::uint64_t k = tick_of(tm.seq);
+    frames << "T," << k << ',' << static_cast<double>(tm.device_time_ns) * 1e-9 << ',' << tm.Cx_m << ',' << tm.Sx_m
+           << ',' << tm.Cy_m << ',' << tm.Sy_m << ',' << tm.omega_rad_s << ',' << tm.status << ','
+           << static_cast<int>(tm.mode) << ',' << truth.at(k) << ',' << rot.ideal_angle(static_cast<double>(k) * tick_s)
+           << ",,\n";
+  }
   void listen() {
     bus::CanFrame f;
     bus::AngleRate a;
     while (mb.node(2).receive(f, kNoWait) == bus::IoStatus::Ok) {
       if (cmp.t0 >= 0 && !cmp.ended) traffic.add(f);
+      if (frames.is_open()) record_telemetry(f);
       if (codec.kind(f) != bus::FrameKind::AngleRate || codec.decode(f, a) != bus::CodecStatus::Ok) continue;
+      const std::uint64_t k = tick_of(a.answers_seq);
+      if (frames.is_open() && (a.flags & bus::kAngleRateValid))
+        frames << "A," << k << ',' << static_cast<double>(k) * tick_s << ",,,,,,," << ",,," << a.phi_rad << ','
+               << a.rate_rad_s << '\n';
       if (!(a.flags & bus::kAngleRateValid)) continue;
-      const std::uint64_t k = ticks - static_cast<std::uint16_t>(static_cast<std::uint16_t>(ticks) - a.answers_seq);
       const double t = static_cast<double>(k) * tick_s;
       cmp.frame(c, t, a.phi_rad, truth.at(k), rot.ideal_angle(t), result);
     }

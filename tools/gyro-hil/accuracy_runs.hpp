@@ -33,6 +33,10 @@ struct AccuracyCase {
   double u_Q_window_s = 0.5;       // front end: rms of u_Q over this at the drift's start and end
   double limit_wall_s = 600;       // a run that takes longer fails
   double series_every_s = 5e-3;    // the result's time series
+  // Front end: every tick's telemetry as the runner received it, the truth at the tick's
+  // end and -int Omega dt, and every AngleRate, as CSV (empty: none).  For replaying the
+  // angle read-out offline: the tracker does not act on the board.
+  std::string frames_csv;
 };
 
 struct AccuracyResult {

@@ -59,6 +59,7 @@ struct AccuracyOptions {
   double max_drift_ratio = 0.2;       // u_Q's 2theta part at the drift's end: re-trim / no re-trim
   std::string out_dir = "out/accuracy";
   std::string json_path;
+  std::string frames_csv;             // front end: the operate run's ticks as CSV (AccuracyCase)
 };
 
 struct SoakOptions {

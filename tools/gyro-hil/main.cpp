@@ -6,7 +6,7 @@
 //   gyro-hil latency [--period-us P] [--seconds S] [--cyclictest with|after] [--json FILE]
 //                    (--set loop.link=frontend: true real time at the front end's loop period)
 //   gyro-hil soak --periods N [--out DIR] [--json FILE]
-//   gyro-hil accuracy [--operate-s S] [--drift-s S] [--skip-sample] [--json FILE]   in process
+//   gyro-hil accuracy [--operate-s S] [--drift-s S] [--skip-sample] [--json FILE] [--frames CSV]   in process
 //   gyro-hil record --config FILE --seconds T [--out DIR]   calibration's ring-down as bus.log
 // Exit codes: 0 pass, 1 a run that failed its checks (or a process that exited badly),
 // 2 an error before or around the run.
@@ -140,6 +140,8 @@ CLI::App* add_accuracy(CLI::App& app, AccuracyOptions& o, Common& c) {
   acc->add_option("--max-drift-ratio", o.max_drift_ratio, "pass limit of u_Q at the drift's end, re-trim / none");
   acc->add_option("--out", o.out_dir, "output folder (accuracy.json)");
   acc->add_option("--json", o.json_path, "write the report here too");
+  acc->add_option("--frames", o.frames_csv,
+                  "front end: every tick's telemetry, truth and AngleRate of the operate run as CSV (offline replay)");
   return acc;
 }
 
