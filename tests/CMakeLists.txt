@@ -201,8 +201,8 @@ set_tests_properties(cli_latency_frontend_period PROPERTIES LABELS cli TIMEOUT 6
 # under a 1 %/10 s drift of h with and without the re-trim.  The checks are the
 # command's; its defaults are the targets (front end: angle error at 1 s <= 0.1 %, max
 # |phi - truth| after 10 ms <= 0.2 deg; drift: u_Q's 2theta part at the end, re-trim /
-# none <= 0.2).  On this seed the front end meets the angle target (0.081 %) but not the
-# max |phi - truth| one (0.279 deg, at the tick after the 1 % step; docs/results.md), so
+# none <= 0.2).  On this seed the front end meets the angle target (0.054 %) but not the
+# max |phi - truth| one (0.218 deg, read-out noise through the tracker; docs/results.md), so
 # this test holds that one at a regression bound (0.3 deg) and the rest at their targets;
 # the sample mode's max |phi - truth| is printed, counted with --strict-sample.
 add_test(NAME accuracy_frontend_vs_sample COMMAND ${EXPECT} --timeout 170
