@@ -1,8 +1,9 @@
 # tools/: the processes and scripts over the libraries, and the offline study library.
 add_subdirectory(studies)
+add_subdirectory(lot)
 
-add_executable(gyro-sim gyro-sim/main.cpp)
-target_link_libraries(gyro-sim PRIVATE gyro_studies CLI11::CLI11 nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus)
+add_executable(gyro-sim gyro-sim/main.cpp gyro-sim/lot_cmd.cpp)
+target_link_libraries(gyro-sim PRIVATE gyro_studies gyro_lot Threads::Threads CLI11::CLI11 nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus)
 target_compile_definitions(gyro-sim PRIVATE GYRO_HIL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 add_executable(gyro-hil gyro-hil/main.cpp gyro-hil/procs.cpp gyro-hil/demo.cpp gyro-hil/demo_bus.cpp gyro-hil/demo_frontend.cpp

@@ -2,6 +2,9 @@
 //   gyro-sim paper [--json FILE] [--plots DIR] [--runs N]   the paper's studies (README)
 //   gyro-sim scenario CONFIG [--case a..f] [--json FILE]     one Fig. 11 case on a device
 //                                                             from a configuration file
+//   gyro-sim lot LOT.toml --out DIR [--jobs N] [--scheduler tcp://HOST:PORT]
+//                                                             trim yield over a fabrication spread
+//   gyro-sim lot-summary LOT.toml --rows FILE --out DIR       the summary and plots of rows
 // A thin main over tools/sim (studies) and the libraries.
 #include <CLI/CLI.hpp>
 #include <chrono>
@@ -15,6 +18,7 @@
 
 #include "gyro/model/config.hpp"
 #include "gyro/identification/spectrum.hpp"
+#include "lot_cmd.hpp"
 #include "studies.hpp"
 
 using namespace gyro;
@@ -385,8 +389,28 @@ int main(int argc, char** argv) {
   scen->add_flag("--markdown", markdown, "with --print-config: as a markdown table");
   scen->add_option("--case", case_s, "a..f (default f: dual stage)");
   scen->add_option("--json", json_path, "write the result as JSON");
+  LotOptions lo;
+  auto* lot = app.add_subcommand("lot", "trim yield of a lot: each device drawn, identified, trimmed, verified, operated");
+  lot->add_option("lot", lo.lot_path, "lot file (TOML: [lot], [spec], one table per distributed parameter)");
+  lot->add_option("--out", lo.out_dir, "write devices.csv, summary.json and lot_*.png here");
+  lot->add_option("--jobs", lo.jobs, "threads (default: every core)")->check(CLI::Range(1, 1024));
+  lot->add_option("--first", lo.first, "with --rows-only: the first device")->check(CLI::NonNegativeNumber);
+  lot->add_option("--count", lo.count, "with --rows-only: how many devices")->check(CLI::PositiveNumber);
+  lot->add_flag("--rows-only", lo.rows_only, "write devices.csv only (a part of the lot, for a cluster's task)");
+  lot->add_option("--device", lo.device, "run one device alone and print its row")->check(CLI::NonNegativeNumber);
+  lot->add_option("--scheduler", lo.scheduler, "run on the Dask cluster of this scheduler (tcp://HOST:PORT)");
+  lot->add_option("--batch", lo.batch, "with --scheduler: devices per task")->check(CLI::Range(1, 1000000));
+  lot->add_flag("--quiet", lo.quiet, "no progress");
+  lot->add_flag("--print-config", lo.print_config, "print every key of a lot file with its default, unit, range and meaning");
+  auto* lots = app.add_subcommand("lot-summary", "the summary and plots of a lot's rows (as gyro-sim lot writes them)");
+  lots->add_option("lot", lo.lot_path, "lot file");
+  lots->add_option("--rows", lo.rows_path, "devices.csv of the lot");
+  lots->add_option("--out", lo.out_dir, "write summary.json and lot_*.png here");
+  lots->add_flag("--quiet", lo.quiet, "no progress");
   CLI11_PARSE(app, argc, argv);
   try {
+    if (*lot) return cmd_lot(lo);
+    if (*lots) return cmd_lot_summary(lo);
     if (*paper) return cmd_paper(po);
     if (*scen && print_config) {
       if (markdown) params::print_markdown(std::cout, model_tables());

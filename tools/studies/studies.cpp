@@ -25,7 +25,8 @@ class Stepper {
 }  // namespace
 
 Record simulate_record(const DeviceParams& p, const RecordSpec& spec, IntegratorOptions io) {
-  Plant plant(p, RotationProfile{}, {.full_kinematics = true, .electrostatics = spec.electrostatics});
+  Plant plant(p, spec.rate_rad_per_s != 0 ? RotationProfile::constant(spec.rate_rad_per_s) : RotationProfile{},
+              {.full_kinematics = true, .electrostatics = spec.electrostatics});
   Stepper integ(spec.integration, io);
   const auto n = static_cast<std::size_t>(std::llround(spec.T_s * spec.fs_Hz)) + 1;
   const double dt = 1.0 / spec.fs_Hz;

@@ -30,6 +30,7 @@ struct RecordSpec {
   bool electrostatics = false;               // electrodes grounded during the record
   DriveVoltages bias{};                      // if electrostatics: held voltages
   Integration integration = Integration::Exponential;
+  double rate_rad_per_s = 0;                 // the device turns at this constant rate
 };
 Record simulate_record(const DeviceParams& p, const RecordSpec& spec,
                        IntegratorOptions io = {});

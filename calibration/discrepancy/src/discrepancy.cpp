@@ -1005,6 +1005,42 @@ void one_mode_caveat(const MeasuredRecord& r, const NominalDevice& dev, Analysis
   an.caveats.push_back(os.str());
 }
 
+// The reasons, in words, for a read-out effect's verdict (o's sigmas and verdict set).
+std::string offset_why(const Observability& o) {
+  std::ostringstream os;
+  os.precision(3);
+  os << (o.observable ? "observable: " : "not observable: ") << "offsets known to +-" << 1e9 * o.sigma_a
+     << " nm (x), +-" << 1e9 * o.sigma_b << " nm (y) at 1 sigma: free vibration has zero mean, a constant is its own";
+  return os.str();
+}
+
+std::string pickoff_why(const Observability& o, bool rotating, double sweep_deg) {
+  const auto pm = [](double v, double scale, const char* unit) {
+    std::ostringstream q;
+    q.precision(3);
+    if (std::isfinite(v)) q << "+-" << v * scale << unit;
+    else q << "unbounded";
+    return q.str();
+  };
+  const std::string sig = "gain_y/x " + pm(o.sigma_a, 1, "") + ", skew " + pm(o.sigma_b, 180 / kPi, " deg") + " at 1 sigma";
+  std::ostringstream os;
+  os.precision(3);
+  if (o.observable) {
+    os << "observable: " << sig << " (the pattern axis moves through " << sweep_deg << " deg"
+       << (rotating ? " under the record's rotation)" : ")");
+  } else if (!rotating) {
+    os << "not observable in this record (" << sig << "): without rotation the record shows the motion along "
+       << "at most the two modes' directions, and the stiffness axis, the y gain and the skew are three "
+          "unknowns for those two angles: a y gain or skew only turns the apparent axes, which the fitted alpha "
+          "absorbs (alpha is the axis as the pick-offs see it). A record whose pattern moves through angles "
+          "(rotation, a driven record) can tell";
+  } else {
+    os << "not observable in this record (" << sig << "): the pattern axis moves through only " << sweep_deg
+       << " deg; a y gain or skew is told from the stiffness axis only as the pattern turns through angles";
+  }
+  return os.str();
+}
+
 void assess_observability(const MeasuredRecord& r, const NominalDevice& dev, Analysis& an) {
   const FitResult& f = an.extended_full;
   if (!f.ok) return;
@@ -1022,79 +1058,43 @@ void assess_observability(const MeasuredRecord& r, const NominalDevice& dev, Ana
   const auto col_of = [&](int theta) {
     return static_cast<Eigen::Index>(std::find(cols.begin(), cols.end(), theta) - cols.begin());
   };
-  // 1 sigma (scaled units) of theta index `j`, with `others` as nuisance parameters.
-  const auto sigma_of = [&](int j, const std::vector<int>& others) {
+  // 1 sigma (scaled units) of theta `j` with the chosen model's own parameters and the
+  // pair's other one (`mate`) as nuisance (the other read-out effect's only if chosen).
+  const auto sigma_of = [&](int j, int mate) {
+    std::vector<int> others = {mate};
+    for (int i : free_indices(an.causes))
+      if (i != j && i != mate) others.push_back(i);
     Eigen::MatrixXd M(J.rows(), static_cast<Eigen::Index>(others.size()));
     for (std::size_t i = 0; i < others.size(); ++i) M.col(static_cast<Eigen::Index>(i)) = J.col(col_of(others[i]));
     const Eigen::VectorXd c = J.col(col_of(j));
-    const Eigen::VectorXd left = c - M * M.colPivHouseholderQr().solve(c);
-    const double info = left.squaredNorm();
+    const double info = (c - M * M.colPivHouseholderQr().solve(c)).squaredNorm();
     // Below rounding of the column itself: nothing of it is the effect's own.
     return info > 1e-20 * c.squaredNorm() && info > 0 ? std::sqrt(s2 / info) : kInf;
   };
-  // The nuisance parameters of effect e's pair (a, a+1): the chosen model's own
-  // parameters other than that pair (the other read-out effect's only if it is chosen).
-  const auto nuisance_for = [&](int a) {
-    std::vector<int> o;
-    for (int i : free_indices(an.causes))
-      if (i != a && i != a + 1) o.push_back(i);
-    return o;
-  };
-  double phi_lo = 0, phi_hi = 0;
-  if (!an.sig_data.phi_rad.empty()) {
-    phi_lo = *std::min_element(an.sig_data.phi_rad.begin(), an.sig_data.phi_rad.end());
-    phi_hi = *std::max_element(an.sig_data.phi_rad.begin(), an.sig_data.phi_rad.end());
-  }
-  const double A = res.s.A;
-  std::ostringstream os;
-  os.precision(3);
+  double sweep = 0;
+  if (!an.sig_data.phi_rad.empty())
+    sweep = rad2deg(*std::max_element(an.sig_data.phi_rad.begin(), an.sig_data.phi_rad.end()) -
+                    *std::min_element(an.sig_data.phi_rad.begin(), an.sig_data.phi_rad.end()));
+  bool rotating = false;
+  for (std::size_t k = 0; k < r.size() && !rotating; ++k) rotating = r.omega(k) != 0;
   one_mode_caveat(r, dev, an);
   for (Extension e : {Extension::ReadoutOffset, Extension::PickoffMismatch}) {
-    const int a = e == Extension::ReadoutOffset ? 13 : 15, b = a + 1;
-    const std::vector<int> nuis = nuisance_for(a);
-    auto na = nuis, nb = nuis;
-    na.push_back(b);
-    nb.push_back(a);
+    const int a = e == Extension::ReadoutOffset ? 13 : 15;
     Observability o;
     o.effect = e;
-    const double sa = sigma_of(a, na), sb = sigma_of(b, nb);
-    os.str("");
+    const double sa = sigma_of(a, a + 1), sb = sigma_of(a + 1, a);
     if (e == Extension::ReadoutOffset) {
-      o.sigma_a = A * sa;
-      o.sigma_b = A * sb;
-      o.observable = std::isfinite(sa) && std::isfinite(sb) && 5 * std::max(o.sigma_a, o.sigma_b) <= std::max(an.unexplained.noise_m, 1e-15);
-      os << (o.observable ? "observable: " : "not observable: ") << "offsets known to +-" << 1e9 * o.sigma_a << " nm (x), +-" << 1e9 * o.sigma_b
-         << " nm (y) at 1 sigma: free vibration has zero mean, a constant is its own";
+      o.sigma_a = res.s.A * sa;
+      o.sigma_b = res.s.A * sb;
+      o.observable = std::isfinite(sa) && std::isfinite(sb) &&
+                     5 * std::max(o.sigma_a, o.sigma_b) <= std::max(an.unexplained.noise_m, 1e-15);
+      o.why = offset_why(o);
     } else {
       o.sigma_a = sa;
       o.sigma_b = sb;
       o.observable = 5 * sa <= kObservableGain && 5 * sb <= kObservableSkewRad;
-      const double sweep = rad2deg(phi_hi - phi_lo);
-      bool rotating = false;
-      for (std::size_t k = 0; k < r.size() && !rotating; ++k) rotating = r.omega(k) != 0;
-      const auto pm = [](double v, double scale, const char* unit) {
-        std::ostringstream q;
-        q.precision(3);
-        if (std::isfinite(v)) q << "+-" << v * scale << unit;
-        else q << "unbounded";
-        return q.str();
-      };
-      const std::string sig = "gain_y/x " + pm(sa, 1, "") + ", skew " + pm(sb, 180 / kPi, " deg") + " at 1 sigma";
-      if (o.observable) {
-        os << "observable: " << sig << " (the pattern axis moves through " << sweep << " deg"
-           << (rotating ? " under the record's rotation)" : ")");
-      } else if (!rotating) {
-        os << "not observable in this record (" << sig << "): without rotation the record shows the motion along "
-           << "at most the two modes' directions, and the stiffness axis, the y gain and the skew are three "
-              "unknowns for those two angles: a y gain or skew only turns the apparent axes, which the fitted alpha "
-              "absorbs (alpha is the axis as the pick-offs see it). A record whose pattern moves through angles "
-              "(rotation, a driven record) can tell";
-      } else {
-        os << "not observable in this record (" << sig << "): the pattern axis moves through only " << sweep
-           << " deg; a y gain or skew is told from the stiffness axis only as the pattern turns through angles";
-      }
+      o.why = pickoff_why(o, rotating, sweep);
     }
-    o.why = os.str();
     an.observability.push_back(o);
   }
 }
@@ -1104,16 +1104,138 @@ void assess_observability(const MeasuredRecord& r, const NominalDevice& dev, Ana
 // ~1 % of the band (lines and a narrow misfit are outliers to it), scaled from the median
 // of x+y power (chi^2 with 4 degrees of freedom: median = 0.839 mean) to a mean.  The
 // noise is the floor's power; the excess what the residual carries beyond it.
+struct ResidualSpectrum {
+  std::vector<double> P, floor;  // x+y power per bin (0 .. n/2) and its floor
+  std::size_t lo = 1, hi = 1;    // the bins used: 1 .. K-2 (no DC, no Nyquist)
+  double w2 = 0;                 // sum of the Hann window's square
+};
+
+ResidualSpectrum residual_spectrum(const std::vector<double>& rx, const std::vector<double>& ry, double fs) {
+  ResidualSpectrum sp;
+  const std::size_t n = rx.size();
+  const Spectrum SX = amplitude_spectrum(rx, fs, true, 1), SY = amplitude_spectrum(ry, fs, true, 1);
+  const std::size_t K = SX.magnitude.size();
+  for (std::size_t k = 0; k < n; ++k) {
+    const double w = 0.5 * (1 - std::cos(2 * kPi * static_cast<double>(k) / static_cast<double>(n - 1)));
+    sp.w2 += w * w;
+  }
+  sp.P.resize(K);
+  for (std::size_t k = 0; k < K; ++k)
+    sp.P[k] = SX.magnitude[k] * SX.magnitude[k] + SY.magnitude[k] * SY.magnitude[k];
+  // Running median in blocks of W/4 bins over windows of W bins.
+  sp.hi = K > 2 ? K - 1 : K;
+  const std::size_t W = std::max<std::size_t>(64, (sp.hi - sp.lo) / 100), step = std::max<std::size_t>(1, W / 4);
+  sp.floor.assign(K, 0.0);
+  std::vector<double> buf;
+  for (std::size_t b = sp.lo; b < sp.hi; b += step) {
+    const std::size_t c = std::min(b + step / 2, sp.hi - 1);
+    const std::size_t a0 = c > sp.lo + W / 2 ? c - W / 2 : sp.lo, a1 = std::min(sp.hi, a0 + W);
+    buf.assign(sp.P.begin() + static_cast<long>(a0), sp.P.begin() + static_cast<long>(a1));
+    std::nth_element(buf.begin(), buf.begin() + static_cast<long>(buf.size() / 2), buf.end());
+    const double med = buf[buf.size() / 2] / 0.8392;
+    for (std::size_t k = b; k < std::min(b + step, sp.hi); ++k) sp.floor[k] = med;
+  }
+  return sp;
+}
+
+// Least-squares amplitude of a sine at f in v over the record's times.
+double sine_amplitude(const std::vector<double>& t, const std::vector<double>& v, double f) {
+  double cc = 0, sn2 = 0, cs = 0, vc = 0, vs = 0;
+  const double w = 2 * kPi * f;
+  for (std::size_t k = 0; k < v.size(); ++k) {
+    const double tk = t[k] - t[0], c = std::cos(w * tk), sn = std::sin(w * tk);
+    cc += c * c; sn2 += sn * sn; cs += c * sn; vc += v[k] * c; vs += v[k] * sn;
+  }
+  const double det = cc * sn2 - cs * cs;
+  if (!(std::abs(det) > 0)) return 0.0;
+  return std::hypot((vc * sn2 - vs * cs) / det, (vs * cc - vc * cs) / det);
+}
+
+// Lines: local maxima 12x above the floor (noise alone: below 1e-3 over the band), at
+// most 5, strongest first; a mean beyond 6 sigma is a line at 0 Hz.
+void find_lines(const MeasuredRecord& r, const std::vector<double>& rx, const std::vector<double>& ry, double mx,
+                double my, const ResidualSpectrum& sp, double fs, Unexplained& u) {
+  const std::size_t n = rx.size();
+  const double sqn = std::sqrt(static_cast<double>(n));
+  if ((std::abs(mx) * sqn > 6 * u.noise_m || std::abs(my) * sqn > 6 * u.noise_m) && std::hypot(mx, my) > 0.1 * u.noise_m)
+    u.lines.push_back({0.0, mx, my});
+  struct Peak { std::size_t k; double p; };
+  std::vector<Peak> peaks;
+  for (std::size_t k = std::max<std::size_t>(sp.lo, 3); k + 1 < sp.hi; ++k)
+    if (sp.P[k] > 12 * sp.floor[k] && sp.P[k] >= sp.P[k - 1] && sp.P[k] > sp.P[k + 1]) peaks.push_back({k, sp.P[k]});
+  std::sort(peaks.begin(), peaks.end(), [](const Peak& a, const Peak& b) { return a.p > b.p; });
+  std::vector<std::size_t> taken;
+  for (const Peak& pk : peaks) {
+    if (u.lines.size() >= 5) break;
+    bool near = false;
+    for (std::size_t t : taken) near = near || (pk.k + 4 > t && pk.k < t + 4);
+    if (near) continue;
+    taken.push_back(pk.k);
+    // Parabolic interpolation of ln P around the bin.
+    const double a = std::log(std::max(sp.P[pk.k - 1], 1e-300)), b = std::log(sp.P[pk.k]),
+                 c = std::log(std::max(sp.P[pk.k + 1], 1e-300));
+    const double den = a - 2 * b + c;
+    const double d = den != 0 ? std::clamp(0.5 * (a - c) / den, -0.5, 0.5) : 0.0;
+    const double f = (static_cast<double>(pk.k) + d) * fs / static_cast<double>(n);
+    u.lines.push_back({f, sine_amplitude(r.t_s, rx, f), sine_amplitude(r.t_s, ry, f)});
+  }
+}
+
+// The residual's rms in 20 windows, and the spectrum for plots: one-sided PSD per channel
+// (mean of x and y), thinned by taking each group's largest bin (lines stay visible).
+void envelope_and_psd(const MeasuredRecord& r, const std::vector<double>& rx, const std::vector<double>& ry,
+                      const ResidualSpectrum& sp, double fs, Unexplained& u) {
+  const std::size_t n = rx.size(), M = std::max<std::size_t>(1, n / 20);
+  for (std::size_t a = 0; a + M <= n; a += M) {
+    double e = 0;
+    for (std::size_t k = a; k < a + M; ++k) e += rx[k] * rx[k] + ry[k] * ry[k];
+    u.envelope_t_s.push_back(0.5 * (r.t_s[a] + r.t_s[a + M - 1]));
+    u.envelope_rms_m.push_back(std::sqrt(e / (2.0 * static_cast<double>(M))));
+  }
+  const double to_psd = 2.0 / (2.0 * fs * sp.w2);
+  const std::size_t g = std::max<std::size_t>(1, (sp.hi - sp.lo) / 4000);
+  for (std::size_t a = sp.lo; a < sp.hi; a += g) {
+    double pm = 0, fl = 0;
+    std::size_t km = a, cnt = 0;
+    for (std::size_t k = a; k < std::min(a + g, sp.hi); ++k, ++cnt) {
+      if (sp.P[k] > pm) { pm = sp.P[k]; km = k; }
+      fl += sp.floor[k];
+    }
+    u.psd_f_Hz.push_back(static_cast<double>(km) * fs / static_cast<double>(n));
+    u.psd_m2_per_Hz.push_back(pm * to_psd);
+    u.floor_m2_per_Hz.push_back(fl / static_cast<double>(cnt) * to_psd);
+  }
+}
+
+std::string unexplained_note(const Unexplained& u) {
+  std::ostringstream os;
+  os.precision(3);
+  os << "residual " << 1e9 * u.rms_residual_m << " nm rms against " << 1e9 * u.noise_m
+     << " nm of noise (the residual spectrum's floor)";
+  if (!u.significant) return os.str() + ": the chosen model explains the record to the noise";
+  os << ": " << 1e9 * u.rms_excess_m << " nm rms that no cause in the library explains";
+  if (!u.lines.empty()) {
+    os << "; strongest line" << (u.lines.size() > 1 ? "s" : "");
+    for (std::size_t i = 0; i < std::min<std::size_t>(3, u.lines.size()); ++i)
+      os << (i ? "," : "") << " " << std::fixed << std::setprecision(1) << u.lines[i].frequency_Hz << " Hz (x "
+         << std::setprecision(3) << 1e9 * u.lines[i].amplitude_x_m << " nm, y " << 1e9 * u.lines[i].amplitude_y_m
+         << " nm)";
+  }
+  if (u.envelope_rms_m.size() >= 2)
+    os << std::setprecision(3) << "; residual rms " << 1e9 * u.envelope_rms_m.front()
+       << " nm in the first twentieth of the record, " << 1e9 * u.envelope_rms_m.back() << " nm in the last";
+  os << ". It is not assigned to any cause.";
+  return os.str();
+}
+
 void assess_unexplained(const MeasuredRecord& r, Analysis& an) {
   Unexplained& u = an.unexplained;
-  const std::vector<double>& xm = an.x_extended_m;
-  const std::vector<double>& ym = an.y_extended_m;
   const std::size_t n = an.n;
   std::vector<double> rx(n), ry(n);
   double ss = 0, mx = 0, my = 0;
   for (std::size_t k = 0; k < n; ++k) {
-    rx[k] = r.x_m[k] - xm[k];
-    ry[k] = r.y_m[k] - ym[k];
+    rx[k] = r.x_m[k] - an.x_extended_m[k];
+    ry[k] = r.y_m[k] - an.y_extended_m[k];
     if (!std::isfinite(rx[k]) || !std::isfinite(ry[k])) {
       u.note = "the chosen model did not stay finite over the record: no residual to assess";
       return;
@@ -1125,125 +1247,22 @@ void assess_unexplained(const MeasuredRecord& r, Analysis& an) {
   mx /= static_cast<double>(n);
   my /= static_cast<double>(n);
   u.rms_residual_m = std::sqrt(ss / (2.0 * static_cast<double>(n)));
-  const double fs = an.fs_Hz;
-  const Spectrum SX = amplitude_spectrum(rx, fs, true, 1), SY = amplitude_spectrum(ry, fs, true, 1);
-  const std::size_t K = SX.magnitude.size();  // bins 0 .. n/2
-  double w2 = 0, w1 = 0;                      // sums of the Hann window and its square
-  for (std::size_t k = 0; k < n; ++k) {
-    const double w = 0.5 * (1 - std::cos(2 * kPi * static_cast<double>(k) / static_cast<double>(n - 1)));
-    w1 += w;
-    w2 += w * w;
-  }
-  std::vector<double> P(K);
-  for (std::size_t k = 0; k < K; ++k) P[k] = SX.magnitude[k] * SX.magnitude[k] + SY.magnitude[k] * SY.magnitude[k];
-  // Running median in blocks of W/4 bins over windows of W bins (bins 1 .. K-2).
-  const std::size_t lo = 1, hi = K > 2 ? K - 1 : K;
-  const std::size_t W = std::max<std::size_t>(64, (hi - lo) / 100);
-  const std::size_t step = std::max<std::size_t>(1, W / 4);
-  std::vector<double> floor(K, 0.0), buf;
-  for (std::size_t b = lo; b < hi; b += step) {
-    const std::size_t c = std::min(b + step / 2, hi - 1);
-    const std::size_t a0 = c > lo + W / 2 ? c - W / 2 : lo;
-    const std::size_t a1 = std::min(hi, a0 + W);
-    buf.assign(P.begin() + static_cast<long>(a0), P.begin() + static_cast<long>(a1));
-    std::nth_element(buf.begin(), buf.begin() + static_cast<long>(buf.size() / 2), buf.end());
-    const double med = buf[buf.size() / 2] / 0.8392;
-    for (std::size_t k = b; k < std::min(b + step, hi); ++k) floor[k] = med;
-  }
+  const ResidualSpectrum sp = residual_spectrum(rx, ry, an.fs_Hz);
   double fsum = 0;
-  for (std::size_t k = lo; k < hi; ++k) fsum += floor[k];
+  for (std::size_t k = sp.lo; k < sp.hi; ++k) fsum += sp.floor[k];
   // E|X_k|^2 = sigma^2 sum(w^2) per channel for white noise; the floor is x+y.
-  const double noise2 = hi > lo ? fsum / static_cast<double>(hi - lo) / (2 * w2) : 0;
+  const double noise2 = sp.hi > sp.lo ? fsum / static_cast<double>(sp.hi - sp.lo) / (2 * sp.w2) : 0;
   u.noise_m = std::sqrt(noise2);
   const double rms2 = u.rms_residual_m * u.rms_residual_m;
   u.rms_excess_m = std::sqrt(std::max(0.0, rms2 - noise2));
   // The excess variance relative to the noise, against the scatter of both estimates.
-  const double sd = std::sqrt(1.0 / static_cast<double>(n) + 2.0 / static_cast<double>(std::max<std::size_t>(hi - lo, 1)));
+  const double sd = std::sqrt(1.0 / static_cast<double>(n) +
+                              2.0 / static_cast<double>(std::max<std::size_t>(sp.hi - sp.lo, 1)));
   const double ratio = noise2 > 0 ? rms2 / noise2 - 1 : kInf;
   u.significant = ratio > std::max(0.1, 8 * sd);
-  // Lines: local maxima 12x above the floor (noise alone: below 1e-3 over the band).
-  struct Peak { std::size_t k; double p; };
-  std::vector<Peak> peaks;
-  for (std::size_t k = std::max<std::size_t>(lo, 3); k + 1 < hi; ++k)
-    if (P[k] > 12 * floor[k] && P[k] >= P[k - 1] && P[k] > P[k + 1]) peaks.push_back({k, P[k]});
-  std::sort(peaks.begin(), peaks.end(), [](const Peak& a, const Peak& b) { return a.p > b.p; });
-  std::vector<std::size_t> taken;
-  const auto ls_amplitude = [&](const std::vector<double>& v, double f) {
-    double cc = 0, sn2 = 0, cs = 0, vc = 0, vs = 0;
-    const double w = 2 * kPi * f;
-    for (std::size_t k = 0; k < n; ++k) {
-      const double t = r.t_s[k] - r.t_s[0], c = std::cos(w * t), sn = std::sin(w * t);
-      cc += c * c; sn2 += sn * sn; cs += c * sn; vc += v[k] * c; vs += v[k] * sn;
-    }
-    const double det = cc * sn2 - cs * cs;
-    if (!(std::abs(det) > 0)) return 0.0;
-    const double a = (vc * sn2 - vs * cs) / det, b = (vs * cc - vc * cs) / det;
-    return std::hypot(a, b);
-  };
-  if (std::abs(mx) * std::sqrt(static_cast<double>(n)) > 6 * u.noise_m ||
-      std::abs(my) * std::sqrt(static_cast<double>(n)) > 6 * u.noise_m)
-    if (std::hypot(mx, my) > 0.1 * u.noise_m) u.lines.push_back({0.0, mx, my});
-  for (const Peak& pk : peaks) {
-    if (u.lines.size() >= 5) break;
-    bool near = false;
-    for (std::size_t t : taken) near = near || (pk.k + 4 > t && pk.k < t + 4);
-    if (near) continue;
-    taken.push_back(pk.k);
-    // Parabolic interpolation of ln P around the bin.
-    const double a = std::log(std::max(P[pk.k - 1], 1e-300)), b = std::log(P[pk.k]),
-                 c = std::log(std::max(P[pk.k + 1], 1e-300));
-    const double den = a - 2 * b + c;
-    const double d = den != 0 ? std::clamp(0.5 * (a - c) / den, -0.5, 0.5) : 0.0;
-    const double f = (static_cast<double>(pk.k) + d) * fs / static_cast<double>(n);
-    u.lines.push_back({f, ls_amplitude(rx, f), ls_amplitude(ry, f)});
-  }
-  // The envelope: the residual's rms in 20 windows.
-  const std::size_t nw = 20, M = std::max<std::size_t>(1, n / nw);
-  for (std::size_t a = 0; a + M <= n; a += M) {
-    double e = 0;
-    for (std::size_t k = a; k < a + M; ++k) e += rx[k] * rx[k] + ry[k] * ry[k];
-    u.envelope_t_s.push_back(0.5 * (r.t_s[a] + r.t_s[a + M - 1]));
-    u.envelope_rms_m.push_back(std::sqrt(e / (2.0 * static_cast<double>(M))));
-  }
-  // The spectrum for plots: one-sided PSD per channel (mean of x and y), thinned by
-  // taking each group's largest bin (lines stay visible) and its mean floor.
-  const double to_psd = 2.0 / (2.0 * fs * w2);
-  const std::size_t g = std::max<std::size_t>(1, (hi - lo) / 4000);
-  for (std::size_t a = lo; a < hi; a += g) {
-    double pm = 0, fl = 0;
-    std::size_t km = a, cnt = 0;
-    for (std::size_t k = a; k < std::min(a + g, hi); ++k, ++cnt) {
-      if (P[k] > pm) { pm = P[k]; km = k; }
-      fl += floor[k];
-    }
-    u.psd_f_Hz.push_back(static_cast<double>(km) * fs / static_cast<double>(n));
-    u.psd_m2_per_Hz.push_back(pm * to_psd);
-    u.floor_m2_per_Hz.push_back(fl / static_cast<double>(cnt) * to_psd);
-  }
-  (void)w1;
-  std::ostringstream os;
-  os.precision(3);
-  os << "residual " << 1e9 * u.rms_residual_m << " nm rms against " << 1e9 * u.noise_m
-     << " nm of noise (the residual spectrum's floor)";
-  if (!u.significant) {
-    os << ": the chosen model explains the record to the noise";
-  } else {
-    os << ": " << 1e9 * u.rms_excess_m << " nm rms that no cause in the library explains";
-    if (!u.lines.empty()) {
-      os << "; strongest line" << (u.lines.size() > 1 ? "s" : "");
-      for (std::size_t i = 0; i < std::min<std::size_t>(3, u.lines.size()); ++i)
-        os << (i ? "," : "") << " " << std::fixed << std::setprecision(1) << u.lines[i].frequency_Hz << " Hz (x "
-           << std::setprecision(3) << 1e9 * u.lines[i].amplitude_x_m << " nm, y " << 1e9 * u.lines[i].amplitude_y_m
-           << " nm)";
-    }
-    if (u.envelope_rms_m.size() >= 2) {
-      const double e0 = u.envelope_rms_m.front(), e1 = u.envelope_rms_m.back();
-      os << std::setprecision(3) << "; residual rms " << 1e9 * e0 << " nm in the first twentieth of the record, "
-         << 1e9 * e1 << " nm in the last";
-    }
-    os << ". It is not assigned to any cause.";
-  }
-  u.note = os.str();
+  find_lines(r, rx, ry, mx, my, sp, an.fs_Hz, u);
+  envelope_and_psd(r, rx, ry, sp, an.fs_Hz, u);
+  u.note = unexplained_note(u);
 }
 
 }  // namespace

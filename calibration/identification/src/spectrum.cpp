@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <memory>
+#include <mutex>
 #include <stdexcept>
 
 #include "gyro/model/device.hpp"
@@ -15,6 +16,10 @@ namespace {
 struct FftwFree {
   void operator()(void* p) const { fftw_free(p); }
 };
+std::mutex& planner_mutex() {
+  static std::mutex m;
+  return m;
+}
 }  // namespace
 
 Spectrum amplitude_spectrum(const std::vector<double>& s, double fs, bool hann, int pad) {
@@ -40,9 +45,18 @@ Spectrum amplitude_spectrum(const std::vector<double>& s, double fs, bool hann, 
     }
     in.get()[k] = v;
   }
-  fftw_plan plan = fftw_plan_dft_r2c_1d(static_cast<int>(nfft), in.get(), out.get(), FFTW_ESTIMATE);
+  // FFTW's planner is not thread-safe (only fftw_execute is): identifications run on
+  // several threads at once (gyro-sim lot, the runner's worker beside the analysis).
+  fftw_plan plan;
+  {
+    const std::lock_guard<std::mutex> lock(planner_mutex());
+    plan = fftw_plan_dft_r2c_1d(static_cast<int>(nfft), in.get(), out.get(), FFTW_ESTIMATE);
+  }
   fftw_execute(plan);
-  fftw_destroy_plan(plan);
+  {
+    const std::lock_guard<std::mutex> lock(planner_mutex());
+    fftw_destroy_plan(plan);
+  }
   Spectrum sp;
   sp.f_Hz.resize(nfft / 2 + 1);
   sp.magnitude.resize(nfft / 2 + 1);
