@@ -141,6 +141,8 @@ class LotDask(unittest.TestCase):
         for key in ("yield", "passed", "devices", "failures", "yield_ci95"):
             self.assertEqual(summary.get(key), EMBEDDED[1].get(key), key)
         self.assertEqual(without_run(summary), without_run(EMBEDDED[1]))
+        self.assertEqual(summary["run"]["engine"], "dask")
+        self.assertEqual(sum(summary["run"]["batches_by_worker"].values()), summary["run"]["batches"])
         for png in (WORK / "embedded").glob("*.png"):
             self.assertTrue((out / png.name).is_file(), f"no {png.name} from the Dask run")
 

@@ -2,7 +2,7 @@
 """Scaling of `gyro-sim lot --scheduler` from one Dask worker to two (a benchmark, not a test).
 
   /usr/bin/python3 tools/lot/bench_scaling.py [--gyro-sim build/bin/gyro-sim]
-        [--lot config/lot-paper.toml] [--devices 200] [--batch B] [--machines 1,4,16]
+        [--lot config/lot-paper.toml] [--devices 300] [--batch 25] [--machines 1,4,16]
         [--cores-per-machine N] [--out out/lot-bench]
 
 Runs the same lot (LOT with [lot] devices replaced by --devices) on a local cluster of
@@ -14,7 +14,7 @@ OUT/bench_scaling.json:
 
   t1, t2       the compute phase of each Dask run (lot_dask.py's own "N devices in T s":
                submit to last row) and the whole command's wall time (with Python's
-               start, the local check of device 0, the connection and lot-summary)
+               start, the local check of devices 0..3, the connection and lot-summary)
   scaling      t1 / t2 / 2 (1.0 is ideal; issue 13 asks >= 0.8), on the compute phase
   per core     devices / s / worker at 1 and 2 workers
   1e5 devices  the extrapolated compute time on one machine (all its cores as workers,
@@ -23,7 +23,10 @@ OUT/bench_scaling.json:
                stays in the low thousands; the table states the tasks/s it needs)
 
 The cores here are shared with other work: the load average before and after is in the
-JSON, and a loaded machine lowers the scaling.
+JSON, and a loaded machine lowers the scaling. "cores got" is the CPU the workers and
+their gyro-sim processes used over the compute phase (/proc: the workers' own time and
+their reaped children's), divided by its wall time: 1.0 and 2.0 when the workers had
+their cores to themselves; below that, the scaling measures the machine's load too.
 """
 import argparse
 import json
@@ -67,10 +70,15 @@ def dask_run(a, lot, workers, out, reference):
     work.mkdir(parents=True, exist_ok=True)
     with Cluster(work) as cluster:
         cluster.start(workers=workers, timeout=90)
+        names = [f"w{i}" for i in range(1, workers + 1)]
+        cpu0 = [cluster.cpu_seconds(n) for n in names]
         cmd = [a.gyro_sim, "lot", lot, "--out", out / f"dask{workers}", "--scheduler", cluster.address]
         if a.batch:
             cmd += ["--batch", a.batch]
         p, wall = run(cmd, a.timeout)
+        cpu1 = [cluster.cpu_seconds(n) for n in names]
+    worker_cpu = sum(b[0] - a_[0] for a_, b in zip(cpu0, cpu1))
+    gyro_cpu = sum(b[1] - a_[1] for a_, b in zip(cpu0, cpu1))
     m = re.search(r"lot-dask: (\d+) devices in (\d+) batches of (\d+)", p.stderr)
     t = re.search(r"lot-dask: \d+ devices in ([0-9.]+) s", p.stderr.split("batches of", 1)[1])
     if not m or not t:
@@ -78,8 +86,11 @@ def dask_run(a, lot, workers, out, reference):
     rows = (out / f"dask{workers}" / "devices.csv").read_bytes()
     if rows != reference:
         sys.exit(f"bench_scaling: the {workers}-worker run's devices.csv differs from the embedded run's")
+    compute = float(t.group(1))
     return {"workers": workers, "batches": int(m.group(2)), "batch": int(m.group(3)),
-            "compute_s": float(t.group(1)), "command_wall_s": wall}
+            "compute_s": compute, "command_wall_s": wall,
+            "gyro_sim_cpu_s": gyro_cpu, "worker_cpu_s": worker_cpu,
+            "cores_got": (gyro_cpu + worker_cpu) / compute}
 
 
 def extrapolate(per_core_rate, cores, machines, batch):
@@ -95,8 +106,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--gyro-sim", default=str(SOURCE / "build/bin/gyro-sim"))
     ap.add_argument("--lot", default=str(SOURCE / "config/lot-paper.toml"))
-    ap.add_argument("--devices", type=int, default=200)
-    ap.add_argument("--batch", type=int, default=0, help="devices per task (0: lot_dask.py's automatic size)")
+    ap.add_argument("--devices", type=int, default=300)
+    ap.add_argument("--batch", type=int, default=25,
+                    help="devices per task, the same in both runs (default 25: ~1 s a task; 0: lot_dask.py's "
+                         "automatic size, which depends on the worker count)")
     ap.add_argument("--machines", default="1,4,16", help="machine counts to extrapolate to")
     ap.add_argument("--cores-per-machine", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--out", default=str(SOURCE / "out/lot-bench"))
@@ -131,10 +144,12 @@ def main():
     (out / "bench_scaling.json").write_text(json.dumps(result, indent=2) + "\n")
     print(f"lot of {n} devices, batches of {r2['batch']} ({r2['batches']} tasks); rows identical to the embedded run's")
     print(f"embedded, 1 thread: {emb_wall:.2f} s, {emb.get('cpu_s_per_device', float('nan')):.4f} CPU s a device")
-    print(f"{'workers':>8} {'compute s':>10} {'command s':>10} {'devices/s':>10} {'dev/s/core':>11}")
+    print(f"{'workers':>8} {'compute s':>10} {'command s':>10} {'devices/s':>10} {'dev/s/core':>11} "
+          f"{'gyro-sim CPU s':>15} {'worker CPU s':>13} {'cores got':>10}")
     for r in (r1, r2):
         print(f"{r['workers']:>8} {r['compute_s']:>10.2f} {r['command_wall_s']:>10.2f} {r['devices_per_s']:>10.1f} "
-              f"{r['devices_per_s_per_core']:>11.1f}")
+              f"{r['devices_per_s_per_core']:>11.1f} {r['gyro_sim_cpu_s']:>15.2f} {r['worker_cpu_s']:>13.2f} "
+              f"{r['cores_got']:>10.2f}")
     print(f"scaling t1/t2/2 = {scaling:.3f} (whole command {scaling_cmd:.3f}); target >= 0.8: "
           f"{'met' if scaling >= 0.8 else 'NOT met'}; load average {load0[0]:.2f} -> {load1[0]:.2f}")
     print(f"1e5 devices at {r2['devices_per_s_per_core']:.1f} devices/s a core, {a.cores_per_machine} cores a machine:")

@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 
 class Cluster:
@@ -72,6 +73,12 @@ class Cluster:
             if time.monotonic() - t0 > timeout:
                 raise AssertionError(f"{len(self.workers())} of {n} dask-workers registered within {timeout:.0f} s")
             time.sleep(0.2)
+
+    def cpu_seconds(self, name):
+        """(own, reaped children's) CPU seconds of process `name` so far (/proc/PID/stat)."""
+        fields = Path(f"/proc/{self.procs[name].pid}/stat").read_text().rsplit(")", 1)[1].split()
+        tick = os.sysconf("SC_CLK_TCK")
+        return (int(fields[11]) + int(fields[12])) / tick, (int(fields[13]) + int(fields[14])) / tick
 
     def _check_alive(self, name):
         rc = self.procs[name].poll()

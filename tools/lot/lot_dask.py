@@ -2,7 +2,7 @@
 """A `gyro-sim lot` study on a Dask cluster (python3-distributed, Debian 12's dask 2022.12).
 
   lot_dask.py LOT.toml --out DIR --scheduler tcp://HOST:PORT --gyro-sim /ABS/PATH/gyro-sim
-              [--batch B] [--connect-timeout S] [--batch-timeout S]
+              [--batch B] [--connect-timeout S] [--batch-timeout S] [--quiet]
 
 `gyro-sim lot LOT.toml --out DIR --scheduler ADDR [--batch B]` runs this script; it can
 also be run by hand. The devices 0..devices-1 (`[lot] devices` in LOT.toml) are split into
@@ -15,6 +15,11 @@ byte for byte. The client keeps each batch once (by its first index), checks tha
 index 0..devices-1 came back exactly once, writes DIR/devices.csv (the header once, the
 rows sorted by index) and runs `gyro-sim lot-summary LOT.toml --rows DIR/devices.csv
 --out DIR` for DIR/summary.json and the plots: the code the embedded run ends with.
+It then adds summary.json's "run" block (engine "dask", the batches by worker, the time).
+
+Before it reaches the cluster it runs devices 0..3 here: a bad lot file is then exit 2
+with gyro-sim's own message, and their time per device (gyro-sim's start included) sets
+the default B: about 1.5 s of work a task, but at least 4 tasks per worker.
 
 The workers need the gyro-sim binary at the same absolute path as this machine (a
 shared file system, e.g. an NFS-mounted build tree, or the same install on every
@@ -26,23 +31,29 @@ worker by itself) is the same task.
 
 Exit codes: 0 when the study completed (devices failing the spec are a result, not an
 error); 1 when a batch failed (the batch and gyro-sim's stderr are printed), a batch's
-rows are wrong or lot-summary failed; 2 on bad input (the lot file, the arguments) or
-when the scheduler cannot be reached. Progress goes to stderr.
+rows are wrong, the scheduler was lost mid-run or lot-summary failed; 2 on bad input
+(the lot file, the arguments) or when the scheduler cannot be reached within
+--connect-timeout (default 10 s; one line saying why: refused, unknown host, no answer).
+Progress goes to stderr (batches done / total, devices/s), none with --quiet. A
+cluster with no worker yet is said so; the batches then wait for one.
 """
 import argparse
 import hashlib
+import json
 import math
 import os
 import re
 import socket
 import subprocess
 import sys
+import threading
 import time
 import tomllib
 from pathlib import Path
 
 PROG = "gyro-sim lot"
-DEFAULT_BATCH_S = 1.0       # aim of the automatic batch size: about a second per task
+DEFAULT_BATCH_S = 1.5       # aim of the automatic batch size: 1-2 s a task
+CHECK_DEVICES = 4           # the local check runs devices 0..3 (per-device time, gyro-sim's start shared)
 
 
 class Fail(Exception):
@@ -119,8 +130,8 @@ def auto_batch(devices, workers, device_s):
 
 def split_address(addr):
     """(host, port) of tcp://HOST:PORT; Fail(2) when it is not one."""
-    scheme, sep, rest = addr.partition("://")
-    if not sep or scheme not in ("tcp", "tls"):
+    scheme, sep, rest = addr.partition("://") if "://" in addr else ("tcp", "://", addr)  # HOST:PORT is tcp
+    if scheme not in ("tcp", "tls"):
         raise Fail(f"cannot reach the Dask scheduler at {addr}: not a tcp://HOST:PORT address", 2)
     host, sep, port = rest.rpartition(":")
     host = host.strip("[]")
@@ -132,10 +143,21 @@ def split_address(addr):
 def probe(addr, timeout):
     """A plain TCP connect first, for a clear reason (refused, unknown host, timed out)."""
     host, port = split_address(addr)
-    try:
-        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
-    except socket.gaierror as e:
-        raise Fail(f"cannot reach the Dask scheduler at {addr}: cannot resolve host {host!r}: {e.strerror}", 2)
+    found = {}
+
+    def resolve():  # in a thread: a resolver that does not answer must not hold us past the timeout
+        try:
+            found["infos"] = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+        except (socket.gaierror, UnicodeError) as e:
+            found["error"] = getattr(e, "strerror", None) or str(e)
+
+    t = threading.Thread(target=resolve, daemon=True)
+    t.start()
+    t.join(timeout)
+    if "infos" not in found:
+        why = found.get("error", f"no answer from the resolver within {timeout:.0f} s")
+        raise Fail(f"cannot reach the Dask scheduler at {addr}: cannot resolve host {host!r}: {why}", 2)
+    infos = found["infos"]
     why = "no address"
     for family, kind, proto, _, sockaddr in infos:
         try:
@@ -287,24 +309,25 @@ def check_rows(text, first, count):
     return lines[0], rows
 
 
-def local_check(lot_text, lot_name, gyro_sim):
-    """gyro-sim on device 0 here, before the cluster: bad input is exit 2 at once.
-    Returns the seconds it took (for the automatic batch size)."""
+def local_check(lot_text, lot_name, gyro_sim, devices):
+    """gyro-sim on the first devices here, before the cluster: bad input is exit 2 at once.
+    Returns the seconds a device took, gyro-sim's start included (for the batch size)."""
+    n = min(devices, CHECK_DEVICES)
     t0 = time.monotonic()
     try:
-        rc, err, text = gyro_rows(lot_text, lot_name, gyro_sim, 0, 1, 300.0)
+        rc, err, text = gyro_rows(lot_text, lot_name, gyro_sim, 0, n, 300.0)
     except FileNotFoundError as e:
         raise Fail(str(e), 2)
     if rc == 2:  # gyro-sim's own "gyro-sim: error: ..." names what is wrong
         lines = [l for l in err.splitlines() if "error:" in l]
         raise Fail(lines[-1].split("error:", 1)[1].strip() if lines else f"gyro-sim exit 2: {err}", 2)
     if rc != 0 or text is None:
-        raise Fail(f"gyro-sim on device 0 here: exit {rc}" + (f"; its stderr:\n{err}" if err else ""), 1)
+        raise Fail(f"gyro-sim on devices 0..{n - 1} here: exit {rc}" + (f"; its stderr:\n{err}" if err else ""), 1)
     try:
-        check_rows(text, 0, 1)
+        check_rows(text, 0, n)
     except ValueError as e:
-        raise Fail(f"gyro-sim's rows for device 0: {e}", 1)
-    return time.monotonic() - t0
+        raise Fail(f"gyro-sim's rows for devices 0..{n - 1}: {e}", 1)
+    return (time.monotonic() - t0) / n
 
 
 class Progress:
@@ -406,7 +429,7 @@ def run(a):
     if a.batch < 0:
         raise Fail(f"--batch {a.batch}: must be >= 1 (or 0: automatic)", 2)
     lot_text, devices = read_lot(lot, gyro_sim)
-    device_s = local_check(lot_text, lot.name, gyro_sim)
+    device_s = local_check(lot_text, lot.name, gyro_sim, devices)
     client = connect(a.scheduler, a.connect_timeout)
     try:
         workers = len(client.scheduler_info().get("workers", {}))
@@ -414,7 +437,7 @@ def run(a):
         spans_list = batches(devices, batch)
         digest = hashlib.sha256(lot_text + b"\0" + gyro_sim.encode()).hexdigest()[:16]
         note(a, f"lot-dask: {devices} devices in {len(spans_list)} batches of {batch} on {a.scheduler} "
-                f"({workers} workers now; device 0 took {device_s:.2f} s here)")
+                f"({workers} workers now; {device_s:.3f} s a device here)")
         if workers == 0:
             note(a, "lot-dask: no worker has joined the scheduler yet: the batches wait for one")
         t0 = time.monotonic()
@@ -439,7 +462,23 @@ def run(a):
     note(a, f"lot-dask: {devices} devices in {wall:.2f} s ({devices / wall:.1f} devices/s); "
          f"batches by worker: {shares}")
     summarize(gyro_sim, a.lot, rows_path, out)  # the path as given: summary.json names it
+    add_run_block(out / "summary.json", {
+        "engine": "dask", "scheduler": a.scheduler, "workers_at_start": workers,
+        "batches_by_worker": by_worker, "batch": batch, "batches": len(spans_list),
+        "wall_s": wall, "devices_per_s": devices / wall})
     return 0
+
+
+def add_run_block(path, run_info):
+    """summary.json's "run" block, as the embedded run has one (its engine, the time)."""
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise Fail(f"{path}: gyro-sim lot-summary wrote no readable summary ({e})", 1)
+    summary["run"] = run_info
+    tmp = path.with_suffix(".json.part")
+    tmp.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
 
 
 def main(argv):
