@@ -18,7 +18,8 @@ case fails. The lot is config/lot-paper.toml with fewer devices. Cases:
      "gyro-sim lot: error: cannot reach the Dask scheduler at ADDR: ..." within 20 s,
      no traceback;
   d  a batch whose gyro-sim fails (a wrapper around the real binary failing for one
-     batch): exit 1 naming the batch and gyro-sim's stderr; a bad lot file: exit 2.
+     batch): exit 1 naming the batch and gyro-sim's stderr; a bad lot file: exit 2;
+  e  no --batch: the automatic size (at least 4 tasks per worker), rows identical.
 
 Every process started is waited for with a timeout (a hang fails the case) and its exit
 code checked.
@@ -271,6 +272,24 @@ class LotDask(unittest.TestCase):
         self.assertRegex(err, r"gyro-sim: error: .*bad.toml.*devices")
         print(f"\n(d) a failing batch: exit 1, {failed[:110]}...; a bad lot: exit 2, {err.strip().splitlines()[-1]}",
               flush=True)
+
+    def test_e_automatic_batch(self):
+        """No --batch (what gyro-sim passes without one): about 1.5 s a task, but at least
+        4 tasks per worker (one worker is left after case b: at most 12 devices a task)."""
+        workers = len(CLUSTER.workers())
+        out = WORK / "dask_e"
+        rc, stdout, err, wall = run([GYRO_SIM, "lot", WORK / "lot.toml", "--out", out, "--scheduler",
+                                     CLUSTER.address], 120)
+        self.assertEqual(rc, 0, err[-3000:])
+        m = re.search(rf"lot-dask: {DEVICES} devices in (\d+) batches of (\d+) on .*\((\d+) workers now", err)
+        self.assertTrue(m, err)
+        batches, batch = int(m.group(1)), int(m.group(2))
+        self.assertEqual(int(m.group(3)), workers)
+        self.assertGreaterEqual(batches, 4 * workers)
+        self.assertEqual(batches, -(-DEVICES // batch))
+        self.check_same_as_embedded(out)
+        print(f"\n(e) no --batch on {workers} worker(s): {batches} batches of {batch}, rows identical, "
+              f"{wall:.2f} s", flush=True)
 
 
 def count_processing(since, dask_scheduler=None):
