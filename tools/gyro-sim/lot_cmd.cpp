@@ -96,6 +96,7 @@ void write_json(const fs::path& p, const json& j) {
   std::vector<std::string> args = {"/usr/bin/python3", script, o.lot_path, "--out", o.out_dir,
                                    "--scheduler", o.scheduler, "--gyro-sim", self};
   if (o.batch > 0) args.insert(args.end(), {"--batch", std::to_string(o.batch)});
+  for (const auto& s : o.sets) args.insert(args.end(), {"--set", s});
   if (o.quiet) args.emplace_back("--quiet");
   std::vector<char*> argv;
   for (auto& a : args) argv.push_back(a.data());
@@ -113,7 +114,7 @@ int cmd_lot(const LotOptions& o) {
     return 0;
   }
   if (o.lot_path.empty()) throw std::invalid_argument("lot: a lot file is required");
-  const lot::LotSpec lot = lot::load_lot(o.lot_path);
+  const lot::LotSpec lot = lot::load_lot(o.lot_path, o.sets);
   if (o.device >= 0) {  // one device alone, as any run computes it
     const lot::DeviceResult r = lot::run_device(lot, o.device);
     lot::write_rows_header(std::cout);
@@ -191,7 +192,7 @@ int cmd_lot(const LotOptions& o) {
 int cmd_lot_summary(const LotOptions& o) {
   if (o.lot_path.empty() || o.rows_path.empty() || o.out_dir.empty())
     throw std::invalid_argument("lot-summary: LOT.toml, --rows FILE and --out DIR are required");
-  const lot::LotSpec lot = lot::load_lot(o.lot_path);
+  const lot::LotSpec lot = lot::load_lot(o.lot_path, o.sets);
   const std::vector<lot::DeviceResult> rows = lot::read_rows(o.rows_path);
   const lot::Summary s = lot::summarize(lot, rows);
   fs::create_directories(o.out_dir);

@@ -3,11 +3,13 @@
 
 #include <cstdint>
 #include <string>
+#include <vector>
 
 namespace gyro {
 
 struct LotOptions {
   std::string lot_path, out_dir, rows_path, scheduler;
+  std::vector<std::string> sets;  // --set table.key=value
   int jobs = 0;               // threads (0: every core)
   long long first = -1, count = -1;  // a part of the lot (with rows_only)
   long long device = -1;      // one device alone: its row on stdout

@@ -393,6 +393,7 @@ int main(int argc, char** argv) {
   auto* lot = app.add_subcommand("lot", "trim yield of a lot: each device drawn, identified, trimmed, verified, operated");
   lot->add_option("lot", lo.lot_path, "lot file (TOML: [lot], [spec], one table per distributed parameter)");
   lot->add_option("--out", lo.out_dir, "write devices.csv, summary.json and lot_*.png here");
+  lot->add_option("--set", lo.sets, "table.key=value: override one key of the lot file (repeatable)");
   lot->add_option("--jobs", lo.jobs, "threads (default: every core)")->check(CLI::Range(1, 1024));
   lot->add_option("--first", lo.first, "with --rows-only: the first device")->check(CLI::NonNegativeNumber);
   lot->add_option("--count", lo.count, "with --rows-only: how many devices")->check(CLI::PositiveNumber);
@@ -405,6 +406,7 @@ int main(int argc, char** argv) {
   auto* lots = app.add_subcommand("lot-summary", "the summary and plots of a lot's rows (as gyro-sim lot writes them)");
   lots->add_option("lot", lo.lot_path, "lot file");
   lots->add_option("--rows", lo.rows_path, "devices.csv of the lot");
+  lots->add_option("--set", lo.sets, "table.key=value: the overrides the lot ran with");
   lots->add_option("--out", lo.out_dir, "write summary.json and lot_*.png here");
   lots->add_flag("--quiet", lo.quiet, "no progress");
   CLI11_PARSE(app, argc, argv);

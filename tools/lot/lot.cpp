@@ -227,7 +227,9 @@ std::string fmt(double v) {
 LotSpec parse_lot(const std::string& text, const std::string& source) {
   return read_lot(params::Document(text, source));
 }
-LotSpec load_lot(const std::string& path) { return read_lot(params::Document::load(path)); }
+LotSpec load_lot(const std::string& path, const std::vector<std::string>& sets) {
+  return read_lot(params::Document::load(path, params::parse_overrides(sets)));
+}
 
 void print_lot_config(std::ostream& os) {
   params::print_toml(os, lot_tables(), "gyro-sim lot: a lot file (gyro-sim lot --print-config)");

@@ -63,7 +63,8 @@ struct LotSpec {
 // ConfigError naming file:line and table.key for a malformed value or an impossible
 // distribution (a range or a mean +- 3 sd that leaves the parameter's physical domain:
 // Q <= 0, a gap or overlap <= 0, |h| >= kn, noise < 0, |r| >= 1).
-LotSpec load_lot(const std::string& path);
+// `sets`: --set table.key=value overrides, checked as the file is.
+LotSpec load_lot(const std::string& path, const std::vector<std::string>& sets = {});
 LotSpec parse_lot(const std::string& text, const std::string& source);
 // The lot file's keys with their defaults, meanings and ranges (gyro-sim lot --print-config).
 void print_lot_config(std::ostream& os);
