@@ -105,6 +105,13 @@ for text, want in cases:
 p = run(["lot", os.path.join(OUT, "none.toml"), "--out", os.path.join(OUT, "x")], rc=2)
 check("cannot open" in p.stderr, "a missing lot file: " + p.stderr.strip())
 
+# --set overrides, checked as the file is.
+check(run(["lot", LOT, "--set", "lot.devices=5", "--device", "4"]).stdout.splitlines()[1] == rows[5],
+      "--set lot.devices=5: device 4 is the same device")
+run(["lot", LOT, "--set", "lot.devices=5", "--device", "5"], rc=2)
+p = run(["lot", LOT, "--set", "Q.value=-1", "--set", "Q.kind=fixed", "--device", "0"], rc=2)
+check("Q.value" in p.stderr and "--set" in p.stderr, "--set Q.value=-1 refused by name: " + p.stderr.strip())
+
 # The shipped lot files and the printed configuration parse.
 for name in ("lot-paper.toml", "lot-paper-wide.toml"):
     run(["lot", os.path.join(SRC, "config", name), "--device", "0"])
