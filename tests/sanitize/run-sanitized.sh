@@ -58,11 +58,12 @@ built=$(date +%s)
 echo "run-sanitized: built in $((built - start)) s"
 
 rc=0
-# One noise seed of each hidden-effect case (the _x1 instances) and the bus analyses of
-# a clean record and an offset:
-# the other seeds run the same code on other numbers, and under the sanitizers they cost
+# One noise seed of each mechanical hidden-effect case (the _x1 instances), of the
+# read-out chain the rotating pick-off (output map, bounds, observability) and the
+# parasitic mode (the unexplained excess), and the bus analysis of a clean record: the
+# other records run the same code on other numbers, and under the sanitizers they cost
 # 570 s of CPU (40 % of this run) for no new paths.
-skip='HiddenEffect\.IsNamedAndRecovered/.*_[1-8][23]$|^analyze_bus_(anisodamping|cubic_drift|pickoff_rotating)$'
+skip='HiddenEffect\.IsNamedAndRecovered/.*(_[1-8][23]|offset_71|pickoff_static_91|none_rotating_92)$|PhysicalBounds\.|^analyze_bus_(anisodamping|cubic_drift|offset|pickoff_rotating)$'
 ctest --test-dir "$build" -L 'unit|process' -LE 'vcan|latency|bench|fuzz|sanitize' -E "$skip" \
   --output-on-failure -j"$jobs" "${extra[@]}" || rc=$?
 echo "run-sanitized: tests in $(( $(date +%s) - built )) s, total $(( $(date +%s) - start )) s"

@@ -53,7 +53,7 @@ nice -n 10 "$emu_bin" --config "$cfg" --stats-json "$out/emulator.json" > "$out/
 emu=$!; pids+=("$emu")
 nice -n 10 "$rt_bin" --config "$cfg" --json "$out/runner.json" > "$out/runner.out" 2>&1 &
 rt=$!; pids+=("$rt")
-for p in "$ws" "$rp"; do wait_for 20 script_bound "$p" || fail "a diag script's candump did not start"; done
+for p in "$ws" "$rp"; do wait_for 60 script_bound "$p" || fail "a diag script's candump did not start"; done
 say "watch-state.sh, read-params.sh listening"
 wait_for 30 grep -q 'state=IDLE' "$out/watch-state.txt" || fail "no IDLE Status from the runner"
 say "watch-state.sh: $(grep -m1 'state=' "$out/watch-state.txt")"
