@@ -19,7 +19,9 @@ case fails. The lot is config/lot-paper.toml with fewer devices. Cases:
      no traceback;
   d  a batch whose gyro-sim fails (a wrapper around the real binary failing for one
      batch): exit 1 naming the batch and gyro-sim's stderr; a bad lot file: exit 2;
-  e  no --batch: the automatic size (at least 4 tasks per worker), rows identical.
+  e  no --batch: the automatic size (at least 4 tasks per worker), rows identical;
+  f  --set overrides (lot.devices, lot.seed) reach every gyro-sim: rows identical to
+     the embedded run's with the same overrides.
 
 Every process started is waited for with a timeout (a hang fails the case) and its exit
 code checked.
@@ -290,6 +292,27 @@ class LotDask(unittest.TestCase):
         self.check_same_as_embedded(out)
         print(f"\n(e) no --batch on {workers} worker(s): {batches} batches of {batch}, rows identical, "
               f"{wall:.2f} s", flush=True)
+
+    def test_f_set_overrides(self):
+        """--set reaches every gyro-sim of the Dask run (the device count too): the rows
+        are the embedded run's with the same overrides."""
+        sets = ["--set", "lot.devices=20", "--set", "lot.seed=5"]
+        rc, _, err, _ = run([GYRO_SIM, "lot", WORK / "lot.toml", "--out", WORK / "embedded_f", "--jobs", "2"] + sets,
+                            120)
+        self.assertEqual(rc, 0, err[-3000:])
+        rc, _, err, wall = run([GYRO_SIM, "lot", WORK / "lot.toml", "--out", WORK / "dask_f", "--scheduler",
+                                CLUSTER.address, "--batch", "4"] + sets, 120)
+        self.assertEqual(rc, 0, err[-3000:])
+        self.assertRegex(err, r"lot-dask: 20 devices in 5 batches of 4")
+        rows = (WORK / "dask_f/devices.csv").read_bytes()
+        self.assertEqual(rows, (WORK / "embedded_f/devices.csv").read_bytes())
+        self.assertNotEqual(rows.splitlines()[1], EMBEDDED[0].splitlines()[1], "lot.seed=5 drew the same device 0")
+        a = json.loads((WORK / "dask_f/summary.json").read_text())
+        b = json.loads((WORK / "embedded_f/summary.json").read_text())
+        self.assertEqual(without_run(a), without_run(b))
+        self.assertEqual(a["devices"], 20)
+        print(f"\n(f) --set lot.devices=20 --set lot.seed=5: 5 batches of 4, rows identical to the embedded run's "
+              f"with the same overrides, {wall:.2f} s", flush=True)
 
 
 def count_processing(since, dask_scheduler=None):

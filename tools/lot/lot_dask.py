@@ -2,7 +2,7 @@
 """A `gyro-sim lot` study on a Dask cluster (python3-distributed, Debian 12's dask 2022.12).
 
   lot_dask.py LOT.toml --out DIR --scheduler tcp://HOST:PORT --gyro-sim /ABS/PATH/gyro-sim
-              [--batch B] [--connect-timeout S] [--batch-timeout S] [--quiet]
+              [--batch B] [--set TABLE.KEY=VALUE]... [--connect-timeout S] [--batch-timeout S] [--quiet]
 
 `gyro-sim lot LOT.toml --out DIR --scheduler ADDR [--batch B]` runs this script; it can
 also be run by hand. The devices 0..devices-1 (`[lot] devices` in LOT.toml) are split into
@@ -77,14 +77,18 @@ def parse_args(argv):
                     help="seconds to reach the scheduler (default 10)")
     ap.add_argument("--batch-timeout", type=float, default=600.0,
                     help="seconds one batch may take on its worker before it fails (default 600)")
+    ap.add_argument("--set", action="append", default=[], dest="sets", metavar="TABLE.KEY=VALUE",
+                    help="an override of the lot file, passed to every gyro-sim (repeatable)")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return ap.parse_args(argv)
 
 
-def read_lot(path, gyro_sim):
+def read_lot(path, gyro_sim, sets):
     """The lot file's bytes and its device count; Fail(2) on unreadable or bad input.
 
-    A lot file without [lot] devices has gyro-sim's default (`gyro-sim lot --print-config`)."""
+    `--set lot.devices=N` wins (the last one; gyro-sim checks the value, in the local
+    check); a lot file without [lot] devices has gyro-sim's default (`gyro-sim lot
+    --print-config`)."""
     try:
         data = Path(path).read_bytes()
     except OSError as e:
@@ -95,6 +99,13 @@ def read_lot(path, gyro_sim):
         raise Fail(f"{path}: {e}", 2)
     head = doc.get("lot", {})
     devices = head.get("devices") if isinstance(head, dict) else None
+    for o in sets:
+        key, eq, value = o.partition("=")
+        if eq and key.strip() == "lot.devices":
+            try:
+                devices = int(value.strip())
+            except ValueError:
+                raise Fail(f"--set {o}: lot.devices: must be an integer", 2)
     if devices is None:
         devices = default_devices(gyro_sim)
     if not isinstance(devices, int) or isinstance(devices, bool) or devices < 1:
@@ -213,7 +224,7 @@ def connect(addr, timeout):
         raise Fail(f"cannot reach the Dask scheduler at {addr}: {why}", 2)
 
 
-def gyro_rows(lot_text, lot_name, gyro_sim, first, count, timeout):
+def gyro_rows(lot_text, lot_name, sets, gyro_sim, first, count, timeout):
     """gyro-sim for devices first..first+count-1 in a temporary directory, here.
 
     Returns (exit code, stderr text, devices.csv text or None); exit code None when it
@@ -242,7 +253,7 @@ def gyro_rows(lot_text, lot_name, gyro_sim, first, count, timeout):
         lot.write_bytes(lot_text)
         out = Path_(tmp) / "out"
         cmd = [gyro_sim, "lot", str(lot), "--first", str(first), "--count", str(count),
-               "--rows-only", "--jobs", "1", "--out", str(out)]
+               "--rows-only", "--jobs", "1", "--out", str(out)] + [x for s in sets for x in ("--set", s)]
         try:
             p = subprocess_.run(cmd, stdout=subprocess_.DEVNULL, stderr=subprocess_.PIPE, timeout=timeout,
                                 preexec_fn=die_with_parent)
@@ -258,7 +269,7 @@ def gyro_rows(lot_text, lot_name, gyro_sim, first, count, timeout):
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def run_batch(lot_text, lot_name, gyro_sim, first, count, timeout):
+def run_batch(lot_text, lot_name, sets, gyro_sim, first, count, timeout):
     """On a worker: the rows of devices first..first+count-1; returns (csv text, worker).
 
     Sent by value with gyro_rows (cloudpickle pickles __main__'s functions), so the
@@ -272,7 +283,7 @@ def run_batch(lot_text, lot_name, gyro_sim, first, count, timeout):
     except Exception:
         where = socket_.gethostname()
     try:
-        rc, err, text = gyro_rows(lot_text, lot_name, gyro_sim, first, count, timeout)
+        rc, err, text = gyro_rows(lot_text, lot_name, sets, gyro_sim, first, count, timeout)
     except FileNotFoundError as e:
         raise RuntimeError(f"worker {where}: {e}: the workers need the binary at the same path "
                            "(a shared file system or the same install)")
@@ -309,13 +320,13 @@ def check_rows(text, first, count):
     return lines[0], rows
 
 
-def local_check(lot_text, lot_name, gyro_sim, devices):
+def local_check(lot_text, lot_name, sets, gyro_sim, devices):
     """gyro-sim on the first devices here, before the cluster: bad input is exit 2 at once.
     Returns the seconds a device took, gyro-sim's start included (for the batch size)."""
     n = min(devices, CHECK_DEVICES)
     t0 = time.monotonic()
     try:
-        rc, err, text = gyro_rows(lot_text, lot_name, gyro_sim, 0, n, 300.0)
+        rc, err, text = gyro_rows(lot_text, lot_name, sets, gyro_sim, 0, n, 300.0)
     except FileNotFoundError as e:
         raise Fail(str(e), 2)
     if rc == 2:  # gyro-sim's own "gyro-sim: error: ..." names what is wrong
@@ -406,8 +417,9 @@ def write_rows(out, header, rows):
     return path
 
 
-def summarize(gyro_sim, lot, rows_path, out):
-    cmd = [gyro_sim, "lot-summary", str(lot), "--rows", str(rows_path), "--out", str(out)]
+def summarize(gyro_sim, lot, sets, rows_path, out):
+    cmd = [gyro_sim, "lot-summary", str(lot), "--rows", str(rows_path), "--out", str(out)] + \
+        [x for s in sets for x in ("--set", s)]
     try:
         p = subprocess.run(cmd, timeout=600)
     except subprocess.TimeoutExpired:
@@ -428,14 +440,14 @@ def run(a):
         raise Fail(f"--gyro-sim {gyro_sim}: must be an absolute path (the workers run it at that path)", 2)
     if a.batch < 0:
         raise Fail(f"--batch {a.batch}: must be >= 1 (or 0: automatic)", 2)
-    lot_text, devices = read_lot(lot, gyro_sim)
-    device_s = local_check(lot_text, lot.name, gyro_sim, devices)
+    lot_text, devices = read_lot(lot, gyro_sim, a.sets)
+    device_s = local_check(lot_text, lot.name, a.sets, gyro_sim, devices)
     client = connect(a.scheduler, a.connect_timeout)
     try:
         workers = len(client.scheduler_info().get("workers", {}))
         batch = a.batch or auto_batch(devices, workers, device_s)
         spans_list = batches(devices, batch)
-        digest = hashlib.sha256(lot_text + b"\0" + gyro_sim.encode()).hexdigest()[:16]
+        digest = hashlib.sha256(b"\0".join([lot_text, gyro_sim.encode()] + [x.encode() for x in a.sets])).hexdigest()[:16]
         note(a, f"lot-dask: {devices} devices in {len(spans_list)} batches of {batch} on {a.scheduler} "
                 f"({workers} workers now; {device_s:.3f} s a device here)")
         if workers == 0:
@@ -444,7 +456,7 @@ def run(a):
         futures, spans = [], {}
         for first, count in spans_list:
             key = f"gyro-lot-{digest}-{first}-{count}"
-            fut = client.submit(run_batch, lot_text, lot.name, gyro_sim, first, count, a.batch_timeout,
+            fut = client.submit(run_batch, lot_text, lot.name, a.sets, gyro_sim, first, count, a.batch_timeout,
                                 key=key, retries=0)
             futures.append(fut)
             spans[fut.key] = (first, count)
@@ -461,7 +473,7 @@ def run(a):
     shares = ", ".join(f"{w} {n}" for w, n in sorted(by_worker.items()))
     note(a, f"lot-dask: {devices} devices in {wall:.2f} s ({devices / wall:.1f} devices/s); "
          f"batches by worker: {shares}")
-    summarize(gyro_sim, a.lot, rows_path, out)  # the path as given: summary.json names it
+    summarize(gyro_sim, a.lot, a.sets, rows_path, out)  # the path as given: summary.json names it
     add_run_block(out / "summary.json", {
         "engine": "dask", "scheduler": a.scheduler, "workers_at_start": workers,
         "batches_by_worker": by_worker, "batch": batch, "batches": len(spans_list),
