@@ -29,6 +29,7 @@ code checked.
 import json
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -42,6 +43,7 @@ GYRO_SIM = SOURCE = WORK = None
 DEVICES = 48
 CLUSTER = None
 EMBEDDED = None  # (devices.csv bytes, summary dict, wall s) of the embedded run
+UNREACHABLE = None  # case c's runs, started with the cluster
 
 
 def small_lot(path, devices, seed=None):
@@ -76,10 +78,31 @@ def run(cmd, timeout, **kw):
     return p.returncode, out, err, time.monotonic() - t0
 
 
+def start_unreachable():
+    """Case c's three runs, started at once in threads (they need no cluster, and the
+    non-routable one takes its connect timeout): (addresses, {address: run()}, threads)."""
+    with socket.socket() as s:  # a port nothing listens on (bound, never listened, closed)
+        s.bind(("127.0.0.1", 0))
+        free = s.getsockname()[1]
+    addrs = [f"tcp://127.0.0.1:{free}", "tcp://10.255.255.1:8786", "tcp://no-such-host.invalid:8786"]
+    results = {}
+
+    def one(addr, i):
+        results[addr] = run([GYRO_SIM, "lot", WORK / "lot.toml", "--out", WORK / f"dask_c{i}", "--scheduler", addr],
+                            30)
+
+    threads = [threading.Thread(target=one, args=(a, i), daemon=True) for i, a in enumerate(addrs)]
+    for t in threads:
+        t.start()
+    return addrs, results, threads
+
+
 def setUpModule():
-    global CLUSTER, EMBEDDED
-    WORK.mkdir(parents=True, exist_ok=True)
+    global CLUSTER, EMBEDDED, UNREACHABLE
+    shutil.rmtree(WORK, ignore_errors=True)  # nothing left from an earlier run counts
+    WORK.mkdir(parents=True)
     lot = small_lot(WORK / "lot.toml", DEVICES)
+    UNREACHABLE = start_unreachable()
     sys.path.insert(0, str(SOURCE / "tools/lot"))
     from local_cluster import Cluster
     CLUSTER = Cluster(WORK)
@@ -226,19 +249,7 @@ class LotDask(unittest.TestCase):
         killed.update(error="the worker ran no gyro-sim for 10 s", done=done, total=total, gyro_sim=[])
 
     def test_c_unreachable_scheduler(self):
-        with socket.socket() as s:  # a port nothing listens on (bound, never listened, closed)
-            s.bind(("127.0.0.1", 0))
-            free = s.getsockname()[1]
-        addrs = [f"tcp://127.0.0.1:{free}", "tcp://10.255.255.1:8786", "tcp://no-such-host.invalid:8786"]
-        results = {}
-
-        def one(addr, i):
-            results[addr] = run([GYRO_SIM, "lot", WORK / "lot.toml", "--out", WORK / f"dask_c{i}", "--scheduler",
-                                 addr], 30)
-
-        threads = [threading.Thread(target=one, args=(a, i)) for i, a in enumerate(addrs)]
-        for t in threads:
-            t.start()
+        addrs, results, threads = UNREACHABLE
         for t in threads:
             t.join(timeout=60)
         for addr in addrs:
