@@ -3,8 +3,10 @@
 bench_scaling.py: a dask-scheduler on the loopback (a port of its choosing, written to
 WORK/scheduler.json; no dashboard) and dask-workers with --nthreads 1 and --no-nanny (a
 killed worker is then a real loss: no nanny restarts it), each in a session of its own
-and with its log in WORK/NAME.log. stop() ends every process it started (SIGTERM, then
-SIGKILL after 15 s), by pid.
+and with its log in WORK/NAME.log. Dask's statistical profiler is off
+(DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False: it samples every 10 ms, which cost
+an idle worker 4 % of a core and a busy one about 6 % here). stop() ends every process
+it started (SIGTERM, then SIGKILL after 15 s), by pid.
 """
 import json
 import os
@@ -25,8 +27,9 @@ class Cluster:
     def _start(self, name, cmd):
         log = open(self.work / f"{name}.log", "w")
         self.logs[name] = log
+        env = dict(os.environ, DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False")
         self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                            start_new_session=True)
+                                            start_new_session=True, env=env)
 
     def __enter__(self):
         return self

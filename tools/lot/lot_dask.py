@@ -224,39 +224,45 @@ def connect(addr, timeout):
         raise Fail(f"cannot reach the Dask scheduler at {addr}: {why}", 2)
 
 
+def die_with_parent_fn():
+    """A preexec_fn setting PR_SET_PDEATHSIG to SIGKILL (None where there is no prctl)."""
+    import ctypes
+    import signal
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl  # looked up before the fork
+    except (OSError, AttributeError):
+        return None
+    return lambda: prctl(1, int(signal.SIGKILL))
+
+
 def gyro_rows(lot_text, lot_name, sets, gyro_sim, first, count, timeout):
     """gyro-sim for devices first..first+count-1 in a temporary directory, here.
 
     Returns (exit code, stderr text, devices.csv text or None); exit code None when it
     did not finish within `timeout` s. FileNotFoundError when there is no binary."""
-    import ctypes
     import shutil
-    import signal
     import subprocess as subprocess_
     import tempfile
     from pathlib import Path as Path_
     if not os.access(gyro_sim, os.X_OK):
         raise FileNotFoundError(f"gyro-sim not found or not executable at {gyro_sim}")
 
-    try:  # a killed worker takes its gyro-sim with it (Linux: PR_SET_PDEATHSIG)
-        prctl = ctypes.CDLL(None, use_errno=True).prctl  # looked up before the fork
-    except (OSError, AttributeError):
-        prctl = None
-
-    def die_with_parent():
-        if prctl is not None:
-            prctl(1, int(signal.SIGKILL))
+    # A killed worker takes its gyro-sim with it (Linux: PR_SET_PDEATHSIG): through
+    # util-linux's setpriv where there is one (Python then spawns without a fork of the
+    # whole worker: a preexec_fn cost the worker 0.06 CPU s a task), else a preexec_fn.
+    setpriv = shutil.which("setpriv")
+    prefix, preexec = ([setpriv, "--pdeathsig", "KILL"], None) if setpriv else ([], die_with_parent_fn())
 
     tmp = tempfile.mkdtemp(prefix=f"gyro-lot-{first}-")
     try:
         lot = Path_(tmp) / lot_name
         lot.write_bytes(lot_text)
         out = Path_(tmp) / "out"
-        cmd = [gyro_sim, "lot", str(lot), "--first", str(first), "--count", str(count),
+        cmd = prefix + [gyro_sim, "lot", str(lot), "--first", str(first), "--count", str(count),
                "--rows-only", "--jobs", "1", "--out", str(out)] + [x for s in sets for x in ("--set", s)]
         try:
             p = subprocess_.run(cmd, stdout=subprocess_.DEVNULL, stderr=subprocess_.PIPE, timeout=timeout,
-                                preexec_fn=die_with_parent)
+                                preexec_fn=preexec)
         except subprocess_.TimeoutExpired:
             return None, "", None
         err = p.stderr.decode("utf-8", "replace").strip()
