@@ -224,6 +224,14 @@ def connect(addr, timeout):
         raise Fail(f"cannot reach the Dask scheduler at {addr}: {why}", 2)
 
 
+def stderr_text(raw, keep=30):
+    """gyro-sim's stderr without its progress lines (carriage-return updates), the last
+    `keep` lines."""
+    lines = raw.decode("utf-8", "replace").replace("\r", "\n").splitlines()
+    lines = [l.rstrip() for l in lines if l.strip() and not re.search(r"devices/s, .* left\s*$", l)]
+    return "\n".join(lines[-keep:])
+
+
 def die_with_parent_fn():
     """A preexec_fn setting PR_SET_PDEATHSIG to SIGKILL (None where there is no prctl)."""
     import ctypes
@@ -265,7 +273,7 @@ def gyro_rows(lot_text, lot_name, sets, gyro_sim, first, count, timeout):
                                 preexec_fn=preexec)
         except subprocess_.TimeoutExpired:
             return None, "", None
-        err = p.stderr.decode("utf-8", "replace").strip()
+        err = stderr_text(p.stderr)
         try:
             text = (out / "devices.csv").read_text()
         except OSError:
@@ -395,6 +403,10 @@ def collect(client, futures, spans, devices, quiet):
             cancel_quietly(client, futures)
             raise Fail(f"batch first={first}: its header differs from the other batches'", 1)
         header = h
+        twice = sorted(set(r) & set(rows))
+        if twice:  # disjoint batches make this impossible; a device is never counted twice
+            cancel_quietly(client, futures)
+            raise Fail(f"batch first={first}: devices {twice[:10]} already came from another batch", 1)
         rows.update(r)
         done.add(first)
         by_worker[where] = by_worker.get(where, 0) + 1
