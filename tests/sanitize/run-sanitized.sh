@@ -58,12 +58,12 @@ built=$(date +%s)
 echo "run-sanitized: built in $((built - start)) s"
 
 rc=0
-# One noise seed of each mechanical hidden-effect case (the _x1 instances), of the
-# read-out chain the rotating pick-off (output map, bounds, observability) and the
-# parasitic mode (the unexplained excess), and the bus analysis of a clean record: the
-# other records run the same code on other numbers, and under the sanitizers they cost
-# 570 s of CPU (40 % of this run) for no new paths.
-skip='HiddenEffect\.IsNamedAndRecovered/.*(_[1-8][23]|offset_71|pickoff_static_91|none_rotating_92)$|PhysicalBounds\.|^analyze_bus_(anisodamping|cubic_drift|offset|pickoff_rotating)$'
+# Of the hidden-effect records: a clean one, anisodamping, anisodamping + cubic (the
+# extension terms all go through one function), the rotating pick-off (output map, bounds, observability) and the parasitic mode (the unexplained
+# excess); and the bus analysis of a clean record.  The other records run the same code
+# on other numbers, and under the sanitizers they cost more than 600 s of CPU for no new
+# paths.  The Dask test runs Python and the tools (the lot's C++ is in test_lot).
+skip='HiddenEffect\.IsNamedAndRecovered/.*(_[1-8][23]|cubic_31|drift_41|nldamping_51|offset_71|pickoff_static_91|none_rotating_92)$|PhysicalBounds\.|^analyze_bus_(anisodamping|cubic_drift|offset|pickoff_rotating)$|^lot_dask'
 ctest --test-dir "$build" -L 'unit|process' -LE 'vcan|latency|bench|fuzz|sanitize' -E "$skip" \
   --output-on-failure -j"$jobs" "${extra[@]}" || rc=$?
 echo "run-sanitized: tests in $(( $(date +%s) - built )) s, total $(( $(date +%s) - start )) s"
