@@ -559,10 +559,12 @@ Summary summarize(const LotSpec& lot, const std::vector<DeviceResult>& rows) {
       if (v.size() > 10) s += " ... (" + std::to_string(v.size()) + ")";
       return s;
     };
-    std::string m = "the rows are not the lot's " + std::to_string(lot.devices) + " devices once each:";
-    if (!missing.empty()) m += " missing " + list(missing) + ";";
-    if (!twice.empty()) m += " more than once " + list(twice) + ";";
-    if (!outside.empty()) m += " not in the lot " + list(outside) + ";";
+    std::vector<std::string> parts;
+    if (!missing.empty()) parts.push_back("missing " + list(missing));
+    if (!twice.empty()) parts.push_back("more than once " + list(twice));
+    if (!outside.empty()) parts.push_back("not in the lot " + list(outside));
+    std::string m = "the rows are not the lot's " + std::to_string(lot.devices) + " devices once each: ";
+    for (std::size_t i = 0; i < parts.size(); ++i) m += (i ? "; " : "") + parts[i];
     throw std::runtime_error(m);
   }
   Summary s;
