@@ -71,23 +71,20 @@ def main(d):
     idr = [(num(r, "id_h_rel") - num(r, "h_rel")) * 100 for r in rows if not math.isnan(num(r, "id_h_rel"))]
     ax[1].hist(idr, bins=30, color="C4")
     ax[1].set_xlabel("identified - drawn h / kn (%)")
-    res = np.array([num(r, "residual_h_rel") for r in rows if not math.isnan(num(r, "residual_h_rel"))])
-    if len(res):
-        ax[2].hist(np.log10(np.maximum(res, 1e-9)), bins=30, color="C0")
-        ax[2].axvline(math.log10(spec["residual_h_max_rel"]), color="k", ls="--", lw=1, label="spec")
-        ax[2].legend(fontsize=8)
+    def hist_with_limit(a, key, log, colour, limit, label):
+        """A histogram of one column (log10 where asked) with the spec's limit marked."""
+        v = np.array([num(r, key) for r in rows if not math.isnan(num(r, key))])
+        if not len(v):
+            return
+        a.hist(np.log10(np.maximum(v, 1e-9)) if log else v, bins=30, color=colour)
+        a.axvline(math.log10(limit) if log else limit, color="k", ls="--", lw=1, label=label)
+        a.legend(fontsize=8)
+
+    hist_with_limit(ax[2], "residual_h_rel", True, "C0", spec["residual_h_max_rel"], "spec")
     ax[2].set_xlabel("log10 residual h / kn after the trim")
-    ang = np.array([num(r, "angle_error_rel") for r in rows if not math.isnan(num(r, "angle_error_rel"))])
-    if len(ang):
-        ax[3].hist(np.log10(np.maximum(ang, 1e-9)), bins=30, color="C5")
-        ax[3].axvline(math.log10(spec["angle_error_max_rel"]), color="k", ls="--", lw=1, label="spec")
-        ax[3].legend(fontsize=8)
+    hist_with_limit(ax[3], "angle_error_rel", True, "C5", spec["angle_error_max_rel"], "spec")
     ax[3].set_xlabel("log10 angle error (relative)")
-    vm = np.array([num(r, "v_max") for r in rows if not math.isnan(num(r, "v_max"))])
-    if len(vm):
-        ax[4].hist(vm, bins=30, color="C1")
-        ax[4].axvline(spec["voltage_limit_V"], color="k", ls="--", lw=1, label="limit")
-        ax[4].legend(fontsize=8)
+    hist_with_limit(ax[4], "v_max", False, "C1", spec["voltage_limit_V"], "limit")
     ax[4].set_xlabel("largest electrode voltage of the trim (V)")
     for a in ax[:5]:
         a.set_ylabel("devices")
