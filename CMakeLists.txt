@@ -61,3 +61,11 @@ add_subdirectory(calibration)
 add_subdirectory(rt)
 add_subdirectory(tools)
 add_subdirectory(tests)
+
+# The sanitized tree runs the unit and process tests only (tests/sanitize/run-sanitized.sh):
+# the offline simulator's program (its tests are CLI tests; the lot's library is in
+# test_lot), the benchmarks and the VM tier's test programs are not built there, which
+# keeps .ci/run inside its time.
+if(GYRO_SANITIZE)
+  set_target_properties(gyro-sim gyro-bench test_socketcan_vcan test_isotp_vcan PROPERTIES EXCLUDE_FROM_ALL ON)
+endif()
