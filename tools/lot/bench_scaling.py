@@ -15,7 +15,7 @@ OUT/bench_scaling.json:
   t1, t2       the compute phase of each Dask run (lot_dask.py's own "N devices in T s":
                submit to last row) and the whole command's wall time (with Python's
                start, the local check of devices 0..3, the connection and lot-summary)
-  scaling      t1 / t2 / 2 (1.0 is ideal; issue 13 asks >= 0.8), on the compute phase
+  scaling      t1 / t2 / 2 (1.0 is ideal; the lot study's target is >= 0.8), on the compute phase
   per core     devices / s / worker at 1 and 2 workers
   1e5 devices  the extrapolated compute time on one machine (all its cores as workers,
                at the 2-worker per-core rate) and on N machines (the same, x N: it
