@@ -143,3 +143,139 @@ TEST(Retrim, HoldsAfterATrimChangeAndSkipsInvalidSamples) {
   EXPECT_EQ(est.update(1.0, 0.0, 0.0), RetrimStatus::BadInput);
   EXPECT_THROW(RetrimEstimator({.tau_s = -1}), std::invalid_argument);
 }
+
+namespace {
+// A line pattern of a trimmed device with a residual K_r (traceless, N/m) and a mean
+// stiffness k_tuned + delta: the effort the loop holds (u_Q G_perp = n_perp^T K_r n) and
+// the frequency it rings at (m omega^2 = k_tuned + delta + n^T K_r n).
+struct LinePattern {
+  Eigen::Matrix2d G = Eigen::Matrix2d::Identity() * 1e-4;
+  double m_kg = 4.1e-10, k_tuned = 0.918, delta = 0;
+  Eigen::Matrix2d K_r = Eigen::Matrix2d::Zero();
+  RetrimSample sample(double theta, double sigma_Q, double sigma_omega, std::mt19937_64& rng) const {
+    std::normal_distribution<double> z(0, 1.0);
+    const Eigen::Vector2d n(std::cos(theta), std::sin(theta)), p(-n.y(), n.x());
+    const double G_perp = p.dot(G * p);
+    const double k_along = k_tuned + delta + n.dot(K_r * n) + sigma_omega * z(rng);
+    return {.u_Q_V_per_m = (p.dot(K_r * n) + sigma_Q * z(rng)) / G_perp,
+            .theta_rad = theta,
+            .omega_rad_s = std::sqrt(k_along / m_kg)};
+  }
+};
+}  // namespace
+
+// A pattern that stands still shows the effort only the mismatch across it; its frequency
+// shows the part along it.  With both, a fresh mismatch is known within a few frames,
+// where the effort alone knows one component and keeps the other at zero.
+TEST(Retrim, TheFrequencyShowsWhatTheEffortCannot) {
+  LinePattern dev;
+  dev.delta = 3e-4;  // the model's mean stiffness is off: delta takes it at the start
+  std::mt19937_64 rng(5);
+  RetrimEstimator both({.tau_s = 0.02, .regularization = 0.02, .frequency_weight = 1.0});
+  RetrimEstimator effort({.tau_s = 0.02, .regularization = 0.02});
+  for (auto* e : {&both, &effort}) {
+    e->set_force_map(dev.G);
+    e->set_reference(dev.k_tuned, dev.m_kg);
+  }
+  const double theta = 0.35;
+  for (int k = 0; k < 40; ++k) {  // 20 ms trimmed: delta learnt
+    const RetrimSample s = dev.sample(theta, 1e-5, 1e-5, rng);
+    both.update(s, kTick);
+    effort.update(s, kTick);
+  }
+  EXPECT_NEAR(both.mean_offset_N_per_m(), 3e-4, 2e-5);
+  const double h = 0.0155, alpha = deg2rad(30);
+  dev.K_r = anisoelastic(h, alpha);
+  for (int k = 0; k < 200; ++k) {  // 100 ms of the new mismatch, the pattern standing still
+    const RetrimSample s = dev.sample(theta, 1e-5, 1e-5, rng);
+    both.update(s, kTick);
+    effort.update(s, kTick);
+  }
+  std::printf("standing still: both (c %.5f, s %.5f), effort alone (%.5f, %.5f), true (%.5f, %.5f) N/m\n",
+              both.c_N_per_m(), both.s_N_per_m(), effort.c_N_per_m(), effort.s_N_per_m(), h * std::cos(2 * alpha),
+              h * std::sin(2 * alpha));
+  EXPECT_NEAR(both.c_N_per_m(), h * std::cos(2 * alpha), 0.03 * h);
+  EXPECT_NEAR(both.s_N_per_m(), h * std::sin(2 * alpha), 0.03 * h);
+  // The effort alone: along its regressor right, across it (the along part) not seen.
+  const Eigen::Vector2d along(std::cos(2 * theta), std::sin(2 * theta));
+  EXPECT_LT(std::abs(along.dot(Eigen::Vector2d(effort.c_N_per_m(), effort.s_N_per_m()))), 0.1 * h);
+  EXPECT_GT(std::abs(along.dot(Eigen::Vector2d(h * std::cos(2 * alpha), h * std::sin(2 * alpha)))), 0.5 * h);
+  EXPECT_THROW(RetrimEstimator({.frequency_weight = -1}), std::invalid_argument);
+  EXPECT_THROW(RetrimEstimator({.mean_tau_s = 0}), std::invalid_argument);
+}
+
+// A step of the mismatch: with the change detector the fit forgets the old value and has
+// the new one within a few frames; without, it gets there over tau_s.  On noise alone it
+// detects nothing.
+TEST(Retrim, ASuddenChangeIsFoundAndTheOldMemoryDropped) {
+  LinePattern dev;
+  std::mt19937_64 rng(9);
+  const RetrimConfig base{.tau_s = 0.05, .regularization = 0.02, .frequency_weight = 1.0};
+  RetrimConfig detecting = base;
+  detecting.change_sigma = 6;
+  RetrimEstimator fast(detecting), slow(base);
+  for (auto* e : {&fast, &slow}) {
+    e->set_force_map(dev.G);
+    e->set_reference(dev.k_tuned, dev.m_kg);
+  }
+  const double sigma = 2.7e-4;  // one frame's noise on the paper's device at 1 nm, 0.1 um
+  auto theta = [](long k) { return -deg2rad(1000 * k * kTick); };
+  long k = 0;
+  for (; k < 20000; ++k) {  // 10 s of noise: no change
+    const RetrimSample s = dev.sample(theta(k), sigma, sigma, rng);
+    fast.update(s, kTick);
+    slow.update(s, kTick);
+  }
+  EXPECT_EQ(fast.changes(), 0u);
+  const double h = 0.0155, alpha = deg2rad(30);
+  dev.K_r = anisoelastic(h, alpha);
+  const Eigen::Vector2d truth(h * std::cos(2 * alpha), h * std::sin(2 * alpha));
+  int fast_frames = -1, slow_frames = -1;
+  for (int j = 0; j < 400; ++j, ++k) {
+    const RetrimSample s = dev.sample(theta(k), sigma, sigma, rng);
+    fast.update(s, kTick);
+    slow.update(s, kTick);
+    auto close = [&](const RetrimEstimator& e) {
+      return (Eigen::Vector2d(e.c_N_per_m(), e.s_N_per_m()) - truth).norm() < 0.1 * h;
+    };
+    if (fast_frames < 0 && close(fast)) fast_frames = j + 1;
+    if (slow_frames < 0 && close(slow)) slow_frames = j + 1;
+  }
+  std::printf("a 1 %% step: within 10 %% after %d frames (detector, %llu change) against %d (none)\n", fast_frames,
+              static_cast<unsigned long long>(fast.changes()), slow_frames);
+  EXPECT_EQ(fast.changes(), 1u);
+  ASSERT_GT(fast_frames, 0);
+  EXPECT_LE(fast_frames, 12);
+  EXPECT_TRUE(slow_frames < 0 || slow_frames > 3 * fast_frames);
+  EXPECT_THROW(RetrimEstimator({.change_frames = 0}), std::invalid_argument);
+  EXPECT_THROW(RetrimEstimator({.change_frames = 17}), std::invalid_argument);
+  EXPECT_THROW(RetrimEstimator({.change_sigma = -1}), std::invalid_argument);
+}
+
+// The plates' excess a trim can take out is the effort's: the known parts' projections on
+// the effort's regressor vanish, and the excess scales as a^2.
+TEST(Retrim, TheAmplitudeExcessLeavesTheTrimmablePart) {
+  const DeviceParams dev = paper_device(0.10, 10);
+  const TrimSolution trim = solve_optimal_trim(dev);
+  const ElectrodeVoltages V = electrode_voltages(trim.v);
+  AmplitudeStiffness a;
+  a.set(dev.el, V, 1e-7);
+  double pc = 0, ps = 0, peak = 0;
+  for (int k = 0; k < 64; ++k) {
+    const double th = kPi * k / 64;
+    const double y = a.known(th, 1e-7).across_N_per_m;
+    pc += -std::sin(2 * th) * y;
+    ps += std::cos(2 * th) * y;
+    peak = std::max(peak, std::abs(y));
+    const OrbitStiffness full = orbit_stiffness(dev.el, V, th, 1e-7), lin = orbit_stiffness(dev.el, V, th, 0);
+    EXPECT_NEAR(a.known(th, 1e-7).across_N_per_m + (-std::sin(2 * th) * a.c_x_N_per_m() + std::cos(2 * th) * a.s_x_N_per_m()),
+                full.across_N_per_m - lin.across_N_per_m, 1e-12);
+    EXPECT_NEAR(a.known(th, 2e-7).along_N_per_m, 4 * a.known(th, 1e-7).along_N_per_m, 1e-12);
+  }
+  std::printf("across excess: 180-deg part (%.3g, %.3g) N/m, the rest up to %.3g N/m\n", a.c_x_N_per_m(),
+              a.s_x_N_per_m(), peak);
+  EXPECT_LT(std::hypot(pc, ps) * 2 / 64, 1e-3 * peak);
+  EXPECT_GT(peak, 1e-4);  // the paper's device at 0.1 um: a few 1e-4 N/m
+  a.set(dev.el, V, 0.0);
+  EXPECT_EQ(a.known(0.3, 1e-7).along_N_per_m, 0.0);
+}

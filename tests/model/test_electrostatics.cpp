@@ -94,3 +94,40 @@ TEST(Electrostatics, MeasuredCapacitancesQuantiseAndClip) {
   EXPECT_TRUE(clipped);
   for (double c : nan) EXPECT_TRUE(std::isfinite(c));
 }
+
+// The describing function of the plates for a line orbit: at a -> 0 it is K_e at rest
+// (n^T K_e n along, n_perp^T K_e n across); at a finite amplitude an x-only pair at bias
+// V (k_e = -4 eps0 t g V^2 / d^3 per axis with no overlap terms) softens by
+// 1 + 3/2 (a/d)^2 + 15/8 (a/d)^4 + ... (the cos phi coefficient of the series of
+// 1/(d - x)^2 - 1/(d + x)^2), against a 64-point reference of the same integral.
+TEST(Electrostatics, OrbitStiffnessIsTheDescribingFunction) {
+  ElectrodeGeometry el;
+  DriveVoltages v{.V_DC = 4.2, .v_xx = 0.35, .v_yy = -0.2, .v_q = -0.6};
+  const auto V = electrode_voltages(v);
+  const Eigen::Matrix2d Ke = electrostatic_stiffness_at_rest(el, V);
+  for (double th : {0.0, 0.4, 1.3, 2.9}) {
+    const Eigen::Vector2d n(std::cos(th), std::sin(th)), p(-n.y(), n.x());
+    const OrbitStiffness s0 = orbit_stiffness(el, V, th, 0.0), s1 = orbit_stiffness(el, V, th, 1e-12);
+    EXPECT_NEAR(s0.along_N_per_m, n.dot(Ke * n), 1e-12);
+    EXPECT_NEAR(s0.across_N_per_m, p.dot(Ke * n), 1e-12);
+    EXPECT_NEAR(s1.along_N_per_m, s0.along_N_per_m, 1e-9 * std::abs(s0.along_N_per_m));
+    EXPECT_NEAR(s1.across_N_per_m, s0.across_N_per_m, 1e-9 * Ke.norm());
+  }
+  // One axis, no overlap term: the series.
+  ElectrodeGeometry x_only = el;
+  x_only.N = 0;
+  ElectrodeVoltages Vx{};
+  Vx.Vx = {4.2, 4.2, 4.2, 4.2};
+  const double k0 = orbit_stiffness(x_only, Vx, 0.0, 0.0).along_N_per_m;
+  for (double r : {0.05, 0.1, 0.2}) {
+    const double k = orbit_stiffness(x_only, Vx, 0.0, r * x_only.d_m).along_N_per_m;
+    const double series = 1 + 1.5 * r * r + 15.0 / 8 * std::pow(r, 4) + 35.0 / 16 * std::pow(r, 6);
+    EXPECT_NEAR(k / k0, series, 3 * std::pow(r, 8)) << "a/d = " << r;
+    EXPECT_NEAR(orbit_stiffness(x_only, Vx, 0.0, r * x_only.d_m).across_N_per_m, 0.0, 1e-15);
+  }
+  // Along y the x-only plates act not at all; at 45 deg they act on half the amplitude.
+  EXPECT_NEAR(orbit_stiffness(x_only, Vx, kPi / 2, 0.2e-6).along_N_per_m, 0.0, 1e-15);
+  const double k45 = orbit_stiffness(x_only, Vx, kPi / 4, 0.2e-6).along_N_per_m;
+  const double r45 = 0.2e-6 * std::sqrt(0.5) / x_only.d_m;
+  EXPECT_NEAR(k45 / (0.5 * k0), 1 + 1.5 * r45 * r45 + 15.0 / 8 * std::pow(r45, 4), 1e-6);
+}

@@ -57,6 +57,7 @@ struct ScriptedFrontEnd {
   std::vector<std::vector<std::uint8_t>> blocks;
   std::deque<std::size_t> to_send;
   // pattern in Run
+  // omega_rad_s: before the first DC voltages; then the pattern's own (pattern_omega).
   double rate_rad_s = 0, theta0_rad = 0.3, a_m = 1e-7, omega_rad_s = 2 * kPi * 7500;
   // faults
   bool silent = false, ignore_capture = false;
@@ -93,11 +94,12 @@ struct ScriptedFrontEnd {
   // averages' delay before the frame's time: floor(f_inner / f_ref) inner samples
   // (docs/frontend.md §3).
   void fill_pattern(bus::FeTelemetry& t) const {
-    const double delay = std::floor(link.inner_rate_Hz * 2 * kPi / omega_rad_s) / link.inner_rate_Hz;
+    const double w = pattern_omega(theta(t_s()));
+    const double delay = std::floor(link.inner_rate_Hz * 2 * kPi / w) / link.inner_rate_Hz;
     const double th = theta(t_s() - delay);
     t.Cx_m = a_m * std::cos(th);
     t.Cy_m = a_m * std::sin(th);
-    t.omega_rad_s = omega_rad_s;
+    t.omega_rad_s = static_cast<float>(w);
     t.status = bus::kFePllLocked;
     t.u_Q_V_per_m = steady_effort(th);
   }
@@ -109,13 +111,33 @@ struct ScriptedFrontEnd {
     v.v_q = 0.5 * (dc[0] - dc[1]);
     return v;
   }
+  ElectrodeVoltages dc_electrodes() const {
+    ElectrodeVoltages V;
+    for (std::size_t k = 0; k < 4; ++k) {
+      V.Vx[k] = dc[k];
+      V.Vy[k] = dc[4 + k];
+    }
+    return V;
+  }
+  // The stiffness a line pattern of amplitude a_m at th sees: the mechanics and the
+  // plates' describing function (as the emulated board's device), along and across it.
+  OrbitStiffness pattern_stiffness(double th) const {
+    const Eigen::Vector2d n_par(std::cos(th), std::sin(th)), n_perp(-std::sin(th), std::cos(th));
+    const Eigen::Matrix2d K = truth.K();
+    const OrbitStiffness e = orbit_stiffness(truth.el, dc_electrodes(), th, a_m);
+    return {n_par.dot(K * n_par) + e.along_N_per_m, n_perp.dot(K * n_par) + e.across_N_per_m};
+  }
+  // The frequency the pattern rings at once the quadrature is held: sqrt(k_along / m).
+  double pattern_omega(double th) const {
+    if (dcs.empty()) return omega_rad_s;
+    const double k = pattern_stiffness(th).along_N_per_m;
+    return k > 0 ? std::sqrt(k / truth.m_kg) : omega_rad_s;
+  }
   double steady_effort(double th) const {
     const DriveVoltages v = dc_trim();
-    const Eigen::Matrix2d K = truth.K() + electrostatic_stiffness(truth.el, v);
-    const Eigen::Matrix2d K_r = K - 0.5 * K.trace() * Eigen::Matrix2d::Identity();
-    const Eigen::Vector2d n_par(std::cos(th), std::sin(th)), n_perp(-std::sin(th), std::cos(th));
+    const Eigen::Vector2d n_perp(-std::sin(th), std::cos(th));
     const double G = n_perp.dot(feedback_force_map(truth.el, v) * n_perp);
-    return G > 0 ? n_perp.dot(K_r * n_par) / G : 0.0;
+    return G > 0 ? pattern_stiffness(th).across_N_per_m / G : 0.0;
   }
 
   // Frames from the runner; an AngleRate answering the newest telemetry moves time on.

@@ -189,19 +189,35 @@ TEST(FrontEndRunner, RetrimMovesAPersistingMismatchIntoTheTrim) {
   FeBench b;
   ASSERT_TRUE(b.operate_then_perturb()) << b.run->results().fault_reason;
   const std::size_t dcs_before = b.fe->dcs.size();
-  double first = 0, last = 0;
+  // The effort's part with a period of 180 deg in theta (what a trim can take out), fitted
+  // over the last 0.18 s: one turn of 2 theta at 1000 deg/s.  The rest is the plates'
+  // stiffening at the pattern's amplitude with a period of 90 deg, which no trim removes
+  // (the scripted front end has it as the emulated board does: retrim.hpp).
+  double first = 0, sc = 0, ss = 0, s_all = 0;
+  int n = 0;
   for (int k = 0; k < 2000; ++k) {  // 1 s
     b.step();
-    const double u = std::abs(b.run->frontend().u_Q_V_per_m);
-    if (k < 100) first = std::max(first, u);
-    if (k >= 1800) last = std::max(last, u);
+    const double u = b.run->frontend().u_Q_V_per_m;
+    if (k < 100) first = std::max(first, std::abs(u));
+    if (k >= 1640) {
+      const double th = b.fe->theta(b.fe->t_s());
+      sc += -std::sin(2 * th) * u;
+      ss += std::cos(2 * th) * u;
+      s_all = std::max(s_all, std::abs(u));
+      ++n;
+    }
   }
-  std::printf("re-trims %llu, |u_Q| %.4g V/m at the change -> %.4g V/m after 1 s (c %.5f s %.5f N/m)\n",
-              static_cast<unsigned long long>(b.run->frontend().retrims), first, last,
+  const double last = 2.0 / n * std::hypot(sc, ss);
+  std::printf("re-trims %llu, |u_Q| %.4g V/m at the change -> its 180-deg part %.4g V/m after 1 s (max %.4g; c %.5f "
+              "s %.5f N/m)\n",
+              static_cast<unsigned long long>(b.run->frontend().retrims), first, last, s_all,
               b.run->frontend().retrim_c_N_per_m, b.run->frontend().retrim_s_N_per_m);
   EXPECT_GT(b.fe->dcs.size(), dcs_before);
   EXPECT_LE(static_cast<double>(b.fe->dcs.size() - dcs_before), b.cfg.frontend.retrim_rate_Hz + 1);  // at most retrim_rate_Hz
   EXPECT_LT(last, 0.02 * first);
+  // 1 % at 30 deg (c = 0.00775, s = 0.01342 N/m), less the plates' own 180-deg part.
+  EXPECT_NEAR(b.run->frontend().retrim_c_N_per_m, 0.00775, 6e-4);
+  EXPECT_NEAR(b.run->frontend().retrim_s_N_per_m, 0.01342, 6e-4);
   EXPECT_EQ(b.run->state(), RunState::Operate);
   EXPECT_NE(b.fe->answers.back().flags & bus::kAngleRateRetrim, 0);
 }

@@ -75,6 +75,23 @@ Eigen::Matrix2d electrostatic_stiffness_at_rest(const ElectrodeGeometry& el, con
   return Ke;
 }
 
+OrbitStiffness orbit_stiffness(const ElectrodeGeometry& el, const ElectrodeVoltages& V, double theta, double a) {
+  const Eigen::Vector2d n(std::cos(theta), std::sin(theta)), n_perp(-n.y(), n.x());
+  if (!(a > 0)) {
+    const Eigen::Matrix2d K = electrostatic_stiffness_at_rest(el, V);
+    return {n.dot(K * n), n_perp.dot(K * n)};
+  }
+  constexpr int kPoints = 32;
+  Eigen::Vector2d F1 = Eigen::Vector2d::Zero();
+  for (int k = 0; k < kPoints; ++k) {
+    const double c = std::cos(2 * kPi * k / kPoints);
+    F1 += c * electrostatic_force(el, a * c * n, V);
+  }
+  F1 *= 2.0 / kPoints;  // the cos(phi) coefficient of the force's Fourier series
+  const Eigen::Vector2d Kn = -F1 / a;
+  return {n.dot(Kn), n_perp.dot(Kn)};
+}
+
 Eigen::Matrix2d feedback_force_map(const ElectrodeGeometry& el, const DriveVoltages& v) {
   const double A = v.V_DC + v.v_xx, B = v.V_DC + v.v_yy, g = el.g_m, d = el.d_m;
   Eigen::Matrix2d G;

@@ -102,7 +102,11 @@ FeOperate::FeOperate(const RunnerConfig& cfg)
               // refined from +-H frames (+-10 ms at the default 20): the reference's noise
               // stays in phi for good
               .reference_fit_frames = std::min(cfg.angle_reference_fit_frames, cfg.angle_reference_frames)}),
-      est_({.tau_s = cfg.retrim_tau_s, .regularization = 0.02}) {}
+      est_({.tau_s = cfg.retrim_tau_s,
+            .regularization = 0.02,
+            .frequency_weight = cfg.retrim_frequency_weight,
+            .mean_tau_s = cfg.retrim_mean_tau_s,
+            .change_sigma = cfg.retrim_change_sigma}) {}
 
 void FeOperate::reset(const TrimSolution& trim, const Identified& mech) {
   trim_ = trim;
@@ -127,6 +131,9 @@ void FeOperate::enter(FeOutbox& out) {
   angle_.reset();
   est_.reset();
   est_.set_force_map(feedback_force_map(cfg_.nominal.el, trim_.v));
+  est_.set_reference(trim_.k_tuned_N_per_m, m);
+  amplitude_.set(cfg_.nominal.el, electrode_voltages(trim_.v), cfg_.operate_amplitude_m);
+  frequency_hold_s_ = cfg_.retrim_frequency_hold_s;  // the PLL starts at its centre
   // retrim_rate_Hz = 0 (the table's "no re-trim"): retrim_every_ 0, and update() never
   // folds; the fit still runs, so the re-trim flag still shows what it would use.
   const double rate_Hz = cfg_.frontend.retrim_rate_Hz;
@@ -155,7 +162,19 @@ ProcedureStatus FeOperate::update(const bus::FeTelemetry* tm, double dt_s, doubl
   const double omega = tm->omega_rad_s > 0 ? tm->omega_rad_s : 2 * kPi * set_.pll_Hz;
   if (angle_.update(av.R, av.S, omega, dt_s) == AngleStatus::First) start_dev_s_ = t_dev_s;
   if (!cfg_.retrim || !(dt_s > 0)) return {};
-  retrim_active_ = est_.update(u_Q_, av.theta_rad, dt_s, retrim_valid(*tm)) == RetrimStatus::Used;
+  // The frequency once the PLL has settled on its latest centre (0: none this frame).
+  double omega_fit = 0;
+  if (frequency_hold_s_ > 0)
+    frequency_hold_s_ -= dt_s;
+  else
+    omega_fit = tm->omega_rad_s;
+  RetrimSample sample{.u_Q_V_per_m = u_Q_, .theta_rad = av.theta_rad, .omega_rad_s = omega_fit};
+  if (cfg_.retrim_amplitude_stiffness) {
+    const OrbitStiffness k = amplitude_.known(av.theta_rad, a_m_);
+    sample.known_along_N_per_m = k.along_N_per_m;
+    sample.known_across_N_per_m = k.across_N_per_m;
+  }
+  retrim_active_ = est_.update(sample, dt_s, retrim_valid(*tm)) == RetrimStatus::Used;
   if (retrim_every_ == 0 || ++ticks_ % retrim_every_ != 0) return {};
   return {.fault = fold(out)};
 }
@@ -190,6 +209,7 @@ FaultCode FeOperate::fold(FeOutbox& out) {
   if (std::abs(f / set_.pll_Hz - 1) > 1e-4) {
     set_.pll_Hz = f;
     out.push(FeCommandCode::SetPll, 0, set_.pll_Hz, set_.pll_bandwidth_Hz);
+    frequency_hold_s_ = cfg_.retrim_frequency_hold_s;
   }
   // The loop's integral held the effort the new trim now supplies: start it again with
   // the trim (its command resets it), rather than let it pull the other way while it
@@ -197,6 +217,8 @@ FaultCode FeOperate::fold(FeOutbox& out) {
   if (cfg_.retrim_reset_quad) out.push(FeCommandCode::SetQuadLoop, 1, 0.0, set_.quadrature.kp, set_.quadrature.ki);
   est_.moved_into_trim(c, s, cfg_.retrim_hold_s);
   est_.set_force_map(feedback_force_map(cfg_.nominal.el, trim_.v));
+  est_.set_reference(trim_.k_tuned_N_per_m, cfg_.nominal.m_kg);
+  amplitude_.set(cfg_.nominal.el, electrode_voltages(trim_.v), cfg_.operate_amplitude_m);
   return FaultCode::None;
 }
 

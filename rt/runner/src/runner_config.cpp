@@ -41,6 +41,19 @@ void frontend_keys(params::Table<RunnerConfig>& t) {
   t.real("retrim_hold_s", &R::retrim_hold_s, "s", nonneg(),
          "front end: quadrature efforts not used this long after a re-trim");
   t.real("retrim_min_h_rel", &R::retrim_min_h_rel, "1", nonneg(), "front end: smaller re-trim corrections are not sent");
+  t.real("retrim_frequency_weight", &R::retrim_frequency_weight, "1", nonneg(),
+         "front end: the pattern's frequency as the re-trim fit's second measurement, one sample's weight against "
+         "one quadrature effort's (0: the effort alone)");
+  t.real("retrim_mean_tau_s", &R::retrim_mean_tau_s, "s", positive(),
+         "front end: time constant of the re-trim's mean stiffness offset (the frequency's reference error)");
+  t.real("retrim_frequency_hold_s", &R::retrim_frequency_hold_s, "s", nonneg(),
+         "front end: the frequency is not used this long after a new PLL centre");
+  t.real("retrim_change_sigma", &R::retrim_change_sigma, "1", nonneg(),
+         "front end: the re-trim fit starts afresh when the mean of 4 innovations leaves this many standard errors "
+         "(a sudden mismatch change; 0: never)");
+  t.flag("retrim_amplitude_stiffness", &R::retrim_amplitude_stiffness,
+         "front end: the re-trim takes the electrodes' stiffening at the pattern's amplitude (which turns with "
+         "the pattern) off the frequency and the quadrature effort");
   t.flag("retrim_reset_quad", &R::retrim_reset_quad,
          "front end: each re-trim sends SetQuadLoop again, so the loop's integral does not pull against the new trim");
   t.real("fe_safe_every_s", &R::fe_safe_every_s, "s", positive(), "front end: IDLE/FAULT send SetMode Safe this often");

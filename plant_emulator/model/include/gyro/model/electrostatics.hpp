@@ -60,6 +60,21 @@ Eigen::Matrix2d electrostatic_stiffness(const ElectrodeGeometry& el, const Drive
 // What ExponentialIntegrator folds into the exactly propagated linear part.
 Eigen::Matrix2d electrostatic_stiffness_at_rest(const ElectrodeGeometry& el, const ElectrodeVoltages& V);
 
+// The electrodes' stiffness as a straight-line orbit q = a n cos(phi) sees it, n at
+// theta: the in-phase fundamental of the force per metre, K n = -F_1 / a (the describing
+// function), resolved along n and across it.  At a -> 0 it is n^T K_e n and
+// n_perp^T K_e n of electrostatic_stiffness_at_rest; at a finite amplitude each axis'
+// plates stiffen as 1 + 3/2 (a_i/d)^2 + ..., a_i = a cos theta on x and a sin theta on y:
+// an anisotropy of period 90 deg in theta that no trim at rest removes.  What front-end
+// mode's re-trim subtracts from the frequency and the quadrature effort it fits.
+// Trapezoidal over 32 points of phi (spectrally accurate for this smooth periodic force).
+// Pure and real-time safe; a_m must be < d_m (not checked here: the caller's pattern is).
+struct OrbitStiffness {
+  double along_N_per_m = 0, across_N_per_m = 0;
+};
+OrbitStiffness orbit_stiffness(const ElectrodeGeometry& el, const ElectrodeVoltages& V, double theta_rad,
+                               double a_m);
+
 // Linear force map at rest: F = G (v_x, v_y), G = 4 eps0 t/d^2 [[g A, -N d vq],[-N d vq, g B]].
 Eigen::Matrix2d feedback_force_map(const ElectrodeGeometry& el, const DriveVoltages& v);
 

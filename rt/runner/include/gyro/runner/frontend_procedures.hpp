@@ -119,9 +119,11 @@ class FeOperate {
   FeLoopSettings set_;
   PatternAngleOutput angle_;
   RetrimEstimator est_;
+  AmplitudeStiffness amplitude_;  // the plates' stiffening at a_ref for the trim in use
   long retrim_every_ = 1, ticks_ = 0;
   double dc_ = 0, ds_ = 0;     // corrections in the trim, N/m
   double start_dev_s_ = -1, a_m_ = 0, u_Q_ = 0;
+  double frequency_hold_s_ = 0;  // the PLL settles on a new centre: no frequency samples
   bool retrim_active_ = false;
   std::uint64_t retrims_ = 0;
 };

@@ -106,6 +106,18 @@ struct RunnerConfig {
   // re-trim, settles onto the new trim within a few periods of its 1 kHz crossover.
   double retrim_hold_s = 0.002;
   double retrim_min_h_rel = 1e-5;         // smaller corrections are not sent
+  // The pattern's frequency as the fit's second measurement (retrim.hpp): one frequency
+  // sample's weight against one effort sample's (0: the effort alone), the mean offset's
+  // time constant, and how long after a new PLL centre the frequency is not used (the
+  // PLL restarts at its centre and settles in a few 1 / (2 pi bandwidth)).
+  double retrim_frequency_weight = 1.0;
+  double retrim_mean_tau_s = 1.0;
+  double retrim_frequency_hold_s = 0.005;
+  // A sudden change of the mismatch (retrim.hpp): the fit forgets its memory when the mean
+  // of 4 innovations leaves this many standard errors (0: never).
+  double retrim_change_sigma = 6.0;
+  // The plates' stiffening at the pattern's amplitude taken off both (orbit_stiffness).
+  bool retrim_amplitude_stiffness = true;
   bool retrim_reset_quad = true;          // with each re-trim, SetQuadLoop again (its integral reset)
   double fe_safe_every_s = 0.05;          // IDLE/FAULT: SetMode Safe again this often (wall s)
 };
