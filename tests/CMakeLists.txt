@@ -200,18 +200,22 @@ set_tests_properties(cli_latency_frontend_period PROPERTIES LABELS cli TIMEOUT 6
 # Accuracy, in process (lockstep): front-end mode against sample mode on the paper's
 # device under 1000 deg/s + 200 deg/s at 10 Hz with the 1 % at 0.5 s, and the front end
 # under a 1 %/10 s drift of h with and without the re-trim.  The checks are the
-# command's; its defaults are the targets (front end: angle error at 1 s <= 0.1 %, max
-# |phi - truth| after 10 ms <= 0.2 deg; drift: u_Q's 2theta part at the end, re-trim /
-# none <= 0.2).  On this seed the front end meets the angle target (0.054 %) but not the
-# max |phi - truth| one (0.218 deg, read-out noise through the tracker; docs/results.md), so
-# this test holds that one at a regression bound (0.3 deg) and the rest at their targets;
-# the sample mode's max |phi - truth| is printed, counted with --strict-sample.
+# command's, at their targets (front end: angle error at 1 s <= 0.1 %, max |phi - truth|
+# after 10 ms <= 0.2 deg; drift: u_Q's 2theta part at the end, re-trim / none <= 0.2;
+# --strict-sample: the sample mode's max |phi - truth| <= 0.2 deg too).  This is noise
+# seed 1; accuracy_seeds below runs 16.
 add_test(NAME accuracy_frontend_vs_sample COMMAND ${EXPECT} --timeout 170
          --stdout "front end: operated to the end in OPERATE" --stdout "ok +drift: u_Q's 2theta part"
-         --stdout "accuracy: PASS"
-         -- $<TARGET_FILE:gyro-hil> accuracy --max-truth-err-deg 0.3
+         --stdout "ok +sample: max" --stdout "accuracy: PASS"
+         -- $<TARGET_FILE:gyro-hil> accuracy --strict-sample
             --out ${CMAKE_CURRENT_BINARY_DIR}/accuracy)
 set_tests_properties(accuracy_frontend_vs_sample PROPERTIES LABELS accuracy TIMEOUT 180)
+# The front end over noise seeds 1-16: the angle target on every seed, max |phi - truth|
+# at a regression bound (0.26 deg); it prints how many meet 0.2 deg (13 of 16: the other
+# three miss it on the tick after the step, docs/results.md).
+add_test(NAME accuracy_seeds COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/accuracy_seeds.py
+         $<TARGET_FILE:gyro-hil> ${CMAKE_CURRENT_BINARY_DIR}/accuracy_seeds 16)
+set_tests_properties(accuracy_seeds PROPERTIES LABELS accuracy TIMEOUT 240)
 # accuracy --frames: the per-tick CSV reproduces the report's max |phi - truth| (0.1 s).
 add_test(NAME accuracy_frames_csv COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/accuracy_frames.py
          $<TARGET_FILE:gyro-hil> ${CMAKE_CURRENT_BINARY_DIR}/accuracy_frames)

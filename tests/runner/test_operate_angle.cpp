@@ -192,11 +192,15 @@ TEST(OperateAngle, EveryFrameFollowsTheDeviceUnderARealisticRateAndThePerturbati
   EXPECT_LT(std::abs(r.end_err_deg), 0.02 * std::abs(r.end_ideal_deg));
 }
 
-// The configuration file's 300 rad/s: the pattern turns -1700 deg in 100 ms.
+// The configuration file's 300 rad/s: the pattern turns -1700 deg in 100 ms.  The drag
+// at the perturbation is the plates' stiffening at the pattern's amplitude
+// (a mismatch with a period of 90 deg that no trim takes out, retrim.hpp), turning it as
+// Omega times its square: 0.18 deg at 0.1 um, 0.32 at 0.12 um, 0.79 at 0.15 um (the
+// default).  The late skew force this test was written for dragged it by -44 deg.
 TEST(OperateAngle, EveryFrameFollowsTheDeviceAt300RadPerS) {
   const AngleRun r = run_angle_case(RotationProfile::constant(300.0));
   EXPECT_GE(r.frames_after_10ms, 85u);
   EXPECT_LT(r.max_err_deg, 0.2);
-  EXPECT_LT(std::abs(r.device_drag_deg), 0.5);
+  EXPECT_LT(std::abs(r.device_drag_deg), 1.2);
   EXPECT_LT(std::abs(r.end_err_deg), 0.005 * std::abs(r.end_ideal_deg));
 }

@@ -148,7 +148,7 @@ struct FeLoop {
       frames.open(c.frames_csv);
       if (!frames) throw std::runtime_error("cannot write " + c.frames_csv);
       frames << std::setprecision(12)
-             << "kind,tick,device_s,Cx_m,Sx_m,Cy_m,Sy_m,omega_rad_s,status,mode,truth_rad,ideal_rad,phi_rad,rate_rad_s\n";
+             << "kind,tick,device_s,Cx_m,Sx_m,Cy_m,Sy_m,omega_rad_s,status,mode,truth_rad,ideal_rad,phi_rad,rate_rad_s,u_E_V,u_Q_V_per_m\n";
     }
     emu.start(wall);
     note_tick();
@@ -193,7 +193,7 @@ struct FeLoop {
     frames << "T," << k << ',' << static_cast<double>(tm.device_time_ns) * 1e-9 << ',' << tm.Cx_m << ',' << tm.Sx_m
            << ',' << tm.Cy_m << ',' << tm.Sy_m << ',' << tm.omega_rad_s << ',' << tm.status << ','
            << static_cast<int>(tm.mode) << ',' << truth.at(k) << ',' << rot.ideal_angle(static_cast<double>(k) * tick_s)
-           << ",,\n";
+           << ",,," << tm.u_E_V << ',' << tm.u_Q_V_per_m << '\n';
   }
   void listen() {
     bus::CanFrame f;
@@ -205,7 +205,7 @@ struct FeLoop {
       const std::uint64_t k = tick_of(a.answers_seq);
       if (frames.is_open() && (a.flags & bus::kAngleRateValid))
         frames << "A," << k << ',' << static_cast<double>(k) * tick_s << ",,,,,,," << ",,," << a.phi_rad << ','
-               << a.rate_rad_s << '\n';
+               << a.rate_rad_s << ",,\n";
       if (!(a.flags & bus::kAngleRateValid)) continue;
       const double t = static_cast<double>(k) * tick_s;
       cmp.frame(c, t, a.phi_rad, truth.at(k), rot.ideal_angle(t), result);

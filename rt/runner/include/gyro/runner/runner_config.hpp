@@ -37,7 +37,7 @@ struct RunnerConfig {
   double verify_record_s = 10e-3;
   double max_residual_h_rel = 0.005; // verification: worse -> FAULT
   // operate
-  double operate_amplitude_m = 0.1e-6;
+  double operate_amplitude_m = 0.15e-6;  // 7.5 % of the 2 um gap (docs/results.md: read-out noise against the plates' stiffening)
   double quiet_s = 3e-3;             // damp residual motion before exciting the pattern
   double quiet_rate_per_s = 3e3;     // ... at this velocity-feedback decay rate
   double energy_rate_per_s = 200.0;  // amplitude loop (eq. 28, sign corrected); 0: off
