@@ -200,6 +200,15 @@ TEST(Retrim, TheFrequencyShowsWhatTheEffortCannot) {
   const Eigen::Vector2d along(std::cos(2 * theta), std::sin(2 * theta));
   EXPECT_LT(std::abs(along.dot(Eigen::Vector2d(effort.c_N_per_m(), effort.s_N_per_m()))), 0.1 * h);
   EXPECT_GT(std::abs(along.dot(Eigen::Vector2d(h * std::cos(2 * alpha), h * std::sin(2 * alpha)))), 0.5 * h);
+  // A frequency far off the trim's (a PLL off the pattern, a corrupt frame) is not used.
+  const double c = both.c_N_per_m(), s = both.s_N_per_m();
+  for (double bad : {1e9, 1.0, 3 * std::sqrt(dev.k_tuned / dev.m_kg)}) {
+    RetrimSample x = dev.sample(theta, 0, 0, rng);
+    x.omega_rad_s = bad;
+    EXPECT_EQ(both.update(x, kTick), RetrimStatus::Used);
+  }
+  EXPECT_NEAR(both.c_N_per_m(), c, 0.03 * h);
+  EXPECT_NEAR(both.s_N_per_m(), s, 0.03 * h);
   EXPECT_THROW(RetrimEstimator({.frequency_weight = -1}), std::invalid_argument);
   EXPECT_THROW(RetrimEstimator({.mean_tau_s = 0}), std::invalid_argument);
 }

@@ -145,11 +145,19 @@ RetrimStatus RetrimEstimator::update(const RetrimSample& sample, double dt, bool
   Eigen::Matrix2d dM = phi * phi.transpose();
   Eigen::Vector2d db = phi * y;
   const double w = cfg_.frequency_weight, beta_mean = 1.0 - std::exp(-dt / cfg_.mean_tau_s);
-  const bool have_omega = w > 0 && m_kg_ > 0 && std::isfinite(omega) && omega > 0;
+  bool have_omega = w > 0 && m_kg_ > 0 && std::isfinite(omega) && omega > 0;
   double y_omega = 0;
   Eigen::Vector2d psi = Eigen::Vector2d::Zero();
   if (have_omega) {
     y_omega = m_kg_ * omega * omega - k_ref_N_per_m_ - sample.known_along_N_per_m;
+    // A frequency a quarter off the trim's is no mismatch a re-trim could mean (a PLL off
+    // the pattern, a corrupt frame): not used.
+    if (!(std::abs(y_omega) < 0.5 * k_ref_N_per_m_)) {
+      have_omega = false;
+      y_omega = 0;
+    }
+  }
+  if (have_omega) {
     psi = along_regressor(theta);
     if (!delta_set_) {
       delta_ = y_omega - psi.dot(x_);
