@@ -151,11 +151,8 @@ RetrimStatus RetrimEstimator::update(const RetrimSample& sample, double dt, bool
   if (have_omega) {
     y_omega = m_kg_ * omega * omega - k_ref_N_per_m_ - sample.known_along_N_per_m;
     // A frequency a quarter off the trim's is no mismatch a re-trim could mean (a PLL off
-    // the pattern, a corrupt frame): not used.
-    if (!(std::abs(y_omega) < 0.5 * k_ref_N_per_m_)) {
-      have_omega = false;
-      y_omega = 0;
-    }
+    // the pattern, a corrupt frame): not used (detect() ignores its residual then).
+    have_omega = std::abs(y_omega) < 0.5 * k_ref_N_per_m_;
   }
   if (have_omega) {
     psi = along_regressor(theta);

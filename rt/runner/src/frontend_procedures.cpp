@@ -130,9 +130,7 @@ void FeOperate::enter(FeOutbox& out) {
   out.set_mode(bus::FeMode::Run);
   angle_.reset();
   est_.reset();
-  est_.set_force_map(feedback_force_map(cfg_.nominal.el, trim_.v));
-  est_.set_reference(trim_.k_tuned_N_per_m, m);
-  amplitude_.set(cfg_.nominal.el, electrode_voltages(trim_.v), cfg_.operate_amplitude_m);
+  use_trim();
   frequency_hold_s_ = cfg_.retrim_frequency_hold_s;  // the PLL starts at its centre
   // retrim_rate_Hz = 0 (the table's "no re-trim"): retrim_every_ 0, and update() never
   // folds; the fit still runs, so the re-trim flag still shows what it would use.
@@ -216,10 +214,15 @@ FaultCode FeOperate::fold(FeOutbox& out) {
   // unwinds.
   if (cfg_.retrim_reset_quad) out.push(FeCommandCode::SetQuadLoop, 1, 0.0, set_.quadrature.kp, set_.quadrature.ki);
   est_.moved_into_trim(c, s, cfg_.retrim_hold_s);
+  use_trim();
+  return FaultCode::None;
+}
+
+// Everything the fit takes from the trim in use, after every trim change.  Real-time safe.
+void FeOperate::use_trim() {
   est_.set_force_map(feedback_force_map(cfg_.nominal.el, trim_.v));
   est_.set_reference(trim_.k_tuned_N_per_m, cfg_.nominal.m_kg);
   amplitude_.set(cfg_.nominal.el, electrode_voltages(trim_.v), cfg_.operate_amplitude_m);
-  return FaultCode::None;
 }
 
 AngleRateReport FeOperate::report() const {

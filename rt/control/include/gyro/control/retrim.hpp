@@ -137,15 +137,13 @@ class RetrimEstimator {
   // The stiffness the trim in use leaves along every axis, k_tuned (N/m), and the mass
   // (kg): the frequency measurement's reference.  Set it again after every trim change.
   void set_reference(double k_tuned_N_per_m, double m_kg);
-  // One telemetry frame: the loop's effort u_Q (V/m) at the pattern angle theta (rad, the
-  // same frame's), dt_s since the previous frame, and the pattern's frequency (rad/s; not
-  // finite or <= 0: none this frame, as while the PLL settles after a new centre).
-  RetrimStatus update(double u_Q_V_per_m, double theta_rad, double dt_s, bool valid = true,
-                      double omega_rad_s = 0) {
-    return update(RetrimSample{.u_Q_V_per_m = u_Q_V_per_m, .theta_rad = theta_rad, .omega_rad_s = omega_rad_s},
-                  dt_s, valid);
-  }
+  // One telemetry frame (RetrimSample: the effort, the pattern angle, its frequency and the
+  // model's known excess), dt_s since the previous frame.
   RetrimStatus update(const RetrimSample& sample, double dt_s, bool valid = true);
+  // The effort alone: the loop's effort u_Q (V/m) at the pattern angle theta (rad).
+  RetrimStatus update(double u_Q_V_per_m, double theta_rad, double dt_s, bool valid = true) {
+    return update(RetrimSample{.u_Q_V_per_m = u_Q_V_per_m, .theta_rad = theta_rad}, dt_s, valid);
+  }
   // The runner has moved (dc, ds) (N/m) into the trim.
   void moved_into_trim(double dc_N_per_m, double ds_N_per_m, double hold_s);
 
@@ -157,9 +155,8 @@ class RetrimEstimator {
   double information() const;
   // The stiffness the loop supplies at theta for the current estimate, y of the header.
   double predicted_N_per_m(double theta_rad) const;
-  // delta of the header (N/m), and whether it has its first value.
+  // delta of the header (N/m).
   double mean_offset_N_per_m() const { return delta_; }
-  bool has_mean_offset() const { return delta_set_; }
   // Sudden changes detected so far (see the header).
   std::uint64_t changes() const { return changes_; }
   // G_perp at theta: the loop's force per volt across the pattern.

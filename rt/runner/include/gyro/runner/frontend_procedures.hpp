@@ -111,6 +111,7 @@ class FeOperate {
   void enter(FeOutbox& out);
   bool retrim_valid(const bus::FeTelemetry& tm) const;
   FaultCode fold(FeOutbox& out);
+  void use_trim();  // the fit's force map, frequency reference and plates' excess for trim_
 
   const RunnerConfig& cfg_;
   bool entered_ = false;
