@@ -323,8 +323,8 @@ json stats_json(const emu::FrontEndEmulator& emu, const bus::Transport& tr, cons
   j["board"] = {{"mode", fe::to_string(b.mode())}, {"pull_ins", b.stats().pull_ins},
                 {"integrator_errors", b.stats().integrator_errors}, {"clipped_samples", b.stats().clipped_samples},
                 {"voltages_clamped", b.stats().voltages_clamped}, {"refused", b.stats().refused},
-                {"true_pattern_angle_rad", b.true_pattern_angle_rad()}, {"ideal_angle_rad", b.ideal_angle_rad()},
-                {"amplitude_m", b.amplitude_m()}};
+                {"true_pattern_angle_rad", b.true_pattern_angle_rad()}, {"true_pattern_time_s", b.true_pattern_time_s()},
+                {"ideal_angle_rad", b.true_pattern_ideal_rad()}, {"amplitude_m", b.amplitude_m()}};
   add_truth(j, c.model.device, b.plant().params());
   return j;
 }

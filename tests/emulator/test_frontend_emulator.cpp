@@ -248,11 +248,13 @@ TEST(FrontEndTruthAndCommands, TruthEveryNTicksRotationPerturbationStop) {
   h.command(bus::CommandCode::SetRotationProfile, 0, 100.0);
   h.run(8);
   ASSERT_EQ(h.truth.size(), 2u);
-  EXPECT_EQ(h.truth[1].device_time_ns, 4000000u);
-  EXPECT_NEAR(h.truth[1].ideal_rad, -0.4, 1e-6);
+  // Sent with tick 8 (4 ms), about tick 7's end: the window centred there needs the
+  // half period after it.
+  EXPECT_EQ(h.truth[1].device_time_ns, 3500000u);
+  EXPECT_NEAR(h.truth[1].ideal_rad, -0.35, 1e-6);
   EXPECT_NEAR(h.truth[1].Omega_rad_s, 100.0, 1e-9);
   EXPECT_NEAR(h.truth[1].a_m, 1e-7, 1e-9);
-  EXPECT_NEAR(h.truth[1].theta_true_rad, -0.4, 1e-3);
+  EXPECT_NEAR(h.truth[1].theta_true_rad, -0.35, 1e-3);
   h.command(bus::CommandCode::AddPerturbation, 0, 0.01, deg2rad(30));
   EXPECT_NEAR(h.emu.board().plant().params().perturb_h_N_per_m, 0.01 * c.model.device.kn_N_per_m, 1e-9);
   h.command(bus::CommandCode::AddPerturbation, 0, 2.0, 0);  // not positive definite

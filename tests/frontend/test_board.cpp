@@ -152,7 +152,9 @@ struct AngleErrors {
   double max_deg = 0, mean_deg = 0, rms_deg = 0, max_uncompensated_deg = 0;
 };
 // theta from the telemetry, compensated by its delay (theta + dtheta/dt delay, dtheta/dt =
-// -Omega), against the plant's true pattern angle, over ticks 10..10+n.
+// -Omega), against the plant's true pattern angle at the tick's end, over ticks 10..10+n.
+// The truth refers to the tick before (board.hpp); a free pattern under a constant rate
+// turns with the case, so it is carried to the tick's end by -Omega times that lag.
 AngleErrors theta_errors(FrontEndBoard& b, int n) {
   AngleErrors e;
   double sum = 0, sum2 = 0;
@@ -160,10 +162,10 @@ AngleErrors theta_errors(FrontEndBoard& b, int n) {
     const Telemetry t = b.tick();
     if (i < 10) continue;
     const double theta = averaged(t).theta_rad();
-    const double err = rad2deg(angle_error(theta - b.Omega_rad_s() * b.telemetry_delay_s(), b.true_pattern_angle_rad()));
+    const double truth = b.true_pattern_angle_rad() - b.Omega_rad_s() * (b.device_time_s() - b.true_pattern_time_s());
+    const double err = rad2deg(angle_error(theta - b.Omega_rad_s() * b.telemetry_delay_s(), truth));
     e.max_deg = std::max(e.max_deg, std::abs(err));
-    e.max_uncompensated_deg =
-        std::max(e.max_uncompensated_deg, std::abs(rad2deg(angle_error(theta, b.true_pattern_angle_rad()))));
+    e.max_uncompensated_deg = std::max(e.max_uncompensated_deg, std::abs(rad2deg(angle_error(theta, truth))));
     sum += err;
     sum2 += err * err;
   }
@@ -254,7 +256,7 @@ TEST(FrontEndBoard, TrueAngleHasNoRipple) {
   double worst = 0, worst_rotating = 0;
   for (int i = 0; i < 60; ++i) {
     b.tick();
-    const double want = deg2rad(20) + b.ideal_angle_rad();
+    const double want = deg2rad(20) + b.true_pattern_ideal_rad();
     worst = std::max(worst, std::abs(b.true_pattern_angle_rad() - want));
     worst_rotating = std::max(worst_rotating, std::abs(angle_error(orbit(b.state(), b.omega_eff_rad_s()).phi_rad, want)));
   }
@@ -289,8 +291,9 @@ TEST(FrontEndBoard, TrueAngleIsThePeriodMeanOnAMismatchedDevice) {
   std::printf("tick-to-tick third difference: period mean %.2e deg, eq. (4) on one state %.2e deg\n",
               rad2deg(d3_avg), rad2deg(d3_inst));
   EXPECT_GT(d3_inst, 10 * d3_avg);
-  // Both follow the same pattern: the mean is not an offset or a lag of its own.
-  EXPECT_LT(std::abs(rad2deg(avg.back() - inst.back())), 0.05);
+  // Both follow the same pattern: the mean is not an offset or a lag of its own (it refers
+  // to the tick before: board.hpp).
+  EXPECT_LT(std::abs(rad2deg(avg.back() - inst[inst.size() - 2])), 0.05);
 }
 
 // E = a^2 + q^2 and Q = 2 a q for elliptical patterns either way round, against the
@@ -396,10 +399,10 @@ TEST(FrontEndBoard, DriveLeadKeepsTheAngularGainAtOne) {
       b.tick();
       if (i == 40) {
         th0 = b.true_pattern_angle_rad();
-        ideal0 = b.ideal_angle_rad();
+        ideal0 = b.true_pattern_ideal_rad();
       }
     }
-    shortfall[lead] = 1 - (b.true_pattern_angle_rad() - th0) / (b.ideal_angle_rad() - ideal0);
+    shortfall[lead] = 1 - (b.true_pattern_angle_rad() - th0) / (b.true_pattern_ideal_rad() - ideal0);
   }
   std::printf("angular gain short of 1 over 0.2 s: %.2e without the lead, %.2e with it\n", shortfall[0], shortfall[1]);
   EXPECT_GT(shortfall[0], 2e-4);
@@ -423,14 +426,14 @@ TEST(FrontEndBoard, QuadratureLoopHoldsQUnderRotation) {
       const Telemetry t = b.tick();
       if (i == 40) {
         th0 = b.true_pattern_angle_rad();
-        ideal0 = b.ideal_angle_rad();
+        ideal0 = b.true_pattern_ideal_rad();
       }
       if (i <= 40) continue;
       worst_ba = std::max(worst_ba, std::abs(b.true_orbit().b_m / b.true_orbit().a_m));
       worst_a = std::max(worst_a, std::abs(b.amplitude_m() / 1e-7 - 1));
       always_locked = always_locked && (t.status & kStatusPllLocked);
     }
-    const double gain = (b.true_pattern_angle_rad() - th0) / (b.ideal_angle_rad() - ideal0);
+    const double gain = (b.true_pattern_angle_rad() - th0) / (b.true_pattern_ideal_rad() - ideal0);
     std::printf("quadrature loop %.0f Hz: |b/a| <= %.4f, amplitude within %.2f %%, gain %.5f over 100 ms\n", bwQ,
                 worst_ba, 100 * worst_a, gain);
     if (bwQ > 0) {
@@ -687,12 +690,17 @@ TEST(FrontEndBoard, TimeRotationAndPerturbation) {
   EXPECT_EQ(b.stats().inner_samples, 300u);
   const double before = b.ideal_angle_rad(), theta = b.true_pattern_angle_rad();
   EXPECT_NEAR(before, -0.15, 1e-12);
+  EXPECT_NEAR(b.true_pattern_time_s(), 1e-3, 1e-12);  // the tick before's end (board.hpp)
+  EXPECT_NEAR(b.true_pattern_ideal_rad(), -0.1, 1e-12);
   ASSERT_TRUE(b.set_rotation(RotationProfile::constant(-200)));
   EXPECT_NEAR(b.ideal_angle_rad(), before, 1e-12);
   EXPECT_EQ(b.Omega_rad_s(), -200);
   b.tick();
-  EXPECT_NEAR(b.ideal_angle_rad(), before + 0.1, 1e-12);
-  EXPECT_NEAR(b.true_pattern_angle_rad(), theta + 0.1, 1e-6);  // inertial velocity kept
+  b.tick();
+  EXPECT_NEAR(b.ideal_angle_rad(), before + 0.2, 1e-12);
+  // The truth at 2 ms: -0.05 rad at 100 rad/s to 1.5 ms, then +0.1 at -200 rad/s.
+  EXPECT_NEAR(b.true_pattern_ideal_rad(), -0.1 - 0.05 + 0.1, 1e-12);
+  EXPECT_NEAR(b.true_pattern_angle_rad(), theta + 0.05, 1e-6);  // inertial velocity kept
   EXPECT_TRUE(b.add_perturbation(0.01, deg2rad(30)));
   EXPECT_NEAR(b.plant().params().perturb_h_N_per_m, 0.01 * c.device.kn_N_per_m, 1e-15);
   EXPECT_FALSE(b.add_perturbation(1.5, 0));

@@ -75,7 +75,7 @@ TEST(FrontEndBoard, GrowingThePatternDoesNotTurnIt) {
   Trimmed t(1e-8, 0, 1000, 1000);
   const double th0 = t.b->true_pattern_angle_rad();
   for (int k = 0; k < 200; ++k) t.b->tick();  // 0.1 s
-  const double turned = t.b->true_pattern_angle_rad() - th0, ideal = t.b->ideal_angle_rad();
+  const double turned = t.b->true_pattern_angle_rad() - th0, ideal = t.b->true_pattern_ideal_rad();
   std::printf("grown to %.3g m: turned %.3f deg, ideal %.3f deg\n", t.b->amplitude_m(), rad2deg(turned),
               rad2deg(ideal));
   EXPECT_GT(t.b->amplitude_m(), 0.9e-7);

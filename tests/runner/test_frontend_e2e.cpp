@@ -11,6 +11,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <map>
 
 #include "gyro/bus/memory_bus.hpp"
 #include "gyro/bus/message_channel.hpp"
@@ -31,7 +32,18 @@ struct E2e {
   std::unique_ptr<bus::FrameIsoTpChannel> records;
   std::unique_ptr<FrontEndRunner> run;
   double wall = 0;
-  double truth_rad = 0, ideal_rad = 0;  // the board's, at the telemetry the runner just answered
+  // The board's truth and -int Omega dt, at the truth's own time (the tick before the
+  // newest: board.hpp), and phi as the runner had it at each tick's end.
+  double truth_rad = 0, ideal_rad = 0;
+  long truth_tick = -1;
+  std::map<long, double> phi_by_tick;
+  // phi at the truth's tick (false: not answered)
+  bool phi_at_truth(double& phi) const {
+    const auto it = phi_by_tick.find(truth_tick);
+    if (it == phi_by_tick.end()) return false;
+    phi = it->second;
+    return true;
+  }
   static constexpr double kWallStep = 1e-4;
 
   E2e() {
@@ -64,8 +76,12 @@ struct E2e {
   // moves on when that was the answer to its newest telemetry).
   void step() {
     run->cycle(wall);
+    const double rate = ecfg.frontend.loop_rate_Hz;
+    if (run->state() == RunState::Operate && run->results().operate_start_device_s >= 0)
+      phi_by_tick[std::lround(run->device_time_s() * rate)] = run->results().phi_rad;
     truth_rad = emu->board().true_pattern_angle_rad();
-    ideal_rad = emu->board().ideal_angle_rad();
+    ideal_rad = emu->board().true_pattern_ideal_rad();
+    truth_tick = std::lround(emu->board().true_pattern_time_s() * rate);
     bus::CanFrame f;
     while (mb.node(1).receive(f, std::chrono::nanoseconds(0)) == bus::IoStatus::Ok) emu->on_frame(f, wall);
     wall += kWallStep;
@@ -114,13 +130,14 @@ TEST(FrontEndE2e, PaperDeviceUnderFastRotationWithTheOnePercentPerturbation) {
   long n = 0;
   bool first = true;
   operate(e, 1.0, [&](std::uint64_t k, E2e& x) {
-    const double phi = x.run->results().phi_rad;  // of the telemetry just answered
+    if (k == 1000) x.command(bus::CommandCode::AddPerturbation, 0.01, deg2rad(30));
+    double phi = 0;  // at the truth's time
+    if (!x.phi_at_truth(phi)) return;
     if (first) {  // phi's reference (a tick or so before): the truth and ideal there
       ideal0 = x.ideal_rad - phi;
       truth0 = x.truth_rad - phi;
       first = false;
     }
-    if (k == 1000) x.command(bus::CommandCode::AddPerturbation, 0.01, deg2rad(30));
     if (k >= 20) {  // after 10 ms
       const double d = rad2deg(phi - (x.truth_rad - truth0));
       max_dev = std::max(max_dev, std::abs(d));

@@ -5,6 +5,7 @@
 #include <fstream>
 #include <iomanip>
 #include <limits>
+#include <map>
 #include <memory>
 #include <stdexcept>
 
@@ -133,7 +134,11 @@ struct FeLoop {
   const RotationProfile rot;
   double wall = 0, tick_s;
   std::uint64_t ticks = 0;
-  std::vector<double> truth, u_Q;  // by tick (NaN: a tick not seen alone)
+  // By tick (NaN: not seen).  The board's truth for a tick's end comes with the next
+  // tick (board.hpp), so each angle frame is compared when both are in (compare()).
+  std::vector<double> truth, u_Q, phi;
+  std::vector<char> compared;
+  std::map<std::uint64_t, bus::FeTelemetry> pending_rows;  // --frames: T rows awaiting their truth
   Traffic traffic;
   Comparison cmp;
   bool perturbed = false;
@@ -154,21 +159,38 @@ struct FeLoop {
     note_tick();
   }
   double t_dev() const { return emu.device_time_s(); }
+  void grow(std::uint64_t k) {
+    if (truth.size() > k) return;
+    truth.resize(k + 1, kNaN);
+    u_Q.resize(k + 1, kNaN);
+    phi.resize(k + 1, kNaN);
+    compared.resize(k + 1, 0);
+  }
   void note_tick() {
     ticks = emu.periods();
-    if (truth.size() <= ticks) {
-      truth.resize(ticks + 1, kNaN);
-      u_Q.resize(ticks + 1, kNaN);
-    }
-    truth[ticks] = emu.board().true_pattern_angle_rad();
-    u_Q[ticks] = emu.board().current_telemetry().u_Q_V_per_m;
+    grow(ticks);
+    const auto& b = emu.board();
+    const auto j = static_cast<std::uint64_t>(std::llround(b.true_pattern_time_s() / tick_s));
+    if (j <= ticks) truth[j] = b.true_pattern_angle_rad();
+    u_Q[ticks] = b.current_telemetry().u_Q_V_per_m;
     const double t0 = run.results().operate_start_device_s;
-    if (cmp.t0 < 0 && t0 >= 0) {  // the reference: this tick's telemetry was its frame
+    const auto r = static_cast<std::uint64_t>(std::llround(std::max(0.0, t0) / tick_s));
+    if (cmp.t0 < 0 && t0 >= 0 && r <= ticks && std::isfinite(truth[r])) {  // the reference tick's truth is in
       cmp.t0 = t0;
-      cmp.truth0 = truth.at(static_cast<std::size_t>(std::llround(t0 / tick_s)));
+      cmp.truth0 = truth[r];
       cmp.ideal0 = rot.ideal_angle(t0);
+      for (std::uint64_t k = r; k <= j; ++k) compare(k);
     }
+    if (j <= ticks) compare(j);
+    flush_rows(j);
     disturb();
+  }
+  // Tick k's angle frame against its truth, once both are in.
+  void compare(std::uint64_t k) {
+    if (cmp.t0 < 0 || k >= truth.size() || compared[k] || !std::isfinite(phi[k]) || !std::isfinite(truth[k])) return;
+    compared[k] = 1;
+    const double t = static_cast<double>(k) * tick_s;
+    cmp.frame(c, t, phi[k], truth[k], rot.ideal_angle(t), result);
   }
   // The in-run perturbation and the drift, applied between ticks (from the next one on).
   void disturb() {
@@ -189,10 +211,20 @@ struct FeLoop {
   void record_telemetry(const bus::CanFrame& f) {
     bus::FeTelemetry tm;
     if (codec.kind(f) != bus::FrameKind::Telemetry || codec.decode(f, tm) != bus::CodecStatus::Ok) return;
-    const std::uint64_t k = tick_of(tm.seq);
+    pending_rows[tick_of(tm.seq)] = tm;
+  }
+  // The T rows up to tick j, with the truth now known (all of them at the end: j = max).
+  void flush_rows(std::uint64_t j) {
+    while (frames.is_open() && !pending_rows.empty() && pending_rows.begin()->first <= j) {
+      write_row(pending_rows.begin()->first, pending_rows.begin()->second);
+      pending_rows.erase(pending_rows.begin());
+    }
+  }
+  void write_row(std::uint64_t k, const bus::FeTelemetry& tm) {
     frames << "T," << k << ',' << static_cast<double>(tm.device_time_ns) * 1e-9 << ',' << tm.Cx_m << ',' << tm.Sx_m
            << ',' << tm.Cy_m << ',' << tm.Sy_m << ',' << tm.omega_rad_s << ',' << tm.status << ','
-           << static_cast<int>(tm.mode) << ',' << truth.at(k) << ',' << rot.ideal_angle(static_cast<double>(k) * tick_s)
+           << static_cast<int>(tm.mode) << ',' << (k < truth.size() ? truth[k] : kNaN) << ','
+           << rot.ideal_angle(static_cast<double>(k) * tick_s)
            << ",,," << tm.u_E_V << ',' << tm.u_Q_V_per_m << '\n';
   }
   void listen() {
@@ -207,8 +239,9 @@ struct FeLoop {
         frames << "A," << k << ',' << static_cast<double>(k) * tick_s << ",,,,,,," << ",,," << a.phi_rad << ','
                << a.rate_rad_s << ",,\n";
       if (!(a.flags & bus::kAngleRateValid)) continue;
-      const double t = static_cast<double>(k) * tick_s;
-      cmp.frame(c, t, a.phi_rad, truth.at(k), rot.ideal_angle(t), result);
+      grow(k);
+      phi[k] = a.phi_rad;
+      compare(k);
     }
   }
   // One round: the board's frames out, the runner's cycle, its frames in.
@@ -262,6 +295,7 @@ AccuracyResult run_frontend_accuracy(const AccuracySetup& s, const AccuracyCase&
   r.mode = "frontend";
   // device seconds: calibration takes about 1
   run_to_end(*L, 30 + c.operate_s + c.drift_to_s, 4096, c.limit_wall_s, t_start);
+  L->flush_rows(std::numeric_limits<std::uint64_t>::max());
   r.retrims = L->run.frontend().retrims;
   if (c.drift_h_rel_per_s != 0 && L->cmp.t0 >= 0) {
     const double G = mean_force_per_volt(s.runner.nominal.el, L->run.frontend().trim_now.v);

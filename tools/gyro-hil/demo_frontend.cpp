@@ -8,8 +8,9 @@
 //     frames after the first 10 ms of OPERATE.  Each AngleRate answers one FeTelemetry
 //     (answers_seq); that frame's device_time_ns is the time phi refers to (the runner
 //     compensates the averages' delay).  DeviceTruth frames carry the truth at their own
-//     device times; the demo sets emulator.truth_every = 1, so every tick has its truth
-//     and the two align exactly (with fewer truth frames the truth is interpolated);
+//     device times (a tick's end, sent with the next tick); the demo sets
+//     emulator.truth_every = 1, so every tick has its truth and the two align exactly
+//     (with fewer truth frames the truth is interpolated);
 //   - the bus load: gyro-rt's stated worst case of OPERATE (its JSON, computed from the
 //     configuration) against tools/diag/busload.py's count of the log over the OPERATE
 //     window, with and without the DeviceTruth frames (a real board sends none).  In
@@ -124,7 +125,7 @@ class FeSession {
   BusLog log_;
   bus::RunState state_ = bus::RunState::Idle;
   bool started_ = false, stopping_ = false;
-  std::int64_t dev_ns_ = 0;  // the device clock: the newest telemetry's or truth's time
+  std::int64_t dev_ns_ = 0;  // the device clock: the newest telemetry's time (or a truth's, if later)
   std::uint8_t cmd_seq_ = 0;
   std::uint64_t frames_ = 0;
   Clock::time_point last_start_ = Clock::now();
@@ -180,8 +181,11 @@ void FeSession::on_message(const bus::Message& msg, std::int64_t wall_us) {
     t_dev = 1e-9 * static_cast<double>(dev_ns_);
     resolve_pending(tm->seq);
   } else if (const auto* tr = std::get_if<bus::DeviceTruth>(&msg)) {
-    dev_ns_ = static_cast<std::int64_t>(tr->device_time_ns);
-    trace.truth.push_back({dev_ns_, tr->theta_true_rad, tr->ideal_rad});
+    // A truth describes the tick before the newest (docs/frontend.md): it does not set the
+    // clock back.
+    const auto t_ns = static_cast<std::int64_t>(tr->device_time_ns);
+    dev_ns_ = std::max(dev_ns_, t_ns);
+    trace.truth.push_back({t_ns, tr->theta_true_rad, tr->ideal_rad});
   } else if (const auto* a = std::get_if<bus::AngleRate>(&msg)) {
     // Answering the newest telemetry or an older one (a re-send): its time is known.
     // Ahead of the newest: that telemetry is still on its way to us.
@@ -307,9 +311,12 @@ bool truth_at(const std::vector<TruthPoint>& tr, std::int64_t t, TruthPoint& out
 json angle_analysis(const FeTrace& tr, const fs::path& csv_path) {
   std::vector<TruthPoint> truth = tr.truth;
   std::stable_sort(truth.begin(), truth.end(), [](const TruthPoint& a, const TruthPoint& b) { return a.t_ns < b.t_ns; });
+  // The truth for a tick's end comes with the next tick (docs/frontend.md, DeviceTruth):
+  // the frames after the last truth, one tick's, are not compared.
+  const std::int64_t last_truth_ns = truth.empty() ? -1 : truth.back().t_ns;
   std::vector<const AnglePoint*> valid;
   for (const auto& a : tr.angles)
-    if ((a.flags & bus::kAngleRateValid) && a.t_ns >= 0) valid.push_back(&a);
+    if ((a.flags & bus::kAngleRateValid) && a.t_ns >= 0 && a.t_ns <= last_truth_ns) valid.push_back(&a);
   TruthPoint ref{}, end{};
   if (valid.empty() || !truth_at(truth, valid.front()->t_ns, ref) || !truth_at(truth, valid.back()->t_ns, end))
     return {{"ok", false}, {"why", valid.empty() ? "no valid AngleRate frame" : "no truth at OPERATE's ends"}};

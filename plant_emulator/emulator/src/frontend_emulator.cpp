@@ -124,11 +124,13 @@ void FrontEndEmulator::emit(double wall_s, bool resend) {
 void FrontEndEmulator::send_truth(double wall_s) {
   bus::DeviceTruth t;
   t.seq = truth_seq_++;
-  t.device_time_ns = board_.device_time_ns();
+  // All at the truth's own time: the previous tick's end (board.hpp: the period mean
+  // centred on an instant needs half a period after it).
+  t.device_time_ns = board_.true_pattern_time_ns();
   t.theta_true_rad = board_.true_pattern_angle_rad();
-  t.ideal_rad = board_.ideal_angle_rad();
-  t.Omega_rad_s = board_.Omega_rad_s();
-  t.a_m = board_.amplitude_m();
+  t.ideal_rad = board_.true_pattern_ideal_rad();
+  t.Omega_rad_s = board_.true_pattern_Omega_rad_s();
+  t.a_m = board_.true_pattern_amplitude_m();
   bus::CanFrame f;
   if (codec_.encode(t, f) != bus::CodecStatus::Ok) return;
   outbox_.send_plain(f, wall_s);

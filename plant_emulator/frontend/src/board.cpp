@@ -83,10 +83,17 @@ FrontEndBoard::FrontEndBoard(const FrontEndBoardConfig& cfg)
   truth_window_ = AveragedPattern(static_cast<std::size_t>(std::ceil(0.75 * per_period)), dt_s_);
   truth_omega_rad_s_ = omega_eff_rad_s();
   truth_value_rad_ = truth_angle_.update(true_orbit().phi_rad);
+  truth_a_m_ = true_orbit().a_m;
+  truth_ideal_rad_ = rot_.ideal_angle(0.0);
+  truth_Omega_rad_s_ = rot_.profile().rate(0.0);
 }
 
 std::uint64_t FrontEndBoard::device_time_ns() const {
   return static_cast<std::uint64_t>(std::llround(static_cast<double>(k_) * 1e9 / cfg_.inner_rate_Hz));
+}
+
+std::uint64_t FrontEndBoard::true_pattern_time_ns() const {
+  return static_cast<std::uint64_t>(std::llround(static_cast<double>(truth_k_) * 1e9 / cfg_.inner_rate_Hz));
 }
 
 Telemetry FrontEndBoard::tick() {
@@ -97,7 +104,6 @@ Telemetry FrontEndBoard::tick() {
   demod_.finish_tick();
   ++stats_.ticks;
   update_lead();
-  update_truth();
   const Telemetry t = current_telemetry();
   refused_pending_ = false;  // shown for one tick
   return t;
@@ -141,6 +147,7 @@ void FrontEndBoard::inner_sample() {
   ++stats_.inner_samples;
   const double W = Omega_rad_s();  // the window holds the inertial velocity (true_orbit)
   truth_window_.push(u_.head<2>(), Eigen::Vector2d(u_[2] - W * u_[1], u_[3] + W * u_[0]), truth_omega_rad_s_);
+  update_truth();
   const Eigen::Vector2d q = read_out();
   const Averaged& a = demod_.update(q.x(), q.y());
   next_voltages(q, a);
@@ -404,25 +411,22 @@ void FrontEndBoard::update_lead() {
   lead_sin_ = std::sin(turn);
 }
 
-// Once a tick: the window's angle at its centre, carried to the tick's end over the delay
-// (~80 us) by the case's turn, -int Omega dt (exact kinematics, also across a step of
-// Omega), plus the pattern's own turn against inertial space at its rate between the
-// last two ticks (a fresh mismatch turns it by up to 1500 deg/s: 0.12 deg over the delay).
-// Before the window is full, eq. (4) on the state.
+// Each inner sample: once the window's centre is a tick's end (delay samples after it),
+// the period mean about that instant is the truth for that tick's end.  Exact: it is the
+// orbit on both sides of the instant, and it needs no extrapolation (which, carrying the
+// angle forward at the pattern's rate over the last tick, erred by up to 0.08 deg on the
+// tick after a 1 % stiffness step, when the pattern turns fastest).  Real-time safe.
 void FrontEndBoard::update_truth() {
-  if (!truth_window_.ready()) {
-    truth_value_rad_ = truth_angle_.update(true_orbit().phi_rad);
-    return;
-  }
+  const std::uint64_t d = truth_window_.delay_samples(), K = static_cast<std::uint64_t>(inner_per_tick_);
+  if (!truth_window_.ready() || k_ < d || (k_ - d) % K != 0) return;
   truth_window_.evaluate(truth_omega_rad_s_);
-  const double centre = truth_angle_.update(truth_window_.phi_rad());
-  const double delay_s = static_cast<double>(truth_window_.delay_samples()) * dt_s_;
-  const double t = device_time_s(), ideal_centre = rot_.ideal_angle(t - delay_s);
-  const double own = centre - ideal_centre;  // the pattern against inertial space
-  const double own_rate = truth_have_prev_ ? (own - truth_prev_own_rad_) / (inner_per_tick_ * dt_s_) : 0.0;
-  truth_prev_own_rad_ = own;
-  truth_have_prev_ = true;
-  truth_value_rad_ = centre + (rot_.ideal_angle(t) - ideal_centre) + own_rate * delay_s;
+  truth_value_rad_ = truth_angle_.update(truth_window_.phi_rad());
+  truth_a_m_ = truth_window_.a_m();
+  truth_k_ = k_ - d;
+  // A rotation change (between ticks: at a tick's end) keeps ideal_angle continuous, so
+  // the instant's value is right on either side of it.
+  truth_ideal_rad_ = rot_.ideal_angle(true_pattern_time_s());
+  truth_Omega_rad_s_ = rot_.profile().rate(true_pattern_time_s());
 }
 
 Orbit FrontEndBoard::true_orbit() const {

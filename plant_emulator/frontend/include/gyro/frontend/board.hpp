@@ -181,15 +181,23 @@ class FrontEndBoard {
   void record_consumed();
 
   // --- truth and the device (emulator only; not real-time) -----------------------------
-  // The pattern angle of the plant's state at the tick's end, unwrapped.  It is the
-  // principal axis of the orbit averaged over one carrier period (AveragedPattern, with
-  // the inertial velocity), not eq. (4) on one state: eq. (4) is exact only for a free
-  // isotropic oscillator, and on a device with a frequency split or the loops' forces it
-  // carries a twice-per-cycle ripple that a tick-rate reading turns into noise (0.05 deg
-  // after a 1 % mismatch).  The window is centred delay samples (~80 us) before the
-  // tick's end; the angle is carried forward over that delay by the case's turn and the
-  // pattern's own turn (update_truth).
+  // The plant's pattern angle at true_pattern_time_s(), unwrapped: the principal axis of
+  // the orbit averaged over one carrier period centred on that instant (AveragedPattern,
+  // with the inertial velocity), not eq. (4) on one state: eq. (4) is exact only for a
+  // free isotropic oscillator, and on a device with a frequency split or the loops'
+  // forces it carries a twice-per-cycle ripple that a tick-rate reading turns into noise
+  // (0.05 deg after a 1 % mismatch).  A centred window needs half a period after the
+  // instant, so the truth is that of the latest tick end at least truth_delay_samples()
+  // back: the previous tick's end whenever a tick is longer than that (2 kHz ticks at
+  // 200 kHz: 100 samples against 16).  Before the first such tick end: eq. (4) at time 0.
   double true_pattern_angle_rad() const { return truth_value_rad_; }
+  double true_pattern_time_s() const { return static_cast<double>(truth_k_) / cfg_.inner_rate_Hz; }
+  std::uint64_t true_pattern_time_ns() const;
+  // -int Omega dt, Omega and the window's semi-major axis at the same instant.
+  double true_pattern_ideal_rad() const { return truth_ideal_rad_; }
+  double true_pattern_Omega_rad_s() const { return truth_Omega_rad_s_; }
+  double true_pattern_amplitude_m() const { return truth_a_m_; }
+  std::size_t truth_delay_samples() const { return truth_window_.delay_samples(); }
   double ideal_angle_rad() const { return rot_.ideal_angle(device_time_s()); }  // -int Omega dt
   double Omega_rad_s() const { return rot_.profile().rate(device_time_s()); }
   double amplitude_m() const;     // semi-major axis of the plant's orbit
@@ -222,7 +230,7 @@ class FrontEndBoard {
     double update(double error, double dt_s, double limit);
   };
   void inner_sample();
-  void update_truth();  // the tick-end truth (true_pattern_angle_rad)
+  void update_truth();  // each inner sample: the truth at a tick's end, when its window is whole
   void update_lead();   // the drive direction's lead for the next tick
   void advance_plant();
   Eigen::Vector2d read_out();
@@ -268,8 +276,8 @@ class FrontEndBoard {
   PatternAngleTracker truth_angle_;     // the window's centre angle, unwrapped
   AveragedPattern truth_window_;        // the plant's orbit over one period (update_truth)
   double truth_omega_rad_s_ = 0;        // omega_eff at the tick's start
-  double truth_value_rad_ = 0, truth_prev_own_rad_ = 0;  // own: the angle + int Omega dt
-  bool truth_have_prev_ = false;
+  double truth_value_rad_ = 0, truth_a_m_ = 0, truth_ideal_rad_ = 0, truth_Omega_rad_s_ = 0;
+  std::uint64_t truth_k_ = 0;           // the inner sample (tick end) the truth refers to
   std::mt19937_64 rng_;
   std::normal_distribution<double> normal_{0.0, 1.0};
   BoardStats stats_;
