@@ -296,6 +296,48 @@ TEST(FrontEndBoard, TrueAngleIsThePeriodMeanOnAMismatchedDevice) {
   EXPECT_LT(std::abs(rad2deg(avg.back() - inst[inst.size() - 2])), 0.05);
 }
 
+// The truth is the period mean centred on the instant it names, not a value carried to
+// it: a board ticking every inner sample (its truth at every sample, 16 behind) and one
+// ticking at 2 kHz hold the same plant in Hold (the loops off, the plant does not depend
+// on the tick rate), and after a 1 % step the 2 kHz board's truth for each tick's end is
+// the other's at that sample.  The step makes the pattern turn at a rate that changes
+// within a tick, where carrying the angle over the window's delay errs.
+TEST(FrontEndBoard, TruthIsExactAtEachTicksEndAfterAStep) {
+  FrontEndBoardConfig c = device(0.02, 10, 1e-7, 20);
+  c.noise_m = 0;
+  c.rotation = RotationProfile::constant(deg2rad(1000));
+  FrontEndBoardConfig c1 = c;
+  c1.loop_rate_Hz = c.inner_rate_Hz;
+  FrontEndBoard a(c), b(c1);
+  for (FrontEndBoard* x : {&a, &b}) {
+    ASSERT_TRUE(x->set_dc_voltages(table(3, 3, 0)));
+    ASSERT_TRUE(x->set_mode(Mode::Hold));
+  }
+  auto catch_up = [&] {  // b to the instant a's truth names
+    while (b.true_pattern_time_s() < a.true_pattern_time_s() - 0.5 / c.inner_rate_Hz) b.tick();
+  };
+  for (int i = 0; i < 4; ++i) a.tick();
+  while (b.device_time_ns() < a.device_time_ns()) b.tick();
+  ASSERT_EQ(b.device_time_ns(), a.device_time_ns());
+  ASSERT_TRUE(a.add_perturbation(0.01, deg2rad(30)));
+  ASSERT_TRUE(b.add_perturbation(0.01, deg2rad(30)));
+  double worst = 0, own0 = 0, own_turn = 0;
+  for (int i = 0; i < 8; ++i) {
+    a.tick();
+    catch_up();
+    ASSERT_EQ(b.true_pattern_time_ns(), a.true_pattern_time_ns());
+    EXPECT_EQ(a.true_pattern_time_ns(), a.device_time_ns() - 500000u);  // the tick before's end
+    worst = std::max(worst, std::abs(a.true_pattern_angle_rad() - b.true_pattern_angle_rad()));
+    const double own = a.true_pattern_angle_rad() - a.true_pattern_ideal_rad();
+    if (i == 0) own0 = own;
+    own_turn = std::max(own_turn, std::abs(own - own0));
+  }
+  std::printf("after the step: the pattern's own turn %.3f deg in 3.5 ms; truth at 2 kHz - truth every sample: %.1e deg\n",
+              rad2deg(own_turn), rad2deg(worst));
+  EXPECT_GT(rad2deg(own_turn), 0.5);
+  EXPECT_LT(rad2deg(worst), 1e-9);
+}
+
 // E = a^2 + q^2 and Q = 2 a q for elliptical patterns either way round, against the
 // plant's orbit (no noise, 0 V: the orbit is exact).
 TEST(FrontEndBoard, EnergyAndQuadratureMatchTheOrbit) {
