@@ -211,8 +211,8 @@ add_test(NAME accuracy_frontend_vs_sample COMMAND ${EXPECT} --timeout 170
             --out ${CMAKE_CURRENT_BINARY_DIR}/accuracy)
 set_tests_properties(accuracy_frontend_vs_sample PROPERTIES LABELS accuracy TIMEOUT 180)
 # The front end over noise seeds 1-16: the angle target on every seed, max |phi - truth|
-# at a regression bound (0.26 deg); it prints how many meet 0.2 deg (13 of 16: the other
-# three miss it on the tick after the step, docs/results.md).
+# at a regression bound (0.24 deg); it prints how many meet 0.2 deg (13 of 16: the other
+# three miss it within 3 ticks of the step, docs/results.md).
 add_test(NAME accuracy_seeds COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/accuracy_seeds.py
          $<TARGET_FILE:gyro-hil> ${CMAKE_CURRENT_BINARY_DIR}/accuracy_seeds 16)
 set_tests_properties(accuracy_seeds PROPERTIES LABELS accuracy TIMEOUT 240)

@@ -12,7 +12,7 @@ import subprocess
 import sys
 
 ANGLE_PCT = 0.1        # the target, on every seed
-MAX_BOUND_DEG = 0.26   # regression bound (the worst of seeds 1-16 is 0.238 deg)
+MAX_BOUND_DEG = 0.24   # regression bound (the worst of seeds 1-16 is 0.215 deg)
 TARGET_DEG = 0.2
 
 
