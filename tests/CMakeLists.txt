@@ -210,8 +210,9 @@ add_test(NAME accuracy_frontend_vs_sample COMMAND ${EXPECT} --timeout 170
          -- $<TARGET_FILE:gyro-hil> accuracy --strict-sample
             --out ${CMAKE_CURRENT_BINARY_DIR}/accuracy)
 set_tests_properties(accuracy_frontend_vs_sample PROPERTIES LABELS accuracy TIMEOUT 180)
-# The front end over noise seeds 1-16: the angle target on every seed, max |phi - truth|
-# at a regression bound (0.24 deg); it prints how many meet 0.2 deg (13 of 16: the other
+# The front end over noise seeds 1-16, both ways it gives its angle: stamped (the default)
+# must meet both targets on every seed; predicted to the tick's end, the angle target and
+# a regression bound (0.24 deg) on max |phi - truth| (13 of 16 meet 0.2 deg: the other
 # three miss it within 3 ticks of the step, docs/results.md).
 add_test(NAME accuracy_seeds COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/accuracy_seeds.py
          $<TARGET_FILE:gyro-hil> ${CMAKE_CURRENT_BINARY_DIR}/accuracy_seeds 16)

@@ -96,6 +96,7 @@ inline AngleRate angle_rate() {
   a.answers_seq = 65535;
   a.phi_rad = -2.75;
   a.rate_rad_s = 299.5;
+  a.age_s = 347.5e-6;
   return a;
 }
 inline DeviceTruth truth() {

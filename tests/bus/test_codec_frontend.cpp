@@ -65,6 +65,7 @@ TEST(DriversCodecFrontEnd, RoundTripEveryFrame) {
   EXPECT_EQ(a.answers_seq, 65535);
   EXPECT_FLOAT_EQ(a.phi_rad, -2.75);
   EXPECT_FLOAT_EQ(a.rate_rad_s, 299.5);
+  EXPECT_NEAR(a.age_s, 347.5e-6, 1e-12);  // 0.1 us steps
 
   const DeviceTruth tr = round_trip(codec, truth(), 0x230, kTruthLen);
   EXPECT_EQ(tr.seq, 250);
@@ -94,8 +95,9 @@ TEST(DriversCodecFrontEnd, LayoutsArePinned) {
   a.answers_seq = 0x0203;
   a.phi_rad = 1.0;     // 0x3F800000
   a.rate_rad_s = -2.0;  // 0xC0000000
+  a.age_s = 347.5e-6;   // 3475 x 0.1 us = 0x0D93
   ASSERT_EQ(codec.encode(a, f), CodecStatus::Ok);
-  EXPECT_EQ(format_candump_frame(f), "222##1" "11" "01" "0302" "0000803F" "000000C0" "0000" + crc_hex(f));
+  EXPECT_EQ(format_candump_frame(f), "222##1" "11" "01" "0302" "0000803F" "000000C0" "930D" + crc_hex(f));
 
   FeTelemetry t;
   t.seq = 0x0102;
@@ -215,6 +217,13 @@ TEST(DriversCodecFrontEnd, EncoderRefusesNonFiniteAndOutOfRange) {
   AngleRate a = angle_rate();
   a.rate_rad_s = nan;
   EXPECT_EQ(codec.encode(a, untouched), CodecStatus::NonFinite);
+  a = angle_rate();
+  a.age_s = nan;
+  EXPECT_EQ(codec.encode(a, untouched), CodecStatus::NonFinite);
+  a.age_s = -1e-6;
+  EXPECT_EQ(codec.encode(a, untouched), CodecStatus::OutOfRange);
+  a.age_s = kAngleRateMaxAge_s + 1e-6;
+  EXPECT_EQ(codec.encode(a, untouched), CodecStatus::OutOfRange);
   DeviceTruth tr = truth();
   tr.ideal_rad = -std::numeric_limits<double>::infinity();
   EXPECT_EQ(codec.encode(tr, untouched), CodecStatus::NonFinite);

@@ -31,15 +31,18 @@ def main():
     if missing:
         sys.exit(f"AngleRate rows without their telemetry: {missing[:5]}")
     t0 = fe["operate_start_device_s"]
-    ref = min(tel, key=lambda k: abs(float(tel[k]["device_s"]) - t0))
-    truth0 = float(tel[ref]["truth_rad"])
+    # A stamped AngleRate (age_s > 0) carries the truth at its own instant in its row; a
+    # predicted one is compared with the truth at its tick's end, in the telemetry's row.
+    def truth_of(r):
+        return float(r["truth_rad"]) if float(r["age_s"]) > 0 else float(tel[int(r["tick"])]["truth_rad"])
+    ref = min(ang, key=lambda r: abs(float(r["device_s"]) - t0))
+    truth0 = truth_of(ref)
     worst = 0.0
     for r in ang:
-        k = int(r["tick"])
         t = float(r["device_s"]) - t0
         if t < 10e-3 - 1e-9 or t > fe["end_device_s"] - t0 + 1e-9:
             continue
-        err = math.degrees(float(r["phi_rad"]) - (float(tel[k]["truth_rad"]) - truth0))
+        err = math.degrees(float(r["phi_rad"]) - (truth_of(r) - truth0))
         worst = max(worst, abs(err))
     print(f"max |phi - truth| from the CSV {worst:.6f} deg, report {fe['max_truth_err_deg']:.6f} deg")
     if not abs(worst - fe["max_truth_err_deg"]) < 1e-5:

@@ -225,3 +225,41 @@ TEST(PatternAngle, TheReferenceFitCutsThePhiOffset) {
   EXPECT_LT(bias20, 4e-3);  // the sine's quartic term over +-10 ms
   EXPECT_THROW(PatternAngleOutput({.reference_frames = 5, .reference_fit_frames = 10}), std::invalid_argument);
 }
+
+// Stamped (predict false): theta and the rate refer to the instant the frame's averages
+// describe, age_s() = the delay before the frame's time, and phi counts from the
+// reference frame's own instant; nothing is extrapolated.  Against the prediction on the
+// same frames: both follow, at their own instants.  With reference_fit_frames the
+// refinement is taken at the reference's instant too.
+TEST(PatternAngle, StampedRefersToTheMeasurementsInstant) {
+  for (int fit : {0, 10}) {
+    PatternAngleOutput stamped({.bandwidth_Hz = 80, .inner_rate_Hz = kInner, .reference_frames = fit,
+                                .reference_fit_frames = fit, .predict = false});
+    PatternAngleOutput predicted({.bandwidth_Hz = 80, .inner_rate_Hz = kInner, .reference_frames = fit,
+                                  .reference_fit_frames = fit, .predict = true});
+    const double theta0 = 0.3;
+    double worst_s = 0, worst_p = 0, worst_rate = 0, ref_s = 0, ref_p = 0;
+    for (long k = 0; k * kTick <= 0.3; ++k) {
+      const double t = k * kTick;
+      double R, S;
+      frame(t, theta0, R, S);
+      const AngleStatus st = stamped.update(R, S, kOmegaCarrier, kTick);
+      predicted.update(R, S, kOmegaCarrier, kTick);
+      if (st == AngleStatus::First) {
+        ref_s = theta_true(t - kDelay, theta0);
+        ref_p = theta_true(t, theta0);
+      }
+      EXPECT_DOUBLE_EQ(stamped.age_s(), kDelay);
+      EXPECT_EQ(predicted.age_s(), 0.0);
+      if (k < 2 * fit + 20) continue;
+      worst_s = std::max(worst_s, std::abs(rad2deg(stamped.phi_rad() - (theta_true(t - kDelay, theta0) - ref_s))));
+      worst_p = std::max(worst_p, std::abs(rad2deg(predicted.phi_rad() - (theta_true(t, theta0) - ref_p))));
+      worst_rate = std::max(worst_rate, std::abs(rad2deg(stamped.rate_rad_s() - rate(t - kDelay))));
+    }
+    std::printf("fit %d: |phi error| stamped %.5f deg, predicted %.5f deg; stamped rate %.2f deg/s\n", fit, worst_s,
+                worst_p, worst_rate);
+    EXPECT_LT(worst_s, 0.01);
+    EXPECT_LT(worst_p, 0.01);
+    EXPECT_LT(worst_rate, 15.0);
+  }
+}

@@ -88,7 +88,7 @@ HAND_BYTES = {
     "FeTelemetry": sealed(struct.pack("<HHQ7fBBBxH", 0xFFFE, 0x0010 | 0x0100 | 0x8000,
                                       123456789012, *FE_FLOATS, 2, 4, 7, 0)),
     "DcVoltages": sealed(struct.pack("<H6x8i6x", 0x0102, *DC_COUNTS)),
-    "AngleRate": sealed(struct.pack("<BBH2fH", 77, 0x03, 0xFFFE, -3.5, 299.75, 0)),
+    "AngleRate": sealed(struct.pack("<BBH2fH", 77, 0x03, 0xFFFE, -3.5, 299.75, 3525)),  # age 352.5 us
     "DeviceTruth": sealed(struct.pack("<B3xQ4fH", 250, 10000000123, -3.0, -3.001, 300.0,
                                       1e-7, 0)),
 }
@@ -124,7 +124,7 @@ EXPECTED = {
     "DcVoltages": dict({"seq": 0x0102},
                        **{"V_" + e: c * 1e-6 for e, c in zip(ELECTRODES, DC_COUNTS)}),
     "AngleRate": {"seq": 77, "valid": 1, "retrim": 1, "flags_other": 0,
-                  "answers_seq": 0xFFFE, "phi_rad": -3.5, "rate_rad_s": 299.75},
+                  "answers_seq": 0xFFFE, "phi_rad": -3.5, "rate_rad_s": 299.75, "age_us": 352.5},
     "DeviceTruth": {"seq": 250, "device_time_ns": 10000000123, "theta_true_rad": -3.0,
                     "ideal_rad": f32(-3.001), "Omega_rad_s": 300.0, "a_m": f32(1e-7)},
 }

@@ -338,6 +338,37 @@ TEST(FrontEndBoard, TruthIsExactAtEachTicksEndAfterAStep) {
   EXPECT_LT(rad2deg(worst), 1e-9);
 }
 
+// The per-sample truth history (enable_truth_history): at each tick's end it is the
+// tick-end truth, in between it follows the pattern, and outside its span it is NaN.
+TEST(FrontEndBoard, TruthHistoryMatchesTheTickEndsAndEndsAtItsSpan) {
+  FrontEndBoardConfig c = device(0.02, 10, 1e-7, 20);
+  c.noise_m = 0;
+  c.rotation = RotationProfile::constant(deg2rad(1000));
+  FrontEndBoard b(c);
+  ASSERT_TRUE(b.set_dc_voltages(table(3, 3, 0)));
+  ASSERT_TRUE(b.set_mode(Mode::Hold));
+  b.enable_truth_history(400);  // 2 ms at 200 kHz
+  EXPECT_TRUE(std::isnan(b.true_pattern_angle_at_rad(0.0)));  // nothing yet
+  for (int i = 0; i < 3; ++i) b.tick();
+  ASSERT_TRUE(b.add_perturbation(0.01, deg2rad(30)));
+  double worst = 0;
+  for (int i = 0; i < 6; ++i) {
+    b.tick();
+    worst = std::max(worst, std::abs(b.true_pattern_angle_at_rad(b.true_pattern_time_s()) - b.true_pattern_angle_rad()));
+  }
+  EXPECT_LT(worst, 1e-12);
+  const double now = b.device_time_s(), d = static_cast<double>(b.truth_delay_samples()) / c.inner_rate_Hz;
+  EXPECT_TRUE(std::isfinite(b.true_pattern_angle_at_rad(now - d)));          // the newest
+  EXPECT_TRUE(std::isnan(b.true_pattern_angle_at_rad(now - d + 1e-6)));      // not yet whole
+  EXPECT_TRUE(std::isfinite(b.true_pattern_angle_at_rad(now - d - 399 / c.inner_rate_Hz)));  // the oldest
+  EXPECT_TRUE(std::isnan(b.true_pattern_angle_at_rad(now - d - 401 / c.inner_rate_Hz)));
+  // Halfway between two samples: between their values.
+  const double t_mid = now - d - 10.5 / c.inner_rate_Hz;
+  const double v = b.true_pattern_angle_at_rad(t_mid), lo = b.true_pattern_angle_at_rad(t_mid - 0.5 / c.inner_rate_Hz),
+               hi = b.true_pattern_angle_at_rad(t_mid + 0.5 / c.inner_rate_Hz);
+  EXPECT_NEAR(v, 0.5 * (lo + hi), 1e-15);
+}
+
 // E = a^2 + q^2 and Q = 2 a q for elliptical patterns either way round, against the
 // plant's orbit (no noise, 0 V: the orbit is exact).
 TEST(FrontEndBoard, EnergyAndQuadratureMatchTheOrbit) {

@@ -147,8 +147,10 @@ def encode_angle_rate(seq, flags, answers_seq, phi, rate):
 
 
 def decode_angle_rate(frame):
-    seq, flags, answers, phi, rate = struct.unpack_from("<BBHff", frame)
-    return {"seq": seq, "flags": flags, "answers_seq": answers, "phi": phi, "rate": rate}
+    seq, flags, answers, phi, rate, age = struct.unpack_from("<BBHffH", frame)
+    # age: phi's instant before the answered telemetry's device time, in 0.1 us
+    return {"seq": seq, "flags": flags, "answers_seq": answers, "phi": phi, "rate": rate,
+            "age_s": age * 1e-7}
 
 
 def encode_device_truth(seq, t_ns, theta, ideal, omega, a_m):
@@ -1140,7 +1142,8 @@ class Node:
         if truth is not None:
             t_s, theta, ideal, a_true, mode, phase = truth
             self.angles.append({"seq": ar["answers_seq"], "t_s": t_s, "flags": ar["flags"],
-                                "phi": ar["phi"], "rate": ar["rate"], "theta_true": theta,
+                                "phi": ar["phi"], "rate": ar["rate"], "age_s": ar["age_s"],
+                                "theta_true": theta,
                                 "ideal": ideal, "a_true": a_true, "mode": mode, "phase": phase})
             if ar["flags"] & 0x01 and self.operate_t0 is None:
                 self.operate_t0 = t_s

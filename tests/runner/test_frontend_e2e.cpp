@@ -11,7 +11,6 @@
 
 #include <cmath>
 #include <cstdio>
-#include <map>
 
 #include "gyro/bus/memory_bus.hpp"
 #include "gyro/bus/message_channel.hpp"
@@ -32,18 +31,11 @@ struct E2e {
   std::unique_ptr<bus::FrameIsoTpChannel> records;
   std::unique_ptr<FrontEndRunner> run;
   double wall = 0;
-  // The board's truth and -int Omega dt, at the truth's own time (the tick before the
-  // newest: board.hpp), and phi as the runner had it at each tick's end.
-  double truth_rad = 0, ideal_rad = 0;
-  long truth_tick = -1;
-  std::map<long, double> phi_by_tick;
-  // phi at the truth's tick (false: not answered)
-  bool phi_at_truth(double& phi) const {
-    const auto it = phi_by_tick.find(truth_tick);
-    if (it == phi_by_tick.end()) return false;
-    phi = it->second;
-    return true;
-  }
+  // The runner's phi after its cycle, and the board's truth and -int Omega dt at the
+  // instant phi refers to (AngleRate's age before the telemetry's tick end: the board's
+  // per-sample truth history holds it).  have_phi: both known this step.
+  double phi_rad = 0, truth_rad = 0, ideal_rad = 0;
+  bool have_phi = false;
   static constexpr double kWallStep = 1e-4;
 
   E2e() {
@@ -58,6 +50,7 @@ struct E2e {
     rcfg.frontend = ecfg.frontend;
     codec = std::make_unique<bus::FrameCodec>(ecfg.bus);
     emu = std::make_unique<emu::FrontEndEmulator>(ecfg);
+    emu->board().enable_truth_history(20000);  // 0.1 s at 200 kHz
     bus::IsoTpConfig iso;
     iso.tx_id = ecfg.bus.ids.isotp_fc;
     iso.rx_id = ecfg.bus.ids.isotp_data;
@@ -76,12 +69,14 @@ struct E2e {
   // moves on when that was the answer to its newest telemetry).
   void step() {
     run->cycle(wall);
-    const double rate = ecfg.frontend.loop_rate_Hz;
-    if (run->state() == RunState::Operate && run->results().operate_start_device_s >= 0)
-      phi_by_tick[std::lround(run->device_time_s() * rate)] = run->results().phi_rad;
-    truth_rad = emu->board().true_pattern_angle_rad();
-    ideal_rad = emu->board().true_pattern_ideal_rad();
-    truth_tick = std::lround(emu->board().true_pattern_time_s() * rate);
+    const RunnerResults& r = run->results();
+    have_phi = false;
+    if (run->state() == RunState::Operate && r.operate_start_device_s >= 0 && r.phi_device_s >= 0) {
+      phi_rad = r.phi_rad;
+      truth_rad = emu->board().true_pattern_angle_at_rad(r.phi_device_s);
+      ideal_rad = emu->board().ideal_angle_at_rad(r.phi_device_s);
+      have_phi = std::isfinite(truth_rad);
+    }
     bus::CanFrame f;
     while (mb.node(1).receive(f, std::chrono::nanoseconds(0)) == bus::IoStatus::Ok) emu->on_frame(f, wall);
     wall += kWallStep;
@@ -131,8 +126,8 @@ TEST(FrontEndE2e, PaperDeviceUnderFastRotationWithTheOnePercentPerturbation) {
   bool first = true;
   operate(e, 1.0, [&](std::uint64_t k, E2e& x) {
     if (k == 1000) x.command(bus::CommandCode::AddPerturbation, 0.01, deg2rad(30));
-    double phi = 0;  // at the truth's time
-    if (!x.phi_at_truth(phi)) return;
+    if (!x.have_phi) return;
+    const double phi = x.phi_rad;  // at its instant, with the truth there
     if (first) {  // phi's reference (a tick or so before): the truth and ideal there
       ideal0 = x.ideal_rad - phi;
       truth0 = x.truth_rad - phi;
@@ -163,11 +158,11 @@ TEST(FrontEndE2e, PaperDeviceUnderFastRotationWithTheOnePercentPerturbation) {
   EXPECT_NEAR(rad2deg(r.id.alpha_rad), 10.0, 0.05);
   EXPECT_TRUE(r.verified);
   EXPECT_GT(e.run->frontend().retrims, 0u);
-  // Measured 0.07-0.16 % (three noise seeds) and 0.40-0.51 deg: the 0.1 % and 0.2 deg asked
-  // for are not met; these bounds hold what is.
-  EXPECT_LT(std::abs(err_pct), 0.3);
-  EXPECT_LT(max_dev, 0.6);
-  EXPECT_LT(sd, 0.12);
+  // The targets, 0.1 % and 0.2 deg (measured 0.024 % and 0.113 deg, sd 0.033 deg,
+  // with phi stamped at its telemetry's instant and compared with the truth there).
+  EXPECT_LT(std::abs(err_pct), 0.1);
+  EXPECT_LT(max_dev, 0.2);
+  EXPECT_LT(sd, 0.06);
 }
 
 TEST(FrontEndE2e, ASlowDriftIsTakenOutByTheRetrim) {

@@ -73,6 +73,7 @@ void emit_frontend(const FrameCodec& codec) {
   ar.answers_seq = 0xFFFE;
   ar.phi_rad = -3.5;
   ar.rate_rad_s = 299.75;
+  ar.age_s = 352.5e-6;
   emit(codec, ar);
 
   DeviceTruth tr;

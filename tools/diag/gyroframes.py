@@ -248,7 +248,7 @@ def _decode_frontend(name: str, data: bytes, cfg: BusConfig) -> dict:
         flags = u8(1)
         out = {"seq": u8(0), "valid": flags & 1, "retrim": (flags >> 1) & 1,
                "answers_seq": u16(2), "phi_rad": _f32(data, 4, "phi_rad"),
-               "rate_rad_s": _f32(data, 8, "rate_rad_s")}
+               "rate_rad_s": _f32(data, 8, "rate_rad_s"), "age_us": 0.1 * u16(12)}
         out["phi_deg"] = math.degrees(out["phi_rad"])
         return out
     if name == "DeviceTruth":

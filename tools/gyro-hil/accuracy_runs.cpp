@@ -139,6 +139,7 @@ struct FeLoop {
   std::vector<double> truth, u_Q, phi;
   std::vector<char> compared;
   std::map<std::uint64_t, bus::FeTelemetry> pending_rows;  // --frames: T rows awaiting their truth
+  bool stamped = false;  // the runner's AngleRate frames carry an age (compared at once)
   Traffic traffic;
   Comparison cmp;
   bool perturbed = false;
@@ -153,8 +154,13 @@ struct FeLoop {
       frames.open(c.frames_csv);
       if (!frames) throw std::runtime_error("cannot write " + c.frames_csv);
       frames << std::setprecision(12)
-             << "kind,tick,device_s,Cx_m,Sx_m,Cy_m,Sy_m,omega_rad_s,status,mode,truth_rad,ideal_rad,phi_rad,rate_rad_s,u_E_V,u_Q_V_per_m\n";
+             << "kind,tick,device_s,Cx_m,Sx_m,Cy_m,Sy_m,omega_rad_s,status,mode,truth_rad,ideal_rad,phi_rad,rate_rad_s,u_E_V,"
+                "u_Q_V_per_m,age_s\n";
     }
+    // A stamped AngleRate (runner.angle_predict false) refers to its telemetry's instant,
+    // about 0.35 ms before the tick's end: its truth comes from the board's per-sample
+    // history (50 ms of it).
+    emu.board().enable_truth_history(static_cast<std::size_t>(0.05 * s.emu.frontend.inner_rate_Hz));
     emu.start(wall);
     note_tick();
   }
@@ -175,7 +181,7 @@ struct FeLoop {
     u_Q[ticks] = b.current_telemetry().u_Q_V_per_m;
     const double t0 = run.results().operate_start_device_s;
     const auto r = static_cast<std::uint64_t>(std::llround(std::max(0.0, t0) / tick_s));
-    if (cmp.t0 < 0 && t0 >= 0 && r <= ticks && std::isfinite(truth[r])) {  // the reference tick's truth is in
+    if (!stamped && cmp.t0 < 0 && t0 >= 0 && r <= ticks && std::isfinite(truth[r])) {  // the reference tick's truth is in
       cmp.t0 = t0;
       cmp.truth0 = truth[r];
       cmp.ideal0 = rot.ideal_angle(t0);
@@ -225,7 +231,7 @@ struct FeLoop {
            << ',' << tm.Cy_m << ',' << tm.Sy_m << ',' << tm.omega_rad_s << ',' << tm.status << ','
            << static_cast<int>(tm.mode) << ',' << (k < truth.size() ? truth[k] : kNaN) << ','
            << rot.ideal_angle(static_cast<double>(k) * tick_s)
-           << ",,," << tm.u_E_V << ',' << tm.u_Q_V_per_m << '\n';
+           << ",,," << tm.u_E_V << ',' << tm.u_Q_V_per_m << ",\n";
   }
   void listen() {
     bus::CanFrame f;
@@ -235,10 +241,27 @@ struct FeLoop {
       if (frames.is_open()) record_telemetry(f);
       if (codec.kind(f) != bus::FrameKind::AngleRate || codec.decode(f, a) != bus::CodecStatus::Ok) continue;
       const std::uint64_t k = tick_of(a.answers_seq);
-      if (frames.is_open() && (a.flags & bus::kAngleRateValid))
-        frames << "A," << k << ',' << static_cast<double>(k) * tick_s << ",,,,,,," << ",,," << a.phi_rad << ','
-               << a.rate_rad_s << ",,\n";
       if (!(a.flags & bus::kAngleRateValid)) continue;
+      const double t_k = static_cast<double>(k) * tick_s;
+      if (a.age_s > 0) {
+        // Stamped: phi at t_k - age, against the truth at that instant, now (the history
+        // holds it: the window centred there is whole once the age exceeds its 80 us).
+        stamped = true;
+        const double t_m = t_k - a.age_s, truth_m = emu.board().true_pattern_angle_at_rad(t_m);
+        const double t0 = run.results().operate_start_device_s;
+        if (cmp.t0 < 0 && t0 >= 0 && std::llround(t0 / tick_s) == static_cast<long long>(k) && std::isfinite(truth_m)) {
+          cmp.t0 = t0;  // the reference frame: phi = 0 at its instant
+          cmp.truth0 = truth_m;
+          cmp.ideal0 = rot.ideal_angle(t_m);
+        }
+        if (frames.is_open())
+          frames << "A," << k << ',' << t_k << ",,,,,,,," << truth_m << ',' << rot.ideal_angle(t_m) << ',' << a.phi_rad
+                 << ',' << a.rate_rad_s << ",,," << a.age_s << '\n';
+        cmp.frame(c, t_k, a.phi_rad, truth_m, rot.ideal_angle(t_m), result);
+        continue;
+      }
+      if (frames.is_open())
+        frames << "A," << k << ',' << t_k << ",,,,,,," << ",,," << a.phi_rad << ',' << a.rate_rad_s << ",,,0\n";
       grow(k);
       phi[k] = a.phi_rad;
       compare(k);

@@ -65,6 +65,8 @@ struct AnglePoint {
   double phi_rad, rate_rad_s;
   std::uint8_t flags;
   std::uint16_t answers_seq;
+  std::int64_t age_ns = 0;  // phi's instant before t_ns (AngleRate's age)
+  std::int64_t at_ns() const { return t_ns - age_ns; }
 };
 
 // Every frame this node saw, for the device-time log written after the run (an AngleRate
@@ -191,7 +193,8 @@ void FeSession::on_message(const bus::Message& msg, std::int64_t wall_us) {
     // Ahead of the newest: that telemetry is still on its way to us.
     const bool ahead = trace.telemetry == 0 || static_cast<std::uint16_t>(a->answers_seq - trace.newest_seq - 1) < 0x8000;
     const std::int64_t t = ahead ? -1 : trace.seq_time_ns[a->answers_seq];
-    trace.angles.push_back({t, wall_us, a->phi_rad, a->rate_rad_s, a->flags, a->answers_seq});
+    trace.angles.push_back({t, wall_us, a->phi_rad, a->rate_rad_s, a->flags, a->answers_seq,
+                            static_cast<std::int64_t>(std::llround(a->age_s * 1e9))});
     if (t < 0) trace.pending.push_back(trace.angles.size() - 1);
     else on_angle(trace.angles.back());
   } else if (const auto* s = std::get_if<bus::StatusReport>(&msg)) {
@@ -316,9 +319,11 @@ json angle_analysis(const FeTrace& tr, const fs::path& csv_path) {
   const std::int64_t last_truth_ns = truth.empty() ? -1 : truth.back().t_ns;
   std::vector<const AnglePoint*> valid;
   for (const auto& a : tr.angles)
-    if ((a.flags & bus::kAngleRateValid) && a.t_ns >= 0 && a.t_ns <= last_truth_ns) valid.push_back(&a);
+    if ((a.flags & bus::kAngleRateValid) && a.t_ns >= 0 && a.at_ns() <= last_truth_ns) valid.push_back(&a);
+  // Each phi against the truth at its own instant (at_ns: stamped frames are age_ns older
+  // than their telemetry), interpolated between the truth frames around it.
   TruthPoint ref{}, end{};
-  if (valid.empty() || !truth_at(truth, valid.front()->t_ns, ref) || !truth_at(truth, valid.back()->t_ns, end))
+  if (valid.empty() || !truth_at(truth, valid.front()->at_ns(), ref) || !truth_at(truth, valid.back()->at_ns(), end))
     return {{"ok", false}, {"why", valid.empty() ? "no valid AngleRate frame" : "no truth at OPERATE's ends"}};
   std::ofstream csv(csv_path);
   csv << "t_s,phi_rad,true_rad,ideal_rad,rate_rad_s,retrim\n";  // since the reference of phi
@@ -326,11 +331,11 @@ json angle_analysis(const FeTrace& tr, const fs::path& csv_path) {
   std::size_t n = 0, missing = 0;
   for (const AnglePoint* a : valid) {
     TruthPoint p{};
-    if (!truth_at(truth, a->t_ns, p)) {
+    if (!truth_at(truth, a->at_ns(), p)) {
       ++missing;
       continue;
     }
-    const double t_s = 1e-9 * static_cast<double>(a->t_ns - ref.t_ns);
+    const double t_s = 1e-9 * static_cast<double>(a->at_ns() - ref.t_ns);
     const double truth_rad = p.theta_rad - ref.theta_rad, err = a->phi_rad - truth_rad;
     csv << t_s << ',' << a->phi_rad << ',' << truth_rad << ',' << p.ideal_rad - ref.ideal_rad << ',' << a->rate_rad_s
         << ',' << ((a->flags & bus::kAngleRateRetrim) ? 1 : 0) << '\n';

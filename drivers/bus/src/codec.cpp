@@ -579,6 +579,9 @@ CodecStatus FrameCodec::decode(const CanFrame& f, DcVoltages& out) const {
 CodecStatus FrameCodec::encode(const AngleRate& m, CanFrame& out) const {
   float phi, rate;
   if (!to_f32(m.phi_rad, phi) || !to_f32(m.rate_rad_s, rate)) return CodecStatus::NonFinite;
+  if (!std::isfinite(m.age_s)) return CodecStatus::NonFinite;
+  const double age = std::round(m.age_s * 1e7);
+  if (!(age >= 0 && age <= 65535)) return CodecStatus::OutOfRange;
   CanFrame f = blank(cfg_.ids.angle_rate, kAngleRateLen);
   Writer w{f.data.data()};
   w.u8(0, m.seq);
@@ -586,6 +589,7 @@ CodecStatus FrameCodec::encode(const AngleRate& m, CanFrame& out) const {
   w.u16(2, m.answers_seq);
   w.f32(4, phi);
   w.f32(8, rate);
+  w.u16(12, static_cast<std::uint16_t>(age));
   seal(f);
   out = f;
   return CodecStatus::Ok;
@@ -602,6 +606,7 @@ CodecStatus FrameCodec::decode(const CanFrame& f, AngleRate& out) const {
   m.answers_seq = r.u16(2);
   m.phi_rad = phi;
   m.rate_rad_s = rate;
+  m.age_s = 1e-7 * static_cast<double>(r.u16(12));
   out = m;
   return CodecStatus::Ok;
 }

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -418,6 +419,17 @@ void FrontEndBoard::update_lead() {
 // tick after a 1 % stiffness step, when the pattern turns fastest).  Real-time safe.
 void FrontEndBoard::update_truth() {
   const std::uint64_t d = truth_window_.delay_samples(), K = static_cast<std::uint64_t>(inner_per_tick_);
+  if (!truth_hist_.empty() && truth_window_.ready() && k_ >= d) {
+    truth_window_.evaluate(truth_omega_rad_s_);  // only its result changes: the tick's end evaluates again
+    if (!hist_started_) {
+      hist_angle_.reset(truth_value_rad_);  // the tick-end truth's branch
+      hist_started_ = true;
+    }
+    truth_hist_[hist_head_] = hist_angle_.update(truth_window_.phi_rad());
+    hist_head_ = (hist_head_ + 1) % truth_hist_.size();
+    hist_n_ = std::min(hist_n_ + 1, truth_hist_.size());
+    hist_k_ = k_ - d;
+  }
   if (!truth_window_.ready() || k_ < d || (k_ - d) % K != 0) return;
   truth_window_.evaluate(truth_omega_rad_s_);
   truth_value_rad_ = truth_angle_.update(truth_window_.phi_rad());
@@ -427,6 +439,26 @@ void FrontEndBoard::update_truth() {
   // the instant's value is right on either side of it.
   truth_ideal_rad_ = rot_.ideal_angle(true_pattern_time_s());
   truth_Omega_rad_s_ = rot_.profile().rate(true_pattern_time_s());
+}
+
+void FrontEndBoard::enable_truth_history(std::size_t n) {
+  truth_hist_.assign(n, 0.0);
+  hist_head_ = hist_n_ = 0;
+  hist_started_ = false;
+}
+
+double FrontEndBoard::true_pattern_angle_at_rad(double t_s) const {
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  if (hist_n_ < 2 || !std::isfinite(t_s)) return kNaN;
+  const double back = static_cast<double>(hist_k_) - t_s * cfg_.inner_rate_Hz;  // samples before the newest
+  const double last = static_cast<double>(hist_n_ - 1);
+  if (!(back >= -1e-6 && back <= last + 1e-6)) return kNaN;  // (the tolerance: t_s from a sample's time in s)
+  const double x = std::clamp(back, 0.0, last);
+  const auto j = static_cast<std::size_t>(std::min(std::floor(x), last - 1));
+  const double f = x - static_cast<double>(j);
+  const std::size_t n = truth_hist_.size(), newest = (hist_head_ + n - 1) % n;
+  const double a = truth_hist_[(newest + n - j) % n], b = truth_hist_[(newest + 2 * n - j - 1) % n];
+  return a + f * (b - a);
 }
 
 Orbit FrontEndBoard::true_orbit() const {

@@ -32,7 +32,7 @@ double PatternAngleOutput::delay_s(double omega) const {
 void PatternAngleOutput::reset() {
   tracking_ = started_ = have_rate_ = false;
   frames_ = 0;
-  w_ = acc_ = rate_rad_s_ = 0;
+  w_ = acc_ = rate_rad_s_ = age_s_ = 0;
   t_s_ = t_ref_s_ = 0;
   fit_n_ = fit_head_ = 0;
   after_ref_ = -1;
@@ -73,7 +73,15 @@ void PatternAngleOutput::refine_reference(bool measured, double D_s) {
   const double det = det3(s[0], s[1], s[2], s[1], s[2], s[3], s[2], s[3], s[4]);
   if (!(std::abs(det) > 0)) return;
   const double c0 = det3(b[0], s[1], s[2], b[1], s[2], s[3], b[2], s[3], s[4]) / det;
-  if (std::isfinite(c0)) theta0_rad_ = z0 + c0;
+  if (cfg_.predict) {
+    if (std::isfinite(c0)) theta0_rad_ = z0 + c0;
+    return;
+  }
+  // Stamped: the fit at the reference's own instant, its delay before the frame's time.
+  const double c1 = det3(s[0], b[0], s[2], s[1], b[1], s[3], s[2], b[2], s[4]) / det;
+  const double c2 = det3(s[0], s[1], b[0], s[1], s[2], b[1], s[2], s[3], b[2]) / det;
+  const double u = -delay0_s_, v = c0 + c1 * u + c2 * u * u;
+  if (std::isfinite(v)) theta0_rad_ = z0 + v;
 }
 
 // The closed-form gains of the header for this dt (recomputed only when dt changes).
@@ -111,7 +119,7 @@ AngleStatus PatternAngleOutput::update(double R, double S, double omega, double 
         // The second frame starts the rate; the reference had none to compensate its delay.
         w_ = (z_ - th_) / dt;
         th_ = z_;
-        if (started_) theta0_rad_ += w_ * delay0_s_;  // a reference on the first frame
+        if (started_ && cfg_.predict) theta0_rad_ += w_ * delay0_s_;  // a reference on the first frame
         have_rate_ = true;
       } else {
         set_gains(dt);
@@ -125,8 +133,15 @@ AngleStatus PatternAngleOutput::update(double R, double S, double omega, double 
   // The values refer to the averages' delay before the frame's time.
   if (tracking_ && dt > 0 && frames_ > 0) t_s_ += dt;
   const double D = delay_s(omega);
-  theta_rad_ = th_ + w_ * D + 0.5 * acc_ * D * D;
-  rate_rad_s_ = -(w_ + acc_ * D);
+  if (cfg_.predict) {
+    theta_rad_ = th_ + w_ * D + 0.5 * acc_ * D * D;
+    rate_rad_s_ = -(w_ + acc_ * D);
+    age_s_ = 0;
+  } else {
+    theta_rad_ = th_;
+    rate_rad_s_ = -w_;
+    age_s_ = D;
+  }
   // The reference: the reference_frames-th frame tracked (the first: 0).
   if (!started_ && frames_++ == cfg_.reference_frames) {
     theta0_rad_ = theta_rad_;

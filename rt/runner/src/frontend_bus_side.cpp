@@ -1,5 +1,6 @@
 #include "gyro/runner/frontend_bus_side.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include "gyro/bus/lockstep.hpp"
@@ -138,6 +139,7 @@ void FrontEndBusSide::write(const FeOutbox& out, bool answer, const AngleRateRep
     a.answers_seq = tm_.seq;
     a.phi_rad = std::isfinite(angle.phi_rad) ? angle.phi_rad : 0.0;
     a.rate_rad_s = std::isfinite(angle.rate_rad_s) ? angle.rate_rad_s : 0.0;
+    a.age_s = std::isfinite(angle.age_s) ? std::clamp(angle.age_s, 0.0, bus::kAngleRateMaxAge_s) : 0.0;
     if (report_.send(a, f)) {
       last_answer_ = f;
       answered_ = true;

@@ -101,7 +101,8 @@ FeOperate::FeOperate(const RunnerConfig& cfg)
               .reference_frames = cfg.angle_reference_frames,
               // refined from +-H frames (+-10 ms at the default 20): the reference's noise
               // stays in phi for good
-              .reference_fit_frames = std::min(cfg.angle_reference_fit_frames, cfg.angle_reference_frames)}),
+              .reference_fit_frames = std::min(cfg.angle_reference_fit_frames, cfg.angle_reference_frames),
+              .predict = cfg.angle_predict}),
       est_({.tau_s = cfg.retrim_tau_s,
             .regularization = 0.02,
             .frequency_weight = cfg.retrim_frequency_weight,
@@ -231,6 +232,7 @@ AngleRateReport FeOperate::report() const {
   if (retrim_active_) r.flags |= bus::kAngleRateRetrim;
   r.phi_rad = angle_.phi_rad();
   r.rate_rad_s = angle_.rate_rad_s();
+  r.age_s = angle_.age_s();
   return r;
 }
 

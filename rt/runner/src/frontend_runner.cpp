@@ -226,6 +226,7 @@ void FrontEndRunner::step_operate(const bus::FeTelemetry* tm) {
   fe_.retrim_s_N_per_m = operate_.retrim_s_N_per_m();
   res_.operate_start_device_s = operate_.start_device_s();
   res_.phi_rad = operate_.phi_rad();
+  res_.phi_device_s = operate_.started() ? device_time_s() - operate_.age_s() : -1.0;
   res_.rate_rad_s = operate_.rate_rad_s();
   res_.a_m = operate_.amplitude_m();
 }

@@ -36,6 +36,9 @@ void frontend_keys(params::Table<RunnerConfig>& t) {
   t.integer<int>("angle_reference_fit_frames", &R::angle_reference_fit_frames, "frames", params::between(0, 64),
                  "front end: this many frames after it, phi's reference is refined from the raw angles of as many "
                  "frames either side (at most angle_reference_frames; 0: not refined)");
+  t.flag("angle_predict", &R::angle_predict,
+         "front end: AngleRate's phi and rate predicted to the answered telemetry's tick end (true), or at the "
+         "instant the telemetry's averages describe, age_us before it (false: nothing extrapolated)");
   t.flag("retrim", &R::retrim, "front end: OPERATE moves the fitted mismatch into the trim");
   t.real("retrim_tau_s", &R::retrim_tau_s, "s", positive(), "front end: time constant of the re-trim fit");
   t.real("retrim_hold_s", &R::retrim_hold_s, "s", nonneg(),

@@ -36,7 +36,7 @@
 //  DcVoltages         0x140  48  0:u16 seq 2:6 rsv 8:i32 V[8] (voltage_lsb_V) 40:6 rsv
 //                                46:u16 crc
 //  AngleRate          0x222  16  0:u8 seq 1:u8 flags 2:u16 answers_seq 4:f32 phi_rad
-//                                8:f32 rate_rad_s 12:u16 rsv 14:u16 crc
+//                                8:f32 rate_rad_s 12:u16 age (0.1 us) 14:u16 crc
 //  DeviceTruth        0x230  32  0:u8 seq 1:3 rsv 4:u64 device_time_ns 12:f32 theta_true_rad
 //                                16:f32 ideal_rad 20:f32 Omega_rad_s 24:f32 a_m 28:u16 rsv
 //                                30:u16 crc
@@ -238,7 +238,11 @@ struct AngleRate {
   std::uint16_t answers_seq = 0;  // the FeTelemetry it answers
   double phi_rad = 0;     // pattern angle since OPERATE, unwrapped
   double rate_rad_s = 0;  // the estimate of Omega
+  // phi's and the rate's instant, this long before the answered telemetry's device time
+  // (0: at it).  On the wire in 0.1 us steps, 0 .. kAngleRateMaxAge_s.
+  double age_s = 0;
 };
+inline constexpr double kAngleRateMaxAge_s = 65535e-7;
 
 // The emulator's truth (a real board does not send it).
 struct DeviceTruth {

@@ -198,7 +198,15 @@ class FrontEndBoard {
   double true_pattern_Omega_rad_s() const { return truth_Omega_rad_s_; }
   double true_pattern_amplitude_m() const { return truth_a_m_; }
   std::size_t truth_delay_samples() const { return truth_window_.delay_samples(); }
+  // The truth at any instant of the last n inner samples (up to truth_delay_samples()
+  // before now), as above but for every sample: for comparing an angle stamped with the
+  // instant its telemetry describes (AngleRate's age).  Off until enabled: it evaluates
+  // the window every inner sample.  enable_truth_history allocates (configure time);
+  // true_pattern_angle_at_rad interpolates between samples, NaN outside the span.
+  void enable_truth_history(std::size_t n_samples);
+  double true_pattern_angle_at_rad(double t_s) const;
   double ideal_angle_rad() const { return rot_.ideal_angle(device_time_s()); }  // -int Omega dt
+  double ideal_angle_at_rad(double t_s) const { return rot_.ideal_angle(t_s); }  // (the current profile's)
   double Omega_rad_s() const { return rot_.profile().rate(device_time_s()); }
   double amplitude_m() const;     // semi-major axis of the plant's orbit
   Orbit true_orbit() const;       // the orbit now, eq. (4) on the state (with its ripple)
@@ -278,6 +286,11 @@ class FrontEndBoard {
   double truth_omega_rad_s_ = 0;        // omega_eff at the tick's start
   double truth_value_rad_ = 0, truth_a_m_ = 0, truth_ideal_rad_ = 0, truth_Omega_rad_s_ = 0;
   std::uint64_t truth_k_ = 0;           // the inner sample (tick end) the truth refers to
+  std::vector<double> truth_hist_;      // enable_truth_history: the truth at sample hist_k_ - j, ring
+  std::size_t hist_head_ = 0, hist_n_ = 0;
+  std::uint64_t hist_k_ = 0;            // the sample of the newest entry
+  PatternAngleTracker hist_angle_;
+  bool hist_started_ = false;
   std::mt19937_64 rng_;
   std::normal_distribution<double> normal_{0.0, 1.0};
   BoardStats stats_;

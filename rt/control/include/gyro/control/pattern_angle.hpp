@@ -16,13 +16,18 @@
 // Delay.  The averaged variables are low-passed by two moving averages in cascade, each
 // over one reference period, so they refer to the frame's device time minus n inner
 // samples, n = floor(f_inner / f_ref), f_ref = omega / 2 pi from the same frame (one
-// carrier period within one inner sample, docs/frontend.md §3).  The output is the
-// tracked angle moved forward by that delay D: theta(t) = theta + theta_dot D +
-// theta_ddot D^2 / 2.
+// carrier period within one inner sample, docs/frontend.md §3), and the tick's mean adds
+// (K - 1)/2: D in all.  The output is either
+//  - stamped (predict false): the tracked angle at the instant its measurements describe,
+//    the frame's time minus D (age_s() = D).  Nothing is extrapolated, so a turn within
+//    the last D (a sudden stiffness step turns the pattern by up to 0.3 deg within a
+//    millisecond) is not guessed at, and the rate's noise is not multiplied by D; or
+//  - predicted (predict true): moved forward to the frame's time, theta(t) = theta +
+//    theta_dot D + theta_ddot D^2 / 2 (age_s() = 0).
 //
-// Rate.  rate_rad_s = -(theta_dot + theta_ddot D), the tracker's at the frame's time: the
-// estimate of Omega (angular gain 1).  On a sine its error is about 3 (f / bandwidth)^2 of
-// the sine's rate (9 deg/s for the 10 Hz, 200 deg/s sine at 80 Hz).
+// Rate.  rate_rad_s = -theta_dot at the output's instant (-(theta_dot + theta_ddot D)
+// when predicted): the estimate of Omega (angular gain 1).  On a sine its error is about
+// 3 (f / bandwidth)^2 of the sine's rate (9 deg/s for the 10 Hz, 200 deg/s sine at 80 Hz).
 //
 // Start.  The first frame with a pattern of start_pattern_m2 (after reset()) starts the
 // tracker, and the reference_frames-th after it is phi's reference;
@@ -69,6 +74,10 @@ struct PatternAngleConfig {
   // frames): 1e-4 deg over +-5 ms, 2e-3 deg over +-10 ms.  Needs reference_frames >= H; every frame
   // of the window must carry a measurement (not Weak), else the reference stays.
   int reference_fit_frames = 0;
+  // The output at the frame's time (true) or at the instant its measurements describe,
+  // age_s() before it (false); see "Delay" above.  The reference follows: phi = 0 at the
+  // reference frame's output instant.
+  bool predict = true;
 };
 
 enum class AngleStatus : std::uint8_t {
@@ -92,7 +101,8 @@ class PatternAngleOutput {
 
   double theta_rad() const { return theta_rad_; }  // unwrapped, at the frame's device time
   double phi_rad() const { return theta_rad_ - theta0_rad_; }  // since reset()
-  double rate_rad_s() const { return rate_rad_s_; }            // estimate of Omega, at the frame's time
+  double rate_rad_s() const { return rate_rad_s_; }            // estimate of Omega, at the output's instant
+  double age_s() const { return age_s_; }  // the output's instant before the frame's time (0: predicted)
   double measured_theta_rad() const { return z_; }             // unwrapped, not filtered or compensated
   bool started() const { return started_; }  // phi has its reference
   // The averages' delay for a reference at omega (s).
@@ -108,7 +118,7 @@ class PatternAngleOutput {
   double th_ = 0, w_ = 0, acc_ = 0;   // the tracker: angle at the measurement's time, rate, acceleration
   double z_ = 0;                      // the last measurement, unwrapped
   double gain_dt_ = -1, k0_ = 0, k1_ = 0, k2_ = 0;
-  double theta_rad_ = 0, theta0_rad_ = 0, rate_rad_s_ = 0;
+  double theta_rad_ = 0, theta0_rad_ = 0, rate_rad_s_ = 0, age_s_ = 0;
   double delay0_s_ = 0;  // the reference frame's delay, compensated with the first rate
   // The reference's fit: the last 2H + 1 frames' measurement times (s since tracking
   // began, minus the delay) and measurements, in a ring; the reference frame's time.

@@ -56,6 +56,7 @@ struct FeOutbox {
 struct AngleRateReport {
   std::uint8_t flags = 0;  // bus::kAngleRateValid, bus::kAngleRateRetrim
   double phi_rad = 0, rate_rad_s = 0;
+  double age_s = 0;  // phi's instant before the answered telemetry's device time
 };
 
 class FrontEndBusSide {

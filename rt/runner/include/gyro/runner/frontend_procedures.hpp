@@ -95,6 +95,7 @@ class FeOperate {
 
   bool started() const { return angle_.started(); }  // the angle has its reference
   double phi_rad() const { return angle_.phi_rad(); }
+  double age_s() const { return angle_.age_s(); }  // phi's instant before the telemetry's time
   double rate_rad_s() const { return angle_.rate_rad_s(); }
   double start_device_s() const { return start_dev_s_; }  // the reference's device time (-1: none)
   AngleRateReport report() const;

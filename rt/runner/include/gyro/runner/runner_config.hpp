@@ -100,6 +100,13 @@ struct RunnerConfig {
   // frame's noise (H = 10: 0.030 deg rms over seeds 1-4, 20: 0.017 deg), and on the 10 Hz,
   // 200 deg/s sine the fit's own error is 1e-4 deg at H = 10, 2e-3 deg at 20.
   int angle_reference_fit_frames = 20;
+  // AngleRate's phi at the telemetry's tick end, extrapolated over the averages' delay
+  // (about 0.35 ms), or at the instant the averages describe, stamped with that age
+  // (pattern_angle.hpp).  Stamped by default: as the sample mode's AngleOutput, whose phi
+  // carries the device time it refers to.  The prediction cannot see a turn within the
+  // delay (after a 1 % stiffness step: up to 0.215 deg off over seeds 1-16, against
+  // 0.143 deg stamped) and multiplies the rate's noise by it.
+  bool angle_predict = false;
   bool retrim = true;                     // OPERATE: move the fitted mismatch into the trim
   double retrim_tau_s = 0.02;             // the fit's time constant (retrim.hpp)
   // Efforts not used after a re-trim: the quadrature loop, its integral reset with the
