@@ -233,6 +233,16 @@ struct FeLoop {
            << rot.ideal_angle(static_cast<double>(k) * tick_s)
            << ",,," << tm.u_E_V << ',' << tm.u_Q_V_per_m << ",\n";
   }
+  // --frames: an A row; a stamped one carries the truth and -int Omega dt at its instant
+  // (the truth of a predicted one is in its tick's T row).
+  void write_angle_row(std::uint64_t k, const bus::AngleRate& a, const double* truth, const double* ideal) {
+    if (!frames.is_open()) return;
+    frames << "A," << k << ',' << static_cast<double>(k) * tick_s << ",,,,,,,,";
+    if (truth) frames << *truth;
+    frames << ',';
+    if (ideal) frames << *ideal;
+    frames << ',' << a.phi_rad << ',' << a.rate_rad_s << ",,," << a.age_s << '\n';
+  }
   void listen() {
     bus::CanFrame f;
     bus::AngleRate a;
@@ -248,20 +258,17 @@ struct FeLoop {
         // holds it: the window centred there is whole once the age exceeds its 80 us).
         stamped = true;
         const double t_m = t_k - a.age_s, truth_m = emu.board().true_pattern_angle_at_rad(t_m);
-        const double t0 = run.results().operate_start_device_s;
+        const double ideal_m = rot.ideal_angle(t_m), t0 = run.results().operate_start_device_s;
         if (cmp.t0 < 0 && t0 >= 0 && std::llround(t0 / tick_s) == static_cast<long long>(k) && std::isfinite(truth_m)) {
           cmp.t0 = t0;  // the reference frame: phi = 0 at its instant
           cmp.truth0 = truth_m;
-          cmp.ideal0 = rot.ideal_angle(t_m);
+          cmp.ideal0 = ideal_m;
         }
-        if (frames.is_open())
-          frames << "A," << k << ',' << t_k << ",,,,,,,," << truth_m << ',' << rot.ideal_angle(t_m) << ',' << a.phi_rad
-                 << ',' << a.rate_rad_s << ",,," << a.age_s << '\n';
-        cmp.frame(c, t_k, a.phi_rad, truth_m, rot.ideal_angle(t_m), result);
+        write_angle_row(k, a, &truth_m, &ideal_m);
+        cmp.frame(c, t_k, a.phi_rad, truth_m, ideal_m, result);
         continue;
       }
-      if (frames.is_open())
-        frames << "A," << k << ',' << t_k << ",,,,,,," << ",,," << a.phi_rad << ',' << a.rate_rad_s << ",,,0\n";
+      write_angle_row(k, a, nullptr, nullptr);
       grow(k);
       phi[k] = a.phi_rad;
       compare(k);

@@ -83,18 +83,15 @@ FrontEndBoard::FrontEndBoard(const FrontEndBoardConfig& cfg)
   const double per_period = cfg.inner_rate_Hz / dev_.natural_frequency_Hz();
   truth_window_ = AveragedPattern(static_cast<std::size_t>(std::ceil(0.75 * per_period)), dt_s_);
   truth_omega_rad_s_ = omega_eff_rad_s();
-  truth_value_rad_ = truth_angle_.update(true_orbit().phi_rad);
-  truth_a_m_ = true_orbit().a_m;
+  const Orbit o = true_orbit();
+  truth_value_rad_ = truth_angle_.update(o.phi_rad);
+  truth_a_m_ = o.a_m;
   truth_ideal_rad_ = rot_.ideal_angle(0.0);
   truth_Omega_rad_s_ = rot_.profile().rate(0.0);
 }
 
-std::uint64_t FrontEndBoard::device_time_ns() const {
-  return static_cast<std::uint64_t>(std::llround(static_cast<double>(k_) * 1e9 / cfg_.inner_rate_Hz));
-}
-
-std::uint64_t FrontEndBoard::true_pattern_time_ns() const {
-  return static_cast<std::uint64_t>(std::llround(static_cast<double>(truth_k_) * 1e9 / cfg_.inner_rate_Hz));
+std::uint64_t FrontEndBoard::sample_ns(std::uint64_t k) const {
+  return static_cast<std::uint64_t>(std::llround(static_cast<double>(k) * 1e9 / cfg_.inner_rate_Hz));
 }
 
 Telemetry FrontEndBoard::tick() {
@@ -419,8 +416,11 @@ void FrontEndBoard::update_lead() {
 // tick after a 1 % stiffness step, when the pattern turns fastest).  Real-time safe.
 void FrontEndBoard::update_truth() {
   const std::uint64_t d = truth_window_.delay_samples(), K = static_cast<std::uint64_t>(inner_per_tick_);
-  if (!truth_hist_.empty() && truth_window_.ready() && k_ >= d) {
-    truth_window_.evaluate(truth_omega_rad_s_);  // only its result changes: the tick's end evaluates again
+  if (!truth_window_.ready() || k_ < d) return;
+  const bool tick_end = (k_ - d) % K == 0;
+  if (!tick_end && truth_hist_.empty()) return;
+  truth_window_.evaluate(truth_omega_rad_s_);
+  if (!truth_hist_.empty()) {
     if (!hist_started_) {
       hist_angle_.reset(truth_value_rad_);  // the tick-end truth's branch
       hist_started_ = true;
@@ -430,8 +430,7 @@ void FrontEndBoard::update_truth() {
     hist_n_ = std::min(hist_n_ + 1, truth_hist_.size());
     hist_k_ = k_ - d;
   }
-  if (!truth_window_.ready() || k_ < d || (k_ - d) % K != 0) return;
-  truth_window_.evaluate(truth_omega_rad_s_);
+  if (!tick_end) return;
   truth_value_rad_ = truth_angle_.update(truth_window_.phi_rad());
   truth_a_m_ = truth_window_.a_m();
   truth_k_ = k_ - d;

@@ -15,14 +15,18 @@ Eigen::Vector2d along_regressor(double theta) { return {std::cos(2 * theta), std
 
 OrbitStiffness AmplitudeStiffness::excess(double theta) const {
   if (!(a_m_ > 0)) return {};
-  const OrbitStiffness at_a = orbit_stiffness(el_, V_, theta, a_m_), at_0 = orbit_stiffness(el_, V_, theta, 0.0);
-  return {at_a.along_N_per_m - at_0.along_N_per_m, at_a.across_N_per_m - at_0.across_N_per_m};
+  // Less the linear part, orbit_stiffness at a = 0 (n K0 n, n_perp K0 n), K0 kept by set():
+  // this runs every telemetry frame.
+  const OrbitStiffness at_a = orbit_stiffness(el_, V_, theta, a_m_);
+  const Eigen::Vector2d n(std::cos(theta), std::sin(theta)), n_perp(-n.y(), n.x());
+  return {at_a.along_N_per_m - n.dot(K0_ * n), at_a.across_N_per_m - n_perp.dot(K0_ * n)};
 }
 
 void AmplitudeStiffness::set(const ElectrodeGeometry& el, const ElectrodeVoltages& V, double a_m) {
   el_ = el;
   V_ = V;
   a_m_ = std::isfinite(a_m) && a_m > 0 && a_m < el.d_m ? a_m : 0;
+  K0_ = electrostatic_stiffness_at_rest(el, V);
   c_x_ = s_x_ = 0;
   if (!(a_m_ > 0)) return;
   // The across excess is periodic in theta with 180 deg: 16 points over it integrate its

@@ -192,7 +192,7 @@ class FrontEndBoard {
   // 200 kHz: 100 samples against 16).  Before the first such tick end: eq. (4) at time 0.
   double true_pattern_angle_rad() const { return truth_value_rad_; }
   double true_pattern_time_s() const { return static_cast<double>(truth_k_) / cfg_.inner_rate_Hz; }
-  std::uint64_t true_pattern_time_ns() const;
+  std::uint64_t true_pattern_time_ns() const { return sample_ns(truth_k_); }
   // -int Omega dt, Omega and the window's semi-major axis at the same instant.
   double true_pattern_ideal_rad() const { return truth_ideal_rad_; }
   double true_pattern_Omega_rad_s() const { return truth_Omega_rad_s_; }
@@ -211,7 +211,7 @@ class FrontEndBoard {
   double amplitude_m() const;     // semi-major axis of the plant's orbit
   Orbit true_orbit() const;       // the orbit now, eq. (4) on the state (with its ripple)
   double device_time_s() const { return static_cast<double>(k_) / cfg_.inner_rate_Hz; }
-  std::uint64_t device_time_ns() const;
+  std::uint64_t device_time_ns() const { return sample_ns(k_); }
   bool add_perturbation(double delta_h_rel, double delta_alpha_rad);
   bool set_rotation(const RotationProfile& rot);
 
@@ -238,6 +238,7 @@ class FrontEndBoard {
     double update(double error, double dt_s, double limit);
   };
   void inner_sample();
+  std::uint64_t sample_ns(std::uint64_t k) const;  // inner sample k's device time
   void update_truth();  // each inner sample: the truth at a tick's end, when its window is whole
   void update_lead();   // the drive direction's lead for the next tick
   void advance_plant();

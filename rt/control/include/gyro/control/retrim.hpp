@@ -114,6 +114,7 @@ class AmplitudeStiffness {
   OrbitStiffness excess(double theta_rad) const;
   ElectrodeGeometry el_{};
   ElectrodeVoltages V_{};
+  Eigen::Matrix2d K0_ = Eigen::Matrix2d::Zero();  // the linear stiffness at rest, of set()'s voltages
   double a_m_ = 0, c_x_ = 0, s_x_ = 0;
 };
 
