@@ -6,8 +6,9 @@
 //   - the angle: phi at the end against DeviceTruth's ideal angle -int Omega dt since the
 //     reference of phi, and the largest |phi - true pattern angle| over the AngleRate
 //     frames after the first 10 ms of OPERATE.  Each AngleRate answers one FeTelemetry
-//     (answers_seq); that frame's device_time_ns is the time phi refers to (the runner
-//     compensates the averages' delay).  DeviceTruth frames carry the truth at their own
+//     (answers_seq); phi refers to that frame's device_time_ns less the AngleRate's age
+//     (the averages' delay when stamped, 0 when predicted: runner.angle_predict).
+//     DeviceTruth frames carry the truth at their own
 //     device times (a tick's end, sent with the next tick); the demo sets
 //     emulator.truth_every = 1, so every tick has its truth and the two align exactly
 //     (with fewer truth frames the truth is interpolated);

@@ -105,7 +105,7 @@ struct RunnerConfig {
   // (pattern_angle.hpp).  Stamped by default: as the sample mode's AngleOutput, whose phi
   // carries the device time it refers to.  The prediction cannot see a turn within the
   // delay (after a 1 % stiffness step: up to 0.215 deg off over seeds 1-16, against
-  // 0.143 deg stamped) and multiplies the rate's noise by it.
+  // 0.177 deg stamped) and multiplies the rate's noise by it.
   bool angle_predict = false;
   bool retrim = true;                     // OPERATE: move the fitted mismatch into the trim
   double retrim_tau_s = 0.02;             // the fit's time constant (retrim.hpp)
